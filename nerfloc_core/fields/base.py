@@ -1,0 +1,24 @@
+"""The one interface every radiance field implements."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class Field(nn.Module):
+    """Maps points and view directions to colour and density.
+
+    forward(points (n, 3), view_dirs (n, 3) unit vectors) -> (rgb (n, 3) in [0, 1], sigma (n,) >= 0).
+    Points are in the coordinates the renderer samples in (world, or NDC for forward-facing
+    scenes). ``config()`` returns the plain-data constructor arguments, so a checkpoint can
+    rebuild the field.
+    """
+
+    field_type: str = "field"
+
+    def forward(self, points: torch.Tensor, view_dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        raise NotImplementedError
+
+    def config(self) -> dict:
+        return {}

@@ -1,0 +1,30 @@
+"""Shared test settings: where the real datasets live, and CPU determinism."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def shared_data_root() -> Path:
+    """The real datasets: $NERFLOC_DATA_ROOT, else ../shared/datasets beside the checkout."""
+    return Path(os.environ.get("NERFLOC_DATA_ROOT", REPO.parent / "shared" / "datasets"))
+
+
+@pytest.fixture(scope="session")
+def data_root() -> Path:
+    root = shared_data_root()
+    if not (root / "nerf_synthetic" / "lego").is_dir():
+        pytest.fail(f"real datasets not found under {root}; set NERFLOC_DATA_ROOT")
+    return root
+
+
+@pytest.fixture(autouse=True)
+def _deterministic_torch():
+    torch.manual_seed(0)
+    yield
