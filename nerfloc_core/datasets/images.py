@@ -1,0 +1,49 @@
+"""Reading and writing image files, with errors that name the file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+
+class DatasetError(ValueError):
+    """A dataset file is missing, corrupt, or inconsistent with the others; the message names it."""
+
+
+def read_image(path: Path) -> np.ndarray:
+    """An 8- or 16-bit PNG/JPEG as float32 (height, width, channels) in [0, 1], RGB(A) order."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"image file not found: {path}")
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise DatasetError(f"cannot decode image file: {path}")
+    scale = np.iinfo(image.dtype).max if np.issubdtype(image.dtype, np.integer) else 1.0
+    image = image.astype(np.float32) / scale
+    if image.ndim == 2:
+        image = image[..., None].repeat(3, axis=-1)
+    elif image.shape[-1] == 3:
+        image = image[..., ::-1]
+    elif image.shape[-1] == 4:
+        image = image[..., [2, 1, 0, 3]]
+    return np.ascontiguousarray(image)
+
+
+def composite_on_white(image: np.ndarray) -> np.ndarray:
+    """(H, W, 4) straight-alpha RGBA -> (H, W, 3) RGB over a white background; RGB passes through."""
+    if image.shape[-1] == 3:
+        return image
+    rgb, alpha = image[..., :3], image[..., 3:]
+    return rgb * alpha + (1.0 - alpha)
+
+
+def write_image(path: Path, rgb: np.ndarray) -> None:
+    """Write (H, W, 3) or (H, W, 4) floats in [0, 1] as an 8-bit PNG (RGB(A) order)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    image = np.clip(np.round(np.asarray(rgb, dtype=np.float64) * 255.0), 0, 255).astype(np.uint8)
+    order = [2, 1, 0, 3] if image.shape[-1] == 4 else [2, 1, 0]
+    if not cv2.imwrite(str(path), image[..., order]):
+        raise DatasetError(f"cannot write image file: {path}")
