@@ -1,0 +1,232 @@
+"""The paper's tables and figures from a results location, beside the paper's published figures.
+
+    python -m orchestrator.aggregate RESULTS --out DIR [--te-re-pixels 100 --te-re-poses 45]
+
+writes under DIR: ``tables/<name>.{md,tex,csv}``, ``figures/<name>.{png,svg}``, ``report.md``
+(every table) and ``index.html`` (the dashboard, one self-contained page). It reads whatever
+trials have finished, so it can be rerun while a grid is still running.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from functools import cached_property
+from pathlib import Path
+
+import pandas as pd
+from matplotlib.figure import Figure
+
+from orchestrator.report import compare, figures, paper_tables, stats
+from orchestrator.report.order import PAPER_ORDER
+from orchestrator.report.results import Results, read_results
+from orchestrator.report.table import Table
+
+
+@dataclass
+class ReportFigure:
+    name: str  # file stem
+    title: str
+    caption: str
+    figure: Figure
+
+    @cached_property
+    def png(self) -> bytes:
+        buffer = io.BytesIO()
+        self.figure.savefig(buffer, format="png", dpi=110)
+        return buffer.getvalue()
+
+    def write(self, directory: Path) -> None:
+        directory.mkdir(parents=True, exist_ok=True)
+        (directory / f"{self.name}.png").write_bytes(self.png)
+        self.figure.savefig(directory / f"{self.name}.svg", format="svg")
+
+
+@dataclass
+class Report:
+    metadata: dict[str, str]
+    notes: list[str]  # what is missing or failed
+    grid_text: str | None = None  # the launched grid file
+    sections: list[tuple[str, list[Table | ReportFigure]]] = field(default_factory=list)
+
+    @property
+    def tables(self) -> list[Table]:
+        return [item for _, items in self.sections for item in items if isinstance(item, Table)]
+
+    @property
+    def figures(self) -> list[ReportFigure]:
+        return [item for _, items in self.sections for item in items if isinstance(item, ReportFigure)]
+
+
+def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Report:
+    report = Report(run_metadata(results), coverage_notes(results, n_pixels, n_poses), results.grid_text)
+    trials = results.trials
+    if not trials.empty:
+        ours = {
+            "mean_error": paper_tables.mean_error_table(trials),
+            "te_re": paper_tables.te_re_table(trials, n_pixels, n_poses),
+            "forward_passes": paper_tables.forward_pass_table(trials),
+        }
+        report.sections += [
+            ("The paper's tables", list(ours.values())),
+            ("Figures", result_figures(results)),
+            ("Comparison with the paper", comparison_tables(ours, n_pixels, n_poses)),
+            ("Statistics beyond the paper", [stats.sampler_pairs_table(trials)]),
+        ]
+    elif not results.likelihood.empty:
+        report.sections.append(("Figures", likelihood_figures(results)))
+    if not results.failed.empty:
+        report.sections.append(("Failed trials", [failed_table(results.failed)]))
+    return report
+
+
+def comparison_tables(ours: dict[str, Table], n_pixels: int, n_poses: int) -> list[Table]:
+    data = {"mean_error": ours["mean_error"].data, "te": ours["te_re"].data, "re": ours["te_re"].data,
+            "forward_passes": ours["forward_passes"].data}  # fmt: skip
+    settings = {
+        "mean_error": "Ours aggregated over the settings present; the paper's over its full grid.",
+        "te": f"Ours at N_pixels = {n_pixels}, N_poses = {n_poses}; the paper's at 100 and 45.",
+        "forward_passes": "Fewest forward passes of any trial to ≤ 10% error.",
+    }
+    settings["re"] = settings["te"]
+    tables = [compare.comparison_table(data[q.name], q, settings[q.name]) for q in compare.QUANTITIES]
+    return tables + [compare.rank_agreement(data)]
+
+
+def result_figures(results: Results) -> list[ReportFigure]:
+    items = [
+        ReportFigure(f"heatmap_{n_pts}pt", f"Final error, {n_pts} points per ray",
+                     "Mean final pose error (%) over seeds per sampler and mode (rows) against "
+                     "N_poses / N_pixels (columns); one colour scale for every heatmap.", figure)
+        for n_pts, figure in figures.heatmaps(results.trials).items()
+    ]  # fmt: skip
+    if not results.iterations.empty:
+        items.append(ReportFigure(
+            "convergence", "Convergence",
+            "Mean pose error over trials at each iteration, against the iteration (top) and against "
+            "the mean cumulative forward passes spent by then (bottom). Solid: pixel, dashed: patch.",
+            figures.convergence(results.trials, results.iterations),
+        ))  # fmt: skip
+    return items + likelihood_figures(results)
+
+
+def likelihood_figures(results: Results) -> list[ReportFigure]:
+    return []
+
+
+def failed_table(failed: pd.DataFrame) -> Table:
+    columns = ["trial_id", "dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed", "error_message"]
+    data = failed[columns]
+    display = data.astype(str).assign(error_message=data["error_message"].astype(str).str.slice(0, 200))
+    return Table(
+        name="failed_trials",
+        title="Failed trials",
+        caption="Trials whose every attempt failed; they are not counted in any table or figure.",
+        data=data,
+        display=display.set_index("trial_id"),
+    )
+
+
+def run_metadata(results: Results) -> dict[str, str]:
+    from orchestrator.tracking import git_commit
+
+    trials = results.trials
+    finished = pd.to_datetime(pd.concat([trials["finished_at"], results.failed["finished_at"]]))
+    expected = expected_trials(results)
+    return {
+        "results": results.location,
+        "grid": grid_name(results),
+        "git commit (aggregating code)": git_commit(),
+        "trials done": str(len(trials)) + (f" of {expected}" if expected else ""),
+        "trials failed": str(len(results.failed)),
+        "total forward passes": f"{int(trials['forward_passes'].sum()):,}",
+        "trial compute time": f"{trials['wall_seconds'].sum():.1f} s",
+        "wall time (first to last finished trial)": f"{(finished.max() - finished.min()).total_seconds():.1f} s"
+        if len(finished) else "–",
+        "generated": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }  # fmt: skip
+
+
+def grid_name(results: Results) -> str:
+    if results.grid_text is None:
+        return "no grid.yaml in the results"
+    import yaml
+
+    return str(yaml.safe_load(results.grid_text).get("name", "unnamed")) + " (grid.yaml)"
+
+
+def expected_trials(results: Results) -> int | None:
+    """How many trials the launched grid has, if its grid.yaml is readable."""
+    from orchestrator.grid import Grid, expand
+
+    if results.grid_text is None:
+        return None
+    import yaml
+
+    try:
+        return len(expand(Grid.model_validate(yaml.safe_load(results.grid_text))))
+    except ValueError:
+        return None
+
+
+def coverage_notes(results: Results, n_pixels: int, n_poses: int) -> list[str]:
+    """What the results lack against the paper's datasets, samplers and modes, and what failed."""
+    trials = results.trials
+    if trials.empty:
+        return ["No trial has finished yet: no tables or figures."]
+    notes = []
+    for column, known in PAPER_ORDER.items():
+        absent = [value for value in known if value not in set(trials[column])]
+        if absent:
+            notes.append(f"No results for the paper's {column}s: {', '.join(absent)}.")
+    chosen = trials[(trials["n_pixels"] == n_pixels) & (trials["n_poses"] == n_poses)]
+    if chosen.empty:
+        present = sorted(set(zip(trials["n_pixels"], trials["n_poses"])))
+        notes.append(f"No trials with N_pixels = {n_pixels} and N_poses = {n_poses} for the TE/RE table; "
+                     f"(N_pixels, N_poses) present: {', '.join(map(str, present))}.")  # fmt: skip
+    if not results.failed.empty:
+        notes.append(f"{len(results.failed)} trials failed and are not counted (see 'Failed trials').")
+    if results.likelihood.empty:
+        notes.append("No likelihood-study results (likelihood/*.csv).")
+    return notes
+
+
+def write_report(report: Report, out: Path) -> None:
+    from dashboards.page import render_page
+
+    for table in report.tables:
+        table.write(out / "tables")
+    for item in report.figures:
+        item.write(out / "figures")
+    (out / "report.md").write_text(render_markdown(report))
+    (out / "index.html").write_text(render_page(report))
+
+
+def render_markdown(report: Report) -> str:
+    lines = ["# nerfloc results", ""] + [f"- {key}: {value}" for key, value in report.metadata.items()]
+    lines += [""] + [f"- {note}" for note in report.notes]
+    for title, items in report.sections:
+        lines += ["", f"## {title}", ""]
+        lines += [item.to_markdown() if isinstance(item, Table) else f"![{item.title}](figures/{item.name}.png)"
+                  for item in items]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("results", help="results location (a directory or a URI)")
+    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--te-re-pixels", type=int, default=100, help="N_pixels of the TE/RE table")
+    parser.add_argument("--te-re-poses", type=int, default=45, help="N_poses of the TE/RE table")
+    args = parser.parse_args(argv)
+    report = build_report(read_results(args.results), args.te_re_pixels, args.te_re_poses)
+    write_report(report, args.out)
+    print(f"wrote {len(report.tables)} tables, {len(report.figures)} figures and {args.out / 'index.html'}")
+    for note in report.notes:
+        print(f"note: {note}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""The pieces of `orchestrator.aggregate`: the paper's tables, figures, comparison and statistics."""

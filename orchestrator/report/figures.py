@@ -1,0 +1,93 @@
+"""The paper's figures from trial rows: error heatmaps per N_pts (Figures "16pt"/"64pt"),
+convergence curves, and the likelihood study's curves. Each function returns matplotlib Figures
+(object API, no pyplot state), saved by the caller."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from orchestrator.report.order import PAPER_ORDER, ordered
+
+LINESTYLE = {"pixel": "-", "patch": "--"}
+
+
+def sampler_colour(sampler: str) -> str:
+    """A fixed colour per sampler, the same in every figure."""
+    known = PAPER_ORDER["sampler"]
+    index = known.index(sampler) if sampler in known else len(known) + sum(map(ord, sampler)) % 4
+    return f"C{index}"
+
+
+def heatmap_cells(trials: pd.DataFrame) -> pd.Series:
+    """Mean final error per (n_pts, dataset, mode, sampler, n_poses, n_pixels) over seeds."""
+    keys = ["n_pts", "dataset", "mode", "sampler", "n_poses", "n_pixels"]
+    return ordered(trials).groupby(keys, observed=True)["error_pct"].mean()
+
+
+def heatmaps(trials: pd.DataFrame) -> dict[int, Figure]:
+    """One figure per N_pts: a panel per dataset, rows (mode, sampler), columns (N_poses, N_pixels).
+
+    All panels of all figures share one colour scale (0 to the largest cell).
+    """
+    cells = heatmap_cells(trials)
+    rows = cells.index.droplevel(["n_pts", "dataset", "n_poses", "n_pixels"]).unique().sort_values()
+    columns = cells.index.droplevel(["n_pts", "dataset", "mode", "sampler"]).unique().sort_values()
+    vmax = float(cells.max())
+    figures = {}
+    for n_pts, at_pts in cells.groupby(level="n_pts"):
+        datasets = at_pts.index.get_level_values("dataset").unique().sort_values()
+        figure = Figure(figsize=(max(6.0, 0.5 * len(columns) + 3), (0.3 * len(rows) + 1.2) * len(datasets)),
+                        layout="constrained")  # fmt: skip
+        axes = figure.subplots(len(datasets), 1, squeeze=False)[:, 0]
+        for ax, dataset in zip(axes, datasets):
+            matrix = at_pts.xs((n_pts, dataset), level=["n_pts", "dataset"]).unstack(["n_poses", "n_pixels"])
+            image = _heatmap(ax, matrix.reindex(index=rows, columns=columns), vmax)
+            ax.set_title(f"{dataset}, {n_pts} points per ray")
+        figure.colorbar(image, ax=list(axes), label="final pose error (%)", shrink=0.8)
+        figures[int(n_pts)] = figure
+    return figures
+
+
+def _heatmap(ax, matrix: pd.DataFrame, vmax: float):
+    image = ax.imshow(matrix.to_numpy(dtype=float), vmin=0, vmax=vmax, cmap="viridis", aspect="auto")
+    ax.set_yticks(range(len(matrix.index)), [f"{mode} {sampler}" for mode, sampler in matrix.index])
+    ax.set_xticks(range(len(matrix.columns)), [f"{poses}/{pixels}" for poses, pixels in matrix.columns],
+                  rotation=90)  # fmt: skip
+    ax.set_xlabel("N_poses / N_pixels")
+    modes = matrix.index.get_level_values("mode")
+    for row in np.flatnonzero(modes[1:] != modes[:-1]):
+        ax.axhline(row + 0.5, color="red", linewidth=1.5)
+    poses = matrix.columns.get_level_values("n_poses")
+    for column in np.flatnonzero(poses[1:] != poses[:-1]):
+        ax.axvline(column + 0.5, color="red", linewidth=0.8)
+    if matrix.size <= 400:
+        for (row, column), value in np.ndenumerate(matrix.to_numpy(dtype=float)):
+            if np.isfinite(value):
+                ax.text(column, row, f"{value:.0f}", ha="center", va="center", fontsize=7,
+                        color="white" if value < 0.6 * vmax else "black")  # fmt: skip
+    return image
+
+
+def convergence(trials: pd.DataFrame, iterations: pd.DataFrame) -> Figure:
+    """Mean error per iteration against the iteration (top) and against the mean cumulative
+    forward passes spent by then (bottom), a line per (mode, sampler), a column per dataset."""
+    labels = ordered(trials)[["trial_id", "dataset", "mode", "sampler"]]
+    curves = iterations.merge(labels, on="trial_id")
+    means = curves.groupby(["dataset", "mode", "sampler", "iteration"], observed=True)[
+        ["error_pct", "cumulative_forward_passes"]
+    ].mean()
+    datasets = means.index.get_level_values("dataset").unique().sort_values()
+    figure = Figure(figsize=(3.6 * len(datasets) + 2.5, 6.5), layout="constrained")
+    axes = figure.subplots(2, len(datasets), squeeze=False)
+    for column, dataset in enumerate(datasets):
+        for (mode, sampler), line in means.loc[dataset].groupby(level=["mode", "sampler"], observed=True):
+            style = {"color": sampler_colour(sampler), "linestyle": LINESTYLE.get(mode, ":"), "label": f"{mode} {sampler}"}
+            iteration = line.index.get_level_values("iteration")
+            axes[0, column].plot(iteration, line["error_pct"].to_numpy(), **style)
+            axes[1, column].plot(line["cumulative_forward_passes"].to_numpy(), line["error_pct"].to_numpy(), **style)
+        axes[0, column].set(title=dataset, xlabel="iteration", ylabel="mean pose error (%)")
+        axes[1, column].set(xscale="log", xlabel="mean cumulative forward passes", ylabel="mean pose error (%)")
+    figure.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
+    return figure

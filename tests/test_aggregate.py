@@ -1,0 +1,192 @@
+"""orchestrator.aggregate on synthetic results with known values: every table against an
+independent computation from the rows written, partial results, failed trials."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+from synthetic_results import failed_row, trial_rows, write_results
+
+from orchestrator.aggregate import build_report, main
+from orchestrator.report.compare import REFERENCE
+from orchestrator.report.results import read_results
+from orchestrator.report.stats import holm, sampler_pairs
+
+KEYS = ["mode", "sampler", "dataset"]
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    """(rows that count, results location): a grid plus rows that must not count."""
+    rows = trial_rows()
+    stale = {**rows[0], "error_pct": 1000.0, "finished_at": rows[0]["finished_at"] - pd.Timedelta(hours=1),
+             "attempt_id": "stale"}  # an earlier ok attempt of the same trial: the last ok one wins
+    later_failure = failed_row(rows[1], "retried and failed", 1)  # a later failed attempt of an ok trial
+    only_failed = failed_row({**rows[2], "trial_id": "never-ok", "attempt_id": "x"}, "CUDA out of memory", 2)
+    location = tmp_path_factory.mktemp("results")
+    write_results(location, [stale] + rows, [later_failure, only_failed])
+    return pd.DataFrame(rows), location
+
+
+@pytest.fixture(scope="module")
+def report(synthetic):
+    return build_report(read_results(synthetic[1]))
+
+
+def table(report, name):
+    return next(t for t in report.tables if t.name == name)
+
+
+def test_reader_keeps_last_ok_attempt_and_reports_failed(synthetic):
+    rows, location = synthetic
+    results = read_results(location)
+    assert len(results.trials) == len(rows)
+    assert set(results.trials["trial_id"]) == set(rows["trial_id"])
+    first = results.trials.set_index("trial_id").loc[rows["trial_id"][0]]
+    assert first["error_pct"] == pytest.approx(rows["error_pct"][0])  # not the stale 1000
+    assert results.failed["trial_id"].tolist() == ["never-ok"]
+    assert len(results.iterations) == 5 * len(rows)
+
+
+def test_mean_error_equals_student_t_interval(synthetic, report):
+    rows, _ = synthetic
+    data = table(report, "mean_error").data.astype({k: str for k in KEYS}).set_index(KEYS)
+    assert len(data) == rows.groupby(KEYS).ngroups
+    for key, group in rows.groupby(KEYS):
+        errors = group["error_pct"].to_numpy()
+        mean = errors.mean()
+        low, high = stats.t.interval(0.95, len(errors) - 1, loc=mean, scale=stats.sem(errors))
+        assert data.loc[key, "mean_error_pct"] == pytest.approx(mean)
+        assert data.loc[key, "ci95_low_pct"] == pytest.approx(low)
+        assert data.loc[key, "ci95_high_pct"] == pytest.approx(high)
+        assert data.loc[key, "n_trials"] == len(errors)
+    shown = table(report, "mean_error").display
+    key = ("pixel", "MSER", "lego")
+    assert shown.loc[key[:2], key[2]] == f"{data.loc[key, 'mean_error_pct']:.2f} ± {data.loc[key, 'ci95_halfwidth_pct']:.2f}"
+
+
+def test_best_cell_per_dataset_and_mode_is_marked(synthetic, report):
+    rows, _ = synthetic
+    bold = table(report, "mean_error").bold
+    means = rows.groupby(KEYS)["error_pct"].mean()
+    for (mode, dataset), group in means.groupby(level=["mode", "dataset"]):
+        best = group.idxmin()[1]
+        marked = bold.loc[mode, dataset]
+        assert marked[marked].index.tolist() == [best]
+    assert "\\bfseries" in table(report, "mean_error").to_latex()
+
+
+def test_te_re_at_chosen_setting(synthetic, report):
+    rows, _ = synthetic
+    chosen = rows[(rows["n_pixels"] == 100) & (rows["n_poses"] == 45)]
+    data = table(report, "te_re").data.astype({k: str for k in KEYS}).set_index(KEYS)
+    expected = chosen.groupby(KEYS)[["translation_error_pct", "rotation_error_pct"]].mean()
+    pd.testing.assert_frame_equal(data[expected.columns].sort_index(), expected.sort_index(), check_names=False)
+    assert (data["n_trials"] == 2 * 3).all()  # n_pts x seeds
+
+
+def test_forward_passes_are_exact_minima(synthetic, report):
+    rows, _ = synthetic
+    t = table(report, "forward_passes")
+    data = t.data.astype({k: str for k in KEYS}).set_index(KEYS)
+    for key, group in rows.groupby(KEYS):
+        reached = [int(v) for v in group["forward_passes_to_10pct"] if pd.notna(v)]
+        if reached:
+            assert data.loc[key, "forward_passes"] == min(reached)
+        else:
+            assert pd.isna(data.loc[key, "forward_passes"])
+            assert t.display.loc[key[:2], key[2]] == "–"
+    assert (t.display.loc[("pixel", "ORB")] == "–").all()  # ORB errors are never below 25%
+
+
+def test_comparison_with_paper_and_missing_datasets(synthetic, report):
+    rows, _ = synthetic
+    paper = pd.read_csv(REFERENCE / "paper_table_mean_error.csv").set_index(KEYS)["mean_error_pct"]
+    compared = table(report, "compare_mean_error")
+    data = compared.data.astype({k: str for k in KEYS}).set_index(KEYS)
+    assert len(data) == len(paper) == 60  # every paper cell, ours or not
+    ours = rows.groupby(KEYS)["error_pct"].mean()
+    key = ("patch", "MSERrand", "drums")
+    assert data.loc[key, "difference"] == pytest.approx(ours[key] - paper[key])
+    assert (data.xs("chair", level="dataset")["n_trials"] == 0).all()
+    assert (compared.display[("chair", "ours")] == "missing").all()
+    assert "procedural" not in compared.display.columns.get_level_values(0)  # not in the paper
+
+    agreement = table(report, "rank_agreement").data.set_index(["quantity", "dataset"])
+    lego = ours.xs("lego", level="dataset")
+    paper_lego = paper.xs("lego", level="dataset").loc[lego.index]
+    rho = stats.spearmanr(lego.to_numpy(), paper_lego.to_numpy()).statistic
+    assert agreement.loc[("Mean error (%)", "lego"), "spearman_rho"] == pytest.approx(rho)
+    assert agreement.loc[("Mean error (%)", "fern"), "n_cells"] == 0
+    assert table(report, "rank_agreement").display.loc["Mean error (%)", "fern"] == "missing"
+
+
+def test_holm_matches_hand_computation():
+    p = np.array([0.01, 0.04, 0.03, 0.20])
+    # sorted 0.01, 0.03, 0.04, 0.20 times 4, 3, 2, 1 -> 0.04, 0.09, 0.08 -> monotone 0.09, 0.20
+    np.testing.assert_allclose(holm(p), [0.04, 0.09, 0.09, 0.20])
+    assert holm(np.array([0.5, 0.6])).tolist() == [1.0, 1.0]
+
+
+def test_wilcoxon_on_matched_cells(synthetic):
+    rows, location = synthetic
+    pairs = sampler_pairs(read_results(location).trials).set_index(["sampler_a", "sampler_b"])
+    assert len(pairs) == 15
+    cell = ["mode", "dataset", "n_poses", "n_pixels", "n_pts", "seed", "query_view"]
+    a = rows[rows["sampler"] == "ORB"].set_index(cell)["error_pct"]
+    b = rows[rows["sampler"] == "MSERrand"].set_index(cell)["error_pct"].loc[a.index]
+    result = pairs.loc[("ORB", "MSERrand")]
+    assert result["n_cells"] == len(a)
+    assert result["p_value"] == pytest.approx(stats.wilcoxon(a.to_numpy() - b.to_numpy()).pvalue)
+    assert result["p_holm"] == pytest.approx(holm(pairs["p_value"].to_numpy())[pairs.index.get_loc(("ORB", "MSERrand"))])
+    assert result["median_difference_pct"] > 0  # MSERrand is better
+
+
+def test_partial_results_aggregate_and_say_what_is_missing(tmp_path):
+    rows = trial_rows(datasets=("drums", "fern"), samplers=["ORB", "MSER"], modes=("pixel",))
+    rows = [r for r in rows if not (r["dataset"] == "fern" and r["sampler"] == "ORB")]
+    rows = [r for r in rows if r["n_poses"] == 5]  # no trial at the TE/RE setting (100, 45)
+    failures = [failed_row({**rows[0], "trial_id": f"bad{n}"}, "worker died", n) for n in range(3)]
+    write_results(tmp_path / "results", rows, failures)
+    main([str(tmp_path / "results"), "--out", str(tmp_path / "out")])
+
+    out = tmp_path / "out"
+    for name in ["mean_error", "te_re", "forward_passes", "compare_mean_error", "rank_agreement",
+                 "sampler_pairs", "failed_trials"]:  # fmt: skip
+        for suffix in ("md", "tex", "csv"):
+            assert (out / "tables" / f"{name}.{suffix}").stat().st_size > 0
+    for name in ["heatmap_16pt", "heatmap_64pt", "convergence"]:
+        assert (out / "figures" / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
+        assert b"<svg" in (out / "figures" / f"{name}.svg").read_bytes()[:1000]
+
+    report = (out / "report.md").read_text()
+    assert "No results for the paper's datasets: lego, chair, flower." in report
+    assert "No results for the paper's samplers: ORBrand, randfix, rand, MSERrand." in report
+    assert "No results for the paper's modes: patch." in report
+    assert "No trials with N_pixels = 100 and N_poses = 45" in report
+    assert "3 trials failed" in report
+    mean = pd.read_csv(out / "tables" / "mean_error.csv")
+    assert mean["n_trials"].sum() == len(rows)  # failed attempts never count
+    assert 99.0 not in set(mean["mean_error_pct"])
+    shown = pd.read_csv(out / "tables" / "compare_mean_error.csv")
+    assert set(shown.loc[shown["n_trials"] > 0, "dataset"]) == {"drums", "fern"}
+
+
+def test_no_finished_trials_yet(tmp_path):
+    row = trial_rows(datasets=("lego",), samplers=["rand"], modes=("pixel",))[0]
+    write_results(tmp_path / "results", [], [failed_row(row, "boom", 0)])
+    main([str(tmp_path / "results"), "--out", str(tmp_path / "out")])
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "No trial has finished yet" in report
+    assert "Failed trials" in report
+
+
+def test_datasets_and_samplers_in_paper_order_then_others(report):
+    shown = table(report, "mean_error").display
+    assert list(shown.columns) == ["lego", "drums", "procedural"]
+    samplers = ["ORB", "ORBrand", "randfix", "rand", "MSER", "MSERrand"]
+    assert list(shown.index) == list(itertools.product(["patch", "pixel"], samplers))
