@@ -14,36 +14,35 @@ from dataclasses import dataclass
 import torch
 
 from nerfloc_core.fields.base import Field
-from nerfloc_core.rays import ndc_rays, pixel_rays
+from nerfloc_core.rays import image_pixels, ndc_rays, pixel_rays
 from nerfloc_core.scene import Camera
 
-DEFAULT_CHUNK_POINTS = 4096 * 16  # points per field call; small enough to stay in cache for MLPs
+CUDA_CHUNK_POINTS = 1 << 20  # points per field call on a GPU; on CPU each field says (``Field.chunk_points``)
 
 
 @dataclass
 class Rendered:
-    """rgb: (n_rays, 3) in [0, 1]; points_queried: field forward passes (n_rays * n_pts)."""
+    """rgb: (..., 3) in [0, 1]; points_queried: field forward passes (n_rays * n_pts)."""
 
     rgb: torch.Tensor
     points_queried: int
 
 
-def sample_depths(near: float, far: float, n_pts: int, device=None, dtype=torch.float32) -> torch.Tensor:
-    """(n_pts,) uniformly spaced depths from near to far inclusive, no jitter."""
-    t = torch.linspace(0.0, 1.0, n_pts, device=device, dtype=dtype)
-    return near * (1.0 - t) + far * t
+def sample_depths(near: torch.Tensor, far: torch.Tensor, n_pts: int) -> torch.Tensor:
+    """(n_rays, n_pts) uniformly spaced depths from near to far inclusive, no jitter. near, far: (n_rays,)."""
+    t = torch.linspace(0.0, 1.0, n_pts, device=near.device, dtype=near.dtype)
+    return near[:, None] * (1.0 - t) + far[:, None] * t
 
 
 def composite(rgb: torch.Tensor, sigma: torch.Tensor, depths: torch.Tensor, ray_norms: torch.Tensor,
               white_background: bool) -> torch.Tensor:
     """Alpha-composite samples along rays.
 
-    rgb: (n_rays, n_pts, 3); sigma: (n_rays, n_pts); depths: (n_pts,); ray_norms: (n_rays,)
+    rgb: (n_rays, n_pts, 3); sigma: (n_rays, n_pts); depths: (n_rays, n_pts); ray_norms: (n_rays,)
     lengths of the (unnormalised) ray directions. Returns (n_rays, 3).
     """
-    deltas = torch.cat([depths[1:] - depths[:-1], depths.new_full((1,), 1e10)])  # (n_pts,)
-    deltas = deltas[None, :] * ray_norms[:, None]  # (n_rays, n_pts)
-    alpha = 1.0 - torch.exp(-sigma * deltas)
+    deltas = torch.cat([depths[:, 1:] - depths[:, :-1], depths.new_full((depths.shape[0], 1), 1e10)], dim=-1)
+    alpha = 1.0 - torch.exp(-sigma * deltas * ray_norms[:, None])
     transmittance = torch.cumprod(
         torch.cat([torch.ones_like(alpha[:, :1]), 1.0 - alpha + 1e-10], dim=-1), dim=-1
     )[:, :-1]
@@ -55,33 +54,48 @@ def composite(rgb: torch.Tensor, sigma: torch.Tensor, depths: torch.Tensor, ray_
 
 
 def render_rays(field: Field, camera: Camera, origins: torch.Tensor, directions: torch.Tensor, n_pts: int,
-                chunk_points: int = DEFAULT_CHUNK_POINTS) -> Rendered:
-    """Render world-space rays; origins, directions: (n_rays, 3). Returns (n_rays, 3) colours.
+                chunk_points: int | None = None, near: torch.Tensor | None = None,
+                far: torch.Tensor | None = None) -> Rendered:
+    """Render world-space rays; origins, directions: (n_rays, 3). Returns rgb (n_rays, 3).
 
     View directions are the normalised world directions; forward-facing cameras then map the
-    rays to NDC and sample depths in [near, far] there (nerf-pytorch's order). Rays are sent to
-    the field in chunks of about ``chunk_points`` points.
+    rays to NDC and sample there (nerf-pytorch's order). Depths run from the camera's near to far
+    unless per-ray ``near``, ``far`` (n_rays,) are given (in the space that is sampled). Rays go to
+    the field in fixed chunks of ``chunk_points // n_pts`` rays (default: ``field.chunk_points``
+    on CPU, ``CUDA_CHUNK_POINTS`` on a GPU).
     """
     view_dirs = directions / directions.norm(dim=-1, keepdim=True)
     if camera.ndc:
         origins, directions = ndc_rays(camera, origins, directions)
-    depths = sample_depths(camera.near, camera.far, n_pts, device=origins.device, dtype=origins.dtype)
+    n_rays = origins.shape[0]
+    near = origins.new_full((n_rays,), camera.near) if near is None else near
+    far = origins.new_full((n_rays,), camera.far) if far is None else far
+    if chunk_points is None:
+        chunk_points = CUDA_CHUNK_POINTS if origins.is_cuda else field.chunk_points
     rays_per_chunk = max(1, chunk_points // n_pts)
-    colours = []
-    for start in range(0, origins.shape[0], rays_per_chunk):
-        o = origins[start:start + rays_per_chunk]
-        d = directions[start:start + rays_per_chunk]
-        points = o[:, None, :] + d[:, None, :] * depths[None, :, None]  # (rays, n_pts, 3)
-        dirs = view_dirs[start:start + rays_per_chunk, None, :].expand_as(points)
-        rgb, sigma = field(points.reshape(-1, 3), dirs.reshape(-1, 3))
-        colours.append(composite(rgb.reshape(*points.shape[:2], 3), sigma.reshape(points.shape[:2]),
-                                 depths, d.norm(dim=-1), camera.white_background))
+    colours = [
+        render_chunk(field, origins[s:s + rays_per_chunk], directions[s:s + rays_per_chunk],
+                     view_dirs[s:s + rays_per_chunk], sample_depths(near[s:s + rays_per_chunk],
+                                                                    far[s:s + rays_per_chunk], n_pts),
+                     camera.white_background)
+        for s in range(0, n_rays, rays_per_chunk)
+    ]
     rgb = torch.cat(colours) if colours else origins.new_zeros((0, 3))
-    return Rendered(rgb=rgb, points_queried=origins.shape[0] * n_pts)
+    return Rendered(rgb=rgb, points_queried=n_rays * n_pts)
+
+
+def render_chunk(field: Field, origins: torch.Tensor, directions: torch.Tensor, view_dirs: torch.Tensor,
+                 depths: torch.Tensor, white_background: bool) -> torch.Tensor:
+    """One field call for rays (n_rays, 3) at depths (n_rays, n_pts); returns colours (n_rays, 3)."""
+    points = origins[:, None, :] + directions[:, None, :] * depths[..., None]  # (n_rays, n_pts, 3)
+    dirs = view_dirs[:, None, :].expand_as(points)
+    rgb, sigma = field(points.reshape(-1, 3), dirs.reshape(-1, 3))
+    return composite(rgb.reshape(points.shape), sigma.reshape(depths.shape), depths, directions.norm(dim=-1),
+                     white_background)
 
 
 def render_pixels(field: Field, camera: Camera, poses: torch.Tensor, pixels: torch.Tensor, n_pts: int,
-                  chunk_points: int = DEFAULT_CHUNK_POINTS) -> Rendered:
+                  chunk_points: int | None = None) -> Rendered:
     """Render the same pixels from every pose in one batched call.
 
     poses: (n_poses, 4, 4); pixels: (n_pixels, 2) long (row, col).
@@ -94,10 +108,8 @@ def render_pixels(field: Field, camera: Camera, poses: torch.Tensor, pixels: tor
 
 @torch.no_grad()
 def render_image(field: Field, camera: Camera, pose: torch.Tensor, n_pts: int,
-                 chunk_points: int = DEFAULT_CHUNK_POINTS) -> torch.Tensor:
+                 chunk_points: int | None = None) -> torch.Tensor:
     """Render a whole view: pose (4, 4) -> (height, width, 3)."""
-    from nerfloc_core.rays import image_pixels
-
     pixels = image_pixels(camera, device=pose.device)
     out = render_pixels(field, camera, pose[None], pixels, n_pts, chunk_points)
     return out.rgb.reshape(camera.height, camera.width, 3)

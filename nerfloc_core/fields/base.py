@@ -16,6 +16,7 @@ class Field(nn.Module):
     """
 
     field_type: str = "field"
+    chunk_points: int = 65536  # points per forward call the renderer uses unless told otherwise
 
     def forward(self, points: torch.Tensor, view_dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         raise NotImplementedError
