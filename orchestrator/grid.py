@@ -1,0 +1,251 @@
+"""Grid YAML files: a pydantic schema checked on load, expansion into trials, stable trial ids.
+
+A grid names its axes (datasets, samplers, modes, n_poses, n_pixels, n_pts, seeds) and the
+settings shared by every trial (iterations, sigma_e, further trial settings, the field, the
+resources per trial, where results go, MLflow). Every combination of the axes is one trial.
+
+A trial's id is a hash of its full configuration as the grid states it (every axis value and
+shared setting, plus the field's identity), so the same trial in a later launch has the same id.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+SAMPLERS = ("rand", "randfix", "ORB", "ORBrand", "MSER", "MSERrand")
+MODES = ("pixel", "patch")
+DEFAULT_FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data"}
+AXES = ("samplers", "modes", "n_poses", "n_pixels", "n_pts", "seeds")
+# TrialConfig keys that come from the grid's own axes and settings (never from `trial:`).
+TRIAL_KEYS_FROM_GRID = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed", "iterations", "sigma_e")
+
+PositiveInt = Annotated[int, Field(gt=0)]
+
+
+class GridError(ValueError):
+    """A grid file that cannot be used; the message names the file and the faulty key."""
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class DatasetSpec(Strict):
+    """One scene: its name, format, and folder relative to the data root (default per format)."""
+
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+    format: Literal["blender", "llff", "procedural"]
+    path: str | None = None
+    options: dict[str, Any] = {}  # passed to the format's loader (downscale, factor, resolution...)
+
+    @model_validator(mode="after")
+    def _path_is_relative(self):
+        if self.path is not None and (Path(self.path).is_absolute() or ".." in Path(self.path).parts):
+            raise ValueError(f"path {self.path!r} must be relative to the data root, inside it")
+        return self
+
+    @property
+    def folder(self) -> str | None:
+        """The scene folder relative to the data root; None for the built-in procedural scenes."""
+        if self.format == "procedural":
+            return None
+        return self.path or f"{DEFAULT_FOLDERS[self.format]}/{self.name}"
+
+
+class FieldSpec(Strict):
+    """Which radiance field each dataset is localised in.
+
+    ``exact``: the procedural scene's analytic field (no training). ``grid``: a field trained by
+    ``nerfloc_core.train.train_field`` with the ``train`` settings (a launch stage, cached).
+    ``checkpoint``: a saved field, ``checkpoint`` is a path template with ``{dataset}``.
+    """
+
+    type: Literal["grid", "exact", "checkpoint"] = "grid"
+    train: dict[str, Any] = {}
+    checkpoint: str | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.type == "checkpoint" and not self.checkpoint:
+            raise ValueError("field type 'checkpoint' needs a 'checkpoint' path template")
+        if self.type != "checkpoint" and self.checkpoint:
+            raise ValueError(f"'checkpoint' is only used with field type 'checkpoint', not {self.type!r}")
+        if self.type != "grid" and self.train:
+            raise ValueError(f"'train' settings are only used with field type 'grid', not {self.type!r}")
+        return self
+
+
+class Resources(Strict):
+    """What each worker slot asks Ray for, and how trials are scheduled on it."""
+
+    num_cpus: Annotated[float, Field(gt=0)] = 1.0
+    num_gpus: Annotated[float, Field(ge=0, le=1)] = 0.25  # used only where the cluster has GPUs
+    workers: PositiveInt | None = None  # worker slots; default: as many as the cluster fits
+    batch_trials: PositiveInt = 1  # trials of one dataset rendered together (run_trials_batched)
+    trials_per_call: PositiveInt = 4  # trials sent to a worker in one call (scheduling overhead)
+    max_retries: Annotated[int, Field(ge=0)] = 2  # extra attempts of a failed trial
+    train_num_gpus: Annotated[float, Field(ge=0)] = 1.0  # for the training stage, where GPUs exist
+
+
+class ResultsSpec(Strict):
+    """Where results and trained fields go: a local path or a URI pyarrow understands."""
+
+    dir: str | None = None  # default: results/<grid name>
+    models: str = "models"  # trained-field cache
+
+
+class MlflowSpec(Strict):
+    enabled: bool = True
+    tracking_uri: str | None = None  # default: $MLFLOW_TRACKING_URI, else sqlite in the results dir
+    experiment: str | None = None  # default: the grid name
+
+
+class Grid(Strict):
+    """A whole grid file."""
+
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+    description: str = ""
+    data_root: str | None = None
+    datasets: Annotated[list[DatasetSpec], Field(min_length=1)]
+    samplers: Annotated[list[Literal[SAMPLERS]], Field(min_length=1)]
+    modes: Annotated[list[Literal[MODES]], Field(min_length=1)]
+    n_poses: Annotated[list[PositiveInt], Field(min_length=1)]
+    n_pixels: Annotated[list[PositiveInt], Field(min_length=1)]
+    n_pts: Annotated[list[PositiveInt], Field(min_length=1)]
+    seeds: Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=1)]
+    iterations: PositiveInt = 20
+    sigma_e: Annotated[float, Field(gt=0)] = 2.0
+    trial: dict[str, Any] = {}  # further TrialConfig settings shared by every trial
+    field: FieldSpec = FieldSpec()
+    resources: Resources = Resources()
+    results: ResultsSpec = ResultsSpec()
+    mlflow: MlflowSpec = MlflowSpec()
+
+    @field_validator("datasets", *AXES)
+    @classmethod
+    def _no_repeats(cls, values):
+        keys = [v.name if isinstance(v, DatasetSpec) else v for v in values]
+        repeated = sorted({str(k) for k in keys if keys.count(k) > 1})
+        if repeated:
+            raise ValueError(f"repeated values {repeated}")
+        return values
+
+    @field_validator("trial")
+    @classmethod
+    def _trial_keys_are_not_axes(cls, values):
+        clash = sorted(set(values) & set(TRIAL_KEYS_FROM_GRID))
+        if clash:
+            raise ValueError(f"{clash} are set by the grid's own keys, not under 'trial'")
+        return values
+
+    @model_validator(mode="after")
+    def _exact_field_needs_procedural(self):
+        if self.field.type == "exact":
+            real = [d.name for d in self.datasets if d.format != "procedural"]
+            if real:
+                raise ValueError(f"field type 'exact' exists only for procedural scenes, not {real}")
+        return self
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One trial: its id, the dataset it runs on, the field identity and the TrialConfig settings."""
+
+    trial_id: str
+    dataset: DatasetSpec
+    field_key: str
+    params: dict  # keyword arguments of nerfloc_core.localise.TrialConfig
+
+    @property
+    def forward_passes(self) -> int:
+        """Field queries the trial will make: poses x pixels x points x iterations."""
+        p = self.params
+        return p["n_poses"] * p["n_pixels"] * p["n_pts"] * p["iterations"]
+
+
+def load_grid(path: str | Path) -> Grid:
+    """Read and validate a grid file; any fault raises GridError naming the file and the key."""
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise GridError(f"{path}: cannot read grid file: {error.strerror}") from error
+    except yaml.YAMLError as error:
+        raise GridError(f"{path}: not valid YAML: {error}") from error
+    if not isinstance(raw, dict):
+        raise GridError(f"{path}: a grid file must be a mapping of keys, got {type(raw).__name__}")
+    try:
+        grid = Grid.model_validate(raw)
+    except ValidationError as error:
+        raise GridError(f"{path}: invalid grid:\n{describe(error)}") from error
+    check_settings(grid, path)
+    return grid
+
+
+def check_settings(grid: Grid, path: Path) -> None:
+    """Keys under ``trial`` and ``field.train`` must be TrialConfig and TrainConfig settings, and
+    every trial configuration must pass TrialConfig.validate()."""
+    from nerfloc_core.localise import TrialConfig
+    from nerfloc_core.train import TrainConfig
+
+    known_keys = {"trial": dataclass_keys(TrialConfig), "field.train": dataclass_keys(TrainConfig)}
+    for where, keys in (("trial", grid.trial), ("field.train", grid.field.train)):
+        known = known_keys[where]
+        unknown = sorted(set(keys) - known)
+        if unknown:
+            raise GridError(f"{path}: invalid grid:\n  {where}.{unknown[0]}: unknown key (known: {sorted(known)})")
+    for trial in expand(grid):
+        try:
+            TrialConfig(**trial.params).validate()
+        except (TypeError, ValueError) as error:
+            raise GridError(f"{path}: invalid grid: trial {trial.params}: {error}") from error
+
+
+def dataclass_keys(cls) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls)}
+
+
+def describe(error: ValidationError) -> str:
+    """One line per fault: the dotted key path and what is wrong with it."""
+    lines = []
+    for fault in error.errors():
+        key = ".".join(str(part) for part in fault["loc"]) or "(top level)"
+        message = "unknown key" if fault["type"] == "extra_forbidden" else fault["msg"]
+        lines.append(f"  {key}: {message}")
+    return "\n".join(lines)
+
+
+def canonical_hash(value: Any, length: int = 16) -> str:
+    """A hex digest of a plain-data value, independent of key order."""
+    text = json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:length]
+
+
+def field_key(grid: Grid, dataset: DatasetSpec) -> str:
+    """The identity of the field a dataset's trials run in: the dataset and the field settings."""
+    return canonical_hash({"dataset": dataset.model_dump(), "field": grid.field.model_dump()})
+
+
+def expand(grid: Grid) -> list[TrialSpec]:
+    """Every trial of the grid, grouped by dataset, in a stable order."""
+    trials = []
+    for dataset in grid.datasets:
+        key = field_key(grid, dataset)
+        for sampler, mode, n_poses, n_pixels, n_pts, seed in itertools.product(*(getattr(grid, a) for a in AXES)):
+            params = {
+                "dataset": dataset.name, "sampler": sampler, "mode": mode, "n_poses": n_poses,
+                "n_pixels": n_pixels, "n_pts": n_pts, "seed": seed, "iterations": grid.iterations,
+                "sigma_e": grid.sigma_e, **grid.trial,
+            }
+            trial_id = canonical_hash({"params": params, "field": key})
+            trials.append(TrialSpec(trial_id, dataset, key, params))
+    return trials

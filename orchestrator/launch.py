@@ -1,0 +1,305 @@
+"""Run a grid: ``python -m orchestrator.launch GRID.yaml [--dry-run] [--address HEAD] [--retry-failed]``.
+
+Stages: validate the grid (exit 2 on a fault, before Ray starts); check the datasets exist (exit
+3 naming the missing ones, unless ``--skip-missing``); lock the results location; skip trials
+already done; start or join Ray; train missing fields; run the trials on worker actors while the
+driver writes each result to Parquet and queues it for MLflow; summarise; aggregate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+from orchestrator.grid import Grid, GridError, TrialSpec, expand, load_grid
+
+EXIT_BAD_GRID, EXIT_MISSING_DATA, EXIT_LOCKED = 2, 3, 4
+FLUSH_SECONDS, FLUSH_ROWS = 2.0, 256
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m orchestrator.launch", description=__doc__.split("\n")[0])
+    parser.add_argument("grid", help="grid YAML file (experiments/*.yaml)")
+    parser.add_argument("--dry-run", action="store_true", help="report trials, forward passes, missing data, time; start nothing")
+    parser.add_argument("--address", help="join the Ray cluster at this address (default: a local Ray on 127.0.0.1)")
+    parser.add_argument("--retry-failed", action="store_true", help="rerun trials recorded as failed")
+    parser.add_argument("--skip-missing", action="store_true", help="leave out datasets that are not found")
+    parser.add_argument("--data-root", help="folder of the datasets (default: the grid's data_root, $NERFLOC_DATA_ROOT, ./data)")
+    parser.add_argument("--results", help="results location, a path or URI (default: the grid's results.dir)")
+    parser.add_argument("--models", help="trained-field cache location (default: the grid's results.models)")
+    parser.add_argument("--workers", type=int, help="worker slots (default: as many as the cluster fits)")
+    parser.add_argument("--no-mlflow", action="store_true", help="do not log to MLflow (Parquet only)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-aggregate", action="store_true", help="do not run orchestrator.aggregate at the end")
+    return parser.parse_args(argv)
+
+
+@dataclass
+class Plan:
+    """What a launch will do, worked out before anything starts."""
+
+    grid: Grid
+    grid_text: str
+    trials: list[TrialSpec]
+    missing: list[str]  # datasets not found under the data root
+    data_root: str
+    results: str
+    models: str
+
+
+def make_plan(args: argparse.Namespace) -> Plan:
+    from nerfloc_core.datasets import resolve_data_root
+
+    grid = load_grid(args.grid)
+    data_root = str(resolve_data_root(args.data_root or grid.data_root).resolve())
+    missing = [d.name for d in grid.datasets if d.folder and not (Path(data_root) / d.folder).is_dir()]
+    return Plan(grid=grid, grid_text=Path(args.grid).read_text(), trials=expand(grid), missing=missing,
+                data_root=data_root, results=args.results or grid.results.dir or f"results/{grid.name}",
+                models=args.models or grid.results.models)
+
+
+def timing_field(grid: Grid):
+    """A field with the compute cost of the grid's (weights do not matter for timing), or None."""
+    if grid.field.type == "exact":
+        from nerfloc_core.datasets.procedural import ProceduralField
+
+        return ProceduralField()
+    if grid.field.type == "grid":
+        from nerfloc_core.fields.grid import GridField
+        from orchestrator.fields_cache import train_config
+
+        config = train_config(grid.field.train)
+        side = config.resolutions[-1]
+        return GridField([-1.5] * 3, [1.5] * 3, [side] * 3, n_features=config.n_features, hidden=config.hidden)
+    return None
+
+
+def points_per_second(grid: Grid) -> float | None:
+    """Field queries per second of one single-threaded worker with the grid's field type, measured
+    now by rendering 4096 rays x 64 points (None when there is no field to time)."""
+    import torch
+
+    from nerfloc_core.renderer import render_rays
+    from nerfloc_core.scene import Camera
+
+    field = timing_field(grid)
+    if field is None:
+        return None
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    camera = Camera(height=100, width=100, focal=100.0, near=2.0, far=6.0)
+    origins = torch.tensor([[0.0, 0.0, 4.0]]).expand(4096, 3)
+    directions = torch.nn.functional.normalize(torch.randn(4096, 3) * 0.1 + torch.tensor([0.0, 0.0, -1.0]), dim=-1)
+    with torch.no_grad():
+        render_rays(field, camera, origins, directions, 16)  # warm-up
+        start = time.perf_counter()
+        render_rays(field, camera, origins, directions, 64)
+        elapsed = time.perf_counter() - start
+    torch.set_num_threads(threads)
+    return 4096 * 64 / elapsed
+
+
+def dry_run(plan: Plan) -> str:
+    grid, trials = plan.grid, plan.trials
+    total_fp = sum(t.forward_passes for t in trials)
+    slots = max(1, int((os.cpu_count() or 1) / grid.resources.num_cpus))
+    lines = [f"grid {grid.name}: {len(trials):,} trials",
+             f"  datasets: {', '.join(d.name for d in grid.datasets)}; field: {grid.field.type}",
+             f"  forward passes: {total_fp:.3e} in total",
+             f"  data root: {plan.data_root}",
+             f"  missing datasets: {', '.join(plan.missing) if plan.missing else 'none'}",
+             f"  results: {plan.results}"]
+    rate = points_per_second(grid)
+    if rate:
+        hours = total_fp / (rate * slots) / 3600
+        lines.append(f"  estimate: {rate:,.0f} field queries/s per worker (measured now, 1 thread) x {slots} "
+                     f"workers on this machine -> {hours:.2f} h of rendering")
+    else:
+        lines.append(f"  estimate: none without a trained {grid.field.type} field to time")
+    return "\n".join(lines)
+
+
+class Recorder:
+    """The driver's side of every finished trial: Parquet (buffered, flushed every few seconds),
+    MLflow (queued), and the progress bar."""
+
+    def __init__(self, store, tracker, launch_id: str, field_name: str, total: int, progress: bool):
+        from tqdm import tqdm
+
+        self.store, self.tracker, self.launch_id, self.field_name = store, tracker, launch_id, field_name
+        self.trials, self.iterations = [], []
+        self.last_flush = time.monotonic()
+        self.ok = self.failed = self.forward_passes = 0
+        self.started = time.monotonic()
+        self.bar = tqdm(total=total, unit="trial", disable=not progress, dynamic_ncols=True, mininterval=0.5)
+
+    def add(self, spec: TrialSpec, pending, outcome: dict) -> None:
+        from orchestrator.storage import trial_rows
+
+        row, iterations = trial_rows(spec, outcome, pending.attempts, self.launch_id, self.field_name)
+        self.trials.append(row)
+        self.iterations += iterations
+        if self.tracker:
+            self.tracker.log(row, iterations)
+        if row["status"] == "ok":
+            self.ok += 1
+            self.forward_passes += row["forward_passes"] or 0
+        else:
+            self.failed += 1
+            self.bar.write(f"trial {row['trial_id']} failed after {row['attempts']} attempts: "
+                           f"{(row['error_message'] or '').splitlines()[0]}")
+        elapsed = max(time.monotonic() - self.started, 1e-9)
+        self.bar.set_postfix(failed=self.failed, fp_per_s=f"{self.forward_passes / elapsed:.3g}", refresh=False)
+        self.bar.update(1)
+        self.tick()
+
+    def tick(self) -> None:
+        if self.trials and (len(self.trials) >= FLUSH_ROWS or time.monotonic() - self.last_flush >= FLUSH_SECONDS):
+            self.flush()
+
+    def flush(self) -> None:
+        self.store.write(self.trials, self.iterations)
+        self.trials, self.iterations = [], []
+        self.last_flush = time.monotonic()
+
+    def close(self) -> None:
+        if self.trials:
+            self.flush()
+        self.bar.close()
+
+
+def start_ray(address: str | None) -> None:
+    import ray
+
+    if address:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    else:  # always a new local Ray (never a cluster someone else started on this machine)
+        ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+
+
+def run(plan: Plan, args: argparse.Namespace) -> int:
+    from orchestrator.storage import LaunchLocked, ResultStore
+
+    store = ResultStore(plan.results)
+    launch_id = f"{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}-{uuid.uuid4().hex[:6]}"
+    try:
+        with store.lock(launch_id):
+            return run_locked(plan, args, store, launch_id)
+    except LaunchLocked as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_LOCKED
+
+
+def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> int:
+    import ray
+
+    from orchestrator import fields_cache, tracking
+    from orchestrator.placement import Pending, Scheduler
+    from orchestrator.runner import LocaliseRunner
+
+    started = time.monotonic()
+    grid = plan.grid
+    store.makedirs()
+    store.write_text("grid.yaml", plan.grid_text)
+    done = store.finished_ids(args.retry_failed)
+    missing = set(plan.missing)
+    todo = [t for t in plan.trials if t.trial_id not in done and t.dataset.name not in missing]
+    print(f"grid {grid.name}: {len(plan.trials)} trials, {len(plan.trials) - len(todo)} already done or skipped, "
+          f"{len(todo)} to run; results in {store.location}", flush=True)
+    tracker = uri = None
+    if todo and grid.mlflow.enabled and not args.no_mlflow:
+        uri = tracking.resolve_tracking_uri(store, grid.mlflow.tracking_uri)
+        artifacts = tracking.local_path(store.location)
+        tracker = tracking.BackgroundTracker(
+            lambda: tracking.MlflowLog(uri, grid.mlflow.experiment or grid.name, store.canonical,
+                                       str(artifacts / "mlartifacts") if artifacts else None),
+            launch_id, grid.name, len(todo))
+    recorder = None
+    status = "FINISHED"
+    try:
+        if todo:
+            start_ray(args.address)
+            scenes = {d.name: fields_cache.scene_for(grid, d, plan.data_root, plan.models)
+                      for d in grid.datasets if d.name not in missing}
+            trained, rendered = fields_cache.prepare(list(scenes.values()), grid.resources.num_cpus,
+                                                     grid.resources.train_num_gpus)
+            if trained or rendered:
+                print(f"fields stage: trained {trained} field(s), rendered {rendered} dataset(s)", flush=True)
+            by_key = {s["key"]: s for s in scenes.values()}
+            specs = {t.trial_id: t for t in todo}
+            recorder = Recorder(store, tracker, launch_id, grid.field.type, len(todo), not args.no_progress)
+            res = grid.resources
+            scheduler = Scheduler(LocaliseRunner(res.batch_trials), by_key, res.num_cpus, res.num_gpus,
+                                  args.workers or res.workers, res.trials_per_call, res.max_retries)
+            scheduler.run([Pending(t.trial_id, t.field_key, t.params) for t in todo],
+                          lambda p, o: recorder.add(specs[p.trial_id], p, o), recorder.tick)
+    except KeyboardInterrupt:
+        status = "KILLED"
+        print("\ninterrupted: the finished trials are saved; relaunch the same command to resume", file=sys.stderr)
+    finally:
+        if recorder:
+            recorder.close()
+        if tracker:
+            tracker.close(timeout=60.0, status=status)
+        if ray.is_initialized():
+            ray.shutdown()
+    summarise(store, plan, recorder, tracker, uri, time.monotonic() - started)
+    return 130 if status == "KILLED" else 0
+
+
+def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: float) -> None:
+    trials = store.trials()
+    wanted = {t.trial_id for t in plan.trials}
+    present = trials[trials["trial_id"].isin(wanted)]
+    ok = int((present["status"] == "ok").sum())
+    lines = [f"done in {seconds:.1f} s: this launch ran {recorder.ok + recorder.failed if recorder else 0} trials "
+             f"({recorder.failed if recorder else 0} failed)",
+             f"grid {plan.grid.name}: {ok} of {len(wanted)} trials ok, {len(present) - ok} failed; "
+             f"results (Parquet): {store.location}/trials, {store.location}/iterations"]
+    if tracker:
+        state = "all logged" if tracker.error is None else f"incomplete ({tracker.error}); run " \
+                f"`python -m orchestrator.sync_mlflow {store.location}`"
+        lines.append(f"MLflow: {tracker.logged} child runs logged to {uri}, {state}; "
+                     f"view with `mlflow ui --backend-store-uri {uri}`")
+    print("\n".join(lines), flush=True)
+
+
+def aggregate(results: str) -> None:
+    """Run orchestrator.aggregate on the results, where that module exists."""
+    import importlib.util
+    import subprocess
+
+    if importlib.util.find_spec("orchestrator.aggregate") is None:
+        return
+    out = f"{results.rstrip('/')}/report"
+    code = subprocess.call([sys.executable, "-m", "orchestrator.aggregate", results, "--out", out])
+    print(f"aggregate: {'tables and figures in ' + out if code == 0 else f'failed (exit {code})'}", flush=True)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        plan = make_plan(args)
+    except GridError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_BAD_GRID
+    if args.dry_run:
+        print(dry_run(plan))
+        return 0
+    if plan.missing and not args.skip_missing:
+        print(f"error: dataset(s) not found under the data root {plan.data_root}: {', '.join(plan.missing)} "
+              "(set --data-root or $NERFLOC_DATA_ROOT, or pass --skip-missing to leave them out)", file=sys.stderr)
+        return EXIT_MISSING_DATA
+    code = run(plan, args)
+    if code == 0 and not args.no_aggregate:
+        aggregate(plan.results)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

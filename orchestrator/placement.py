@@ -1,0 +1,178 @@
+"""Placing trials on Ray: one actor per worker slot, each keeping its scenes loaded.
+
+A thin layer over Ray actors (in the spirit of ``ray.util.ActorPool``): the driver keeps a queue
+of trials per scene, sends each worker a call of up to ``trials_per_call`` trials of one scene
+(preferring a scene the worker has already loaded), keeps two calls in flight per worker so it is
+never idle waiting for the driver, and hands every finished trial to ``on_outcome`` at once.
+A trial whose attempt fails (an error in the trial, or its worker dying with its node) is queued
+again up to ``max_retries`` times, then reported failed; a dead worker is replaced by a new actor
+that joins once Ray has placed it.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import ray
+
+IN_FLIGHT_PER_WORKER = 2
+MAX_FAILED_STARTS_PER_WORKER = 3
+
+
+@ray.remote
+class TrialWorker:
+    """A worker slot: scenes stay loaded across calls, keyed by field key."""
+
+    def __init__(self, runner, threads: int):
+        import torch
+
+        torch.set_num_threads(max(1, threads))
+        self.runner, self.scenes = runner, {}
+        self.device = "cuda" if ray.get_gpu_ids() and torch.cuda.is_available() else "cpu"
+        self.name = f"{ray.get_runtime_context().get_node_id()[:8]}/{os.getpid()}"
+
+    def ready(self) -> str:
+        return self.name
+
+    def run(self, scene: dict, trials: list[tuple[str, dict]]) -> list[dict]:
+        try:
+            if scene["key"] not in self.scenes:
+                self.scenes[scene["key"]] = self.runner.load(scene, self.device)
+            outcomes = self.runner.run(self.scenes[scene["key"]], trials, self.device)
+        except Exception as error:  # noqa: BLE001 - a scene that cannot load fails its trials, as values
+            from orchestrator.runner import failure
+
+            outcomes = [failure(trial_id, error) for trial_id, _ in trials]
+        return [{**o, "worker": self.name} for o in outcomes]
+
+
+@dataclass
+class Pending:
+    """A trial waiting to run: its id, scene key, TrialConfig kwargs and attempts so far."""
+
+    trial_id: str
+    key: str
+    params: dict
+    attempts: int = 0
+
+
+@dataclass
+class Slot:
+    actor: object
+    loaded: set = field(default_factory=set)
+    in_flight: int = 0
+
+
+def worker_options(num_cpus: float, num_gpus: float) -> dict:
+    """Actor resources: the GPU fraction only where the cluster has GPUs."""
+    has_gpus = ray.cluster_resources().get("GPU", 0) > 0
+    return {"num_cpus": num_cpus, "num_gpus": num_gpus if has_gpus else 0,
+            "scheduling_strategy": "SPREAD", "max_restarts": 0, "max_task_retries": 0}
+
+
+def default_workers(options: dict) -> int:
+    """As many worker slots as the cluster's resources fit."""
+    total = ray.cluster_resources()
+    if options["num_gpus"] > 0:
+        return max(1, int(total.get("GPU", 0) / options["num_gpus"] + 1e-9))
+    return max(1, int(total.get("CPU", 1) / options["num_cpus"] + 1e-9))
+
+
+class Scheduler:
+    """Runs trials on a pool of TrialWorker actors until every trial has an outcome."""
+
+    def __init__(self, runner, scenes: dict[str, dict], num_cpus: float = 1.0, num_gpus: float = 0.0,
+                 workers: int | None = None, trials_per_call: int = 4, max_retries: int = 2):
+        self.runner, self.scenes = runner, scenes
+        self.options = worker_options(num_cpus, num_gpus)
+        self.n_workers = workers or default_workers(self.options)
+        self.trials_per_call, self.max_retries = trials_per_call, max_retries
+        self.queues: dict[str, deque[Pending]] = {}
+        self.starting: dict = {}  # ready() ref -> actor not yet placed
+        self.slots: list[Slot] = []
+        self.calls: dict = {}  # run() ref -> (slot, list[Pending])
+        self.failed_starts = 0
+
+    def start_worker(self) -> None:
+        actor = TrialWorker.options(**self.options).remote(self.runner, int(max(1, self.options["num_cpus"])))
+        self.starting[actor.ready.remote()] = actor
+
+    def run(self, trials: list[Pending], on_outcome, on_tick=lambda: None) -> None:
+        """Run ``trials``; ``on_outcome(pending, outcome)`` gets each final outcome as it arrives,
+        ``on_tick()`` is called at least once a second."""
+        for trial in trials:
+            self.queues.setdefault(trial.key, deque()).append(trial)
+        for _ in range(self.n_workers):
+            self.start_worker()
+        try:
+            while self.calls or any(self.queues.values()):
+                self.dispatch()
+                ready, _ = ray.wait([*self.calls, *self.starting], num_returns=1, timeout=1.0)
+                for ref in ready:
+                    self.settle(ref, on_outcome)
+                on_tick()
+        finally:
+            for actor in [*self.starting.values(), *(s.actor for s in self.slots)]:
+                ray.kill(actor)
+
+    def dispatch(self) -> None:
+        for slot in self.slots:
+            while slot.in_flight < IN_FLIGHT_PER_WORKER and (batch := self.take(slot)):
+                key = batch[0].key
+                ref = slot.actor.run.remote(self.scenes[key], [(t.trial_id, t.params) for t in batch])
+                slot.loaded.add(key)
+                slot.in_flight += 1
+                self.calls[ref] = (slot, batch)
+
+    def take(self, slot: Slot) -> list[Pending]:
+        """Up to trials_per_call trials of one scene: a scene the worker has loaded if it can."""
+        keys = [k for k, q in self.queues.items() if q]
+        if not keys:
+            return []
+        key = next((k for k in keys if k in slot.loaded), None) or max(keys, key=lambda k: len(self.queues[k]))
+        queue = self.queues[key]
+        return [queue.popleft() for _ in range(min(self.trials_per_call, len(queue)))]
+
+    def settle(self, ref, on_outcome) -> None:
+        if ref in self.starting:
+            actor = self.starting.pop(ref)
+            try:
+                ray.get(ref)
+                self.slots.append(Slot(actor))
+            except ray.exceptions.RayError as error:
+                self.failed_starts += 1
+                if self.failed_starts > MAX_FAILED_STARTS_PER_WORKER * self.n_workers:
+                    raise RuntimeError(f"trial workers keep failing to start: {error}") from error
+                self.replace_worker()
+            return
+        slot, batch = self.calls.pop(ref)
+        slot.in_flight -= 1
+        try:
+            outcomes = ray.get(ref)
+        except ray.exceptions.RayError as error:  # the worker (or its node) died: every trial failed
+            self.drop(slot)
+            outcomes = [{"trial_id": t.trial_id, "status": "failed", "metrics": {}, "iterations": [],
+                         "error_message": f"worker lost: {type(error).__name__}: {str(error)[:500]}",
+                         "worker": None} for t in batch]
+        by_id = {t.trial_id: t for t in batch}
+        for outcome in outcomes:
+            trial = by_id[outcome["trial_id"]]
+            trial.attempts += 1
+            if outcome["status"] == "ok" or trial.attempts > self.max_retries:
+                on_outcome(trial, outcome)
+            else:
+                self.queues[trial.key].appendleft(trial)
+
+    def drop(self, slot: Slot) -> None:
+        if slot in self.slots:
+            self.slots.remove(slot)
+            ray.kill(slot.actor)
+            self.replace_worker()
+
+    def replace_worker(self) -> None:
+        """Start a replacement; it joins when Ray places it (maybe never, if its node is gone)."""
+        if len(self.slots) + len(self.starting) < self.n_workers:
+            self.start_worker()

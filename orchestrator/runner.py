@@ -1,0 +1,162 @@
+"""What a worker does: load a scene (dataset and field) once, run trials in it, return plain values.
+
+A *scene* is described by a plain dict (it crosses Ray as data)::
+
+    {"key": field key, "dataset": DatasetSpec as a dict, "data_root": str,
+     "field": {"type": "exact"} or {"type": "checkpoint", "location": path or URI},
+     "dataset_cache": path or URI of a cached rendered dataset, or None}
+
+A trial outcome is a dict ``{"trial_id", "status": "ok" | "failed", "metrics", "iterations",
+"error_message"}``: failures are values, never exceptions.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import tempfile
+import traceback
+from pathlib import Path
+
+import torch
+
+from orchestrator.grid import DatasetSpec
+from orchestrator.storage import is_local, open_location
+
+METRICS = ("query_view", "error_pct", "translation_error_pct", "rotation_error_pct", "rotation_error_deg",
+           "forward_passes", "forward_passes_to_10pct", "n_pixels_rendered", "wall_seconds")
+ITERATION_FIELDS = ("iteration", "error_pct", "translation_error_pct", "rotation_error_pct",
+                    "rotation_error_deg", "best_weight", "cumulative_forward_passes")
+
+
+def read_bytes(location: str) -> bytes:
+    fs, path = open_location(location)
+    with fs.open_input_stream(path) as stream:
+        return stream.read()
+
+
+def write_bytes(location: str, data: bytes) -> None:
+    """Write a whole file, made visible only when complete (rename locally; object stores are atomic)."""
+    fs, path = open_location(location)
+    fs.create_dir(path.rsplit("/", 1)[0], recursive=True)
+    target = path if not is_local(fs) else f"{path}.partial-{os.getpid()}"
+    with fs.open_output_stream(target) as stream:
+        stream.write(data)
+    if target != path:
+        fs.move(target, path)
+
+
+def exists(location: str) -> bool:
+    fs, path = open_location(location)
+    from pyarrow.fs import FileType
+
+    return fs.get_file_info(path).type != FileType.NotFound
+
+
+def load_dataset_spec(spec: DatasetSpec, data_root: str):
+    """The SceneDataset of a grid's dataset entry."""
+    from nerfloc_core import datasets
+
+    if spec.format == "procedural":
+        return datasets.load_dataset(spec.name, "procedural", **spec.options)
+    folder = Path(data_root) / spec.folder
+    if not folder.is_dir():
+        raise datasets.DatasetError(f"dataset {spec.name!r} not found at {folder} (data root {data_root})")
+    loader = datasets.load_blender if spec.format == "blender" else datasets.load_llff
+    return loader(folder, **spec.options)
+
+
+def dataset_to_bytes(dataset) -> bytes:
+    from dataclasses import asdict
+
+    buffer = io.BytesIO()
+    torch.save({**{k: getattr(dataset, k) for k in ("name", "kind", "images", "poses", "names", "source")},
+                "camera": asdict(dataset.camera)}, buffer)
+    return buffer.getvalue()
+
+
+def dataset_from_bytes(data: bytes):
+    from nerfloc_core.scene import Camera, SceneDataset
+
+    saved = torch.load(io.BytesIO(data), weights_only=True)
+    return SceneDataset(**{**saved, "camera": Camera(**saved["camera"])})
+
+
+def load_scene_dataset(scene: dict):
+    """The scene's dataset, from its rendered cache when it has one."""
+    cache = scene.get("dataset_cache")
+    if cache and exists(cache):
+        return dataset_from_bytes(read_bytes(cache))
+    dataset = load_dataset_spec(DatasetSpec(**scene["dataset"]), scene["data_root"])
+    if cache:
+        write_bytes(cache, dataset_to_bytes(dataset))
+    return dataset
+
+
+def load_scene_field(scene: dict, device: str):
+    field = scene["field"]
+    if field["type"] == "exact":
+        from nerfloc_core.datasets.procedural import ProceduralField
+
+        return ProceduralField().to(device)
+    from nerfloc_core.fields.io import load_field
+
+    fs, path = open_location(field["location"])
+    if is_local(fs):
+        return load_field(path, device)[0]
+    with tempfile.TemporaryDirectory() as tmp:  # a checkpoint on an object store: fetch it first
+        local = Path(tmp) / Path(path).name
+        local.write_bytes(read_bytes(field["location"]))
+        return load_field(local, device)[0]
+
+
+def failure(trial_id: str, error: BaseException) -> dict:
+    text = "".join(traceback.format_exception_only(type(error), error)).strip()
+    return {"trial_id": trial_id, "status": "failed", "metrics": {}, "iterations": [],
+            "error_message": f"{text}\n{traceback.format_exc(limit=-3)}"[:4000]}
+
+
+def success(trial_id: str, result) -> dict:
+    return {"trial_id": trial_id, "status": "ok", "error_message": None,
+            "metrics": {k: getattr(result, k) for k in METRICS},
+            "iterations": [{k: getattr(it, k) for k in ITERATION_FIELDS} for it in result.iterations]}
+
+
+class LocaliseRunner:
+    """Runs trials of Algorithm 1 (nerfloc_core.localise) in a loaded scene."""
+
+    def __init__(self, batch_trials: int = 1):
+        self.batch_trials = batch_trials
+
+    def load(self, scene: dict, device: str):
+        return load_scene_field(scene, device), load_scene_dataset(scene)
+
+    def run(self, loaded, trials: list[tuple[str, dict]], device: str) -> list[dict]:
+        """Outcomes of ``trials`` ((trial_id, TrialConfig kwargs) pairs), ``batch_trials`` at a time."""
+        from nerfloc_core.localise import TrialConfig, run_trial, run_trials_batched
+
+        field, dataset = loaded
+        outcomes = []
+        for start in range(0, len(trials), self.batch_trials):
+            chunk = trials[start:start + self.batch_trials]
+            try:
+                configs = [TrialConfig(**params) for _, params in chunk]
+                if len(chunk) == 1:
+                    results = [run_trial(configs[0], field, dataset, device)]
+                else:
+                    results = run_trials_batched(configs, field, dataset, device)
+                outcomes += [success(trial_id, r) for (trial_id, _), r in zip(chunk, results)]
+            except Exception as error:  # noqa: BLE001 - a failed trial is a value
+                outcomes += [failure(trial_id, error) for trial_id, _ in chunk]
+        return outcomes
+
+
+class NoopRunner:
+    """Trials that do nothing: measures the scheduling overhead alone (benchmarks, tests)."""
+
+    def load(self, scene: dict, device: str):
+        return None
+
+    def run(self, loaded, trials: list[tuple[str, dict]], device: str) -> list[dict]:
+        return [{"trial_id": trial_id, "status": "ok", "error_message": None, "metrics": {}, "iterations": []}
+                for trial_id, _ in trials]

@@ -1,0 +1,282 @@
+"""Parquet results, the source of truth: written by the launch driver only, read by anyone.
+
+Layout under a results location (a local path, or a URI pyarrow understands: ``file://``,
+``s3://``, ``gs://``, ``hdfs://``; any other fsspec protocol through pyarrow's fsspec handler)::
+
+    trials/part-*.parquet       one row per trial attempt that ended (ok or failed)
+    iterations/part-*.parquet   one row per iteration of those attempts
+    LOCK (local) or LOCK.json (other filesystems)   held by the running launch
+
+Single writer: workers return results as values and only the driver writes. Each write is one
+new part file, made visible whole: on a local filesystem it is written under a hidden
+``.part-*.partial`` name and renamed; on an object store an object appears only once its upload
+completes. Readers (pandas, pyarrow, DuckDB on ``*.parquet``) skip the hidden names, so results
+are readable while a grid runs. A trial that appears more than once (a retried failure, or a
+crash between a write and the driver's bookkeeping) is deduplicated on read: per trial_id the
+last ``ok`` attempt wins, else the last attempt.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import socket
+import threading
+import time
+import uuid
+from datetime import datetime, timezone
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.dataset as ds
+import pyarrow.fs as pafs
+import pyarrow.parquet as pq
+
+TRIALS_SCHEMA = pa.schema([
+    ("trial_id", pa.string()), ("dataset", pa.string()), ("sampler", pa.string()), ("mode", pa.string()),
+    ("n_poses", pa.int64()), ("n_pixels", pa.int64()), ("n_pts", pa.int64()), ("seed", pa.int64()),
+    ("query_view", pa.int64()), ("iterations", pa.int64()), ("sigma_e", pa.float64()),
+    ("error_pct", pa.float64()), ("translation_error_pct", pa.float64()),
+    ("rotation_error_pct", pa.float64()), ("rotation_error_deg", pa.float64()),
+    ("forward_passes", pa.int64()), ("forward_passes_to_10pct", pa.int64()),
+    ("n_pixels_rendered", pa.int64()), ("wall_seconds", pa.float64()), ("field", pa.string()),
+    ("status", pa.string()), ("error_message", pa.string()), ("attempts", pa.int64()),
+    ("params_json", pa.string()), ("launch_id", pa.string()), ("attempt_id", pa.string()),
+    ("worker", pa.string()), ("finished_at", pa.timestamp("us", tz="UTC")),
+])
+ITERATIONS_SCHEMA = pa.schema([
+    ("trial_id", pa.string()), ("iteration", pa.int64()), ("error_pct", pa.float64()),
+    ("translation_error_pct", pa.float64()), ("rotation_error_pct", pa.float64()),
+    ("rotation_error_deg", pa.float64()), ("best_weight", pa.float64()),
+    ("cumulative_forward_passes", pa.int64()), ("attempt_id", pa.string()),
+])
+TABLES = {"trials": TRIALS_SCHEMA, "iterations": ITERATIONS_SCHEMA}
+
+
+class LaunchLocked(RuntimeError):
+    """Another launch holds the results location."""
+
+
+def open_location(location: str | Path) -> tuple[pafs.FileSystem, str]:
+    """(filesystem, path inside it) of a local path or a URI."""
+    location = str(location)
+    if "://" not in location:
+        return pafs.LocalFileSystem(), str(Path(location).resolve())
+    try:
+        return pafs.FileSystem.from_uri(location)
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        import fsspec  # protocols pyarrow has no native filesystem for (memory://, ...)
+
+        fs, path = fsspec.core.url_to_fs(location)
+        return pafs.PyFileSystem(pafs.FSSpecHandler(fs)), path
+
+
+def is_local(fs: pafs.FileSystem) -> bool:
+    return isinstance(fs, pafs.LocalFileSystem)
+
+
+def local_path(location: str | Path) -> Path | None:
+    """The local directory of a location, or None when it is not on a local filesystem."""
+    fs, path = open_location(location)
+    return Path(path) if is_local(fs) else None
+
+
+def utc_now() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+class ResultStore:
+    """The trials and iterations tables under one results location."""
+
+    def __init__(self, location: str | Path):
+        self.location = str(location)
+        self.fs, self.root = open_location(location)
+        self._sequence = 0
+
+    @property
+    def canonical(self) -> str:
+        """The location as one string per place (an absolute path locally; the URI otherwise)."""
+        return self.root if is_local(self.fs) and "://" not in self.location else self.location
+
+    def path(self, *parts: str) -> str:
+        return "/".join([self.root.rstrip("/"), *parts])
+
+    def makedirs(self) -> None:
+        for table in TABLES:
+            self.fs.create_dir(self.path(table), recursive=True)
+
+    def write_text(self, name: str, text: str) -> None:
+        with self.fs.open_output_stream(self.path(name)) as stream:
+            stream.write(text.encode())
+
+    def write(self, trial_rows: list[dict], iteration_rows: list[dict]) -> None:
+        """Append one part file per table: iterations first, so a visible trial has its iterations."""
+        if not trial_rows:
+            return
+        self._sequence += 1
+        name = f"part-{utc_now():%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}-{self._sequence:06d}.parquet"
+        self._write_table("iterations", name, iteration_rows)
+        self._write_table("trials", name, trial_rows)
+
+    def _write_table(self, table: str, name: str, rows: list[dict]) -> None:
+        data = pa.Table.from_pylist(rows, schema=TABLES[table])
+        final = self.path(table, name)
+        if not is_local(self.fs):  # object stores publish an object only when its upload is complete
+            pq.write_table(data, final, filesystem=self.fs)
+            return
+        partial = self.path(table, f".{name}.partial")
+        pq.write_table(data, partial, filesystem=self.fs)
+        self.fs.move(partial, final)
+
+    def read(self, table: str) -> pa.Table:
+        """Every row of a table as written (duplicates included); empty if nothing is written yet."""
+        path = self.path(table)
+        if self.fs.get_file_info(path).type != pafs.FileType.Directory:
+            return TABLES[table].empty_table()
+        dataset = ds.dataset(path, filesystem=self.fs, format="parquet", schema=TABLES[table])
+        return dataset.to_table()
+
+    def trials(self):
+        """The trials table as a DataFrame, one row per trial_id (last ok attempt, else last)."""
+        return latest_attempts(self.read("trials").to_pandas())
+
+    def iterations(self):
+        """The iterations of the attempts that ``trials()`` keeps."""
+        kept = set(self.trials()["attempt_id"])
+        frame = self.read("iterations").to_pandas()
+        return frame[frame["attempt_id"].isin(kept)].reset_index(drop=True)
+
+    def finished_ids(self, retry_failed: bool = False) -> set[str]:
+        """trial_ids a relaunch skips: ok ones, and failed ones unless they are to be retried."""
+        frame = self.trials()
+        if retry_failed:
+            frame = frame[frame["status"] == "ok"]
+        return set(frame["trial_id"])
+
+    def lock(self, launch_id: str) -> "LocalLock | HeartbeatLock":
+        if is_local(self.fs):
+            return LocalLock(Path(self.path("LOCK")), launch_id, self.location)
+        return HeartbeatLock(self.fs, self.path("LOCK.json"), launch_id, self.location)
+
+
+TRIAL_COLUMNS_FROM_PARAMS = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed",
+                             "iterations", "sigma_e")
+
+
+def trial_rows(spec, outcome: dict, attempts: int, launch_id: str, field: str) -> tuple[dict, list[dict]]:
+    """The trials row and iterations rows of one finished trial attempt (a grid TrialSpec and a
+    worker outcome, see orchestrator.runner)."""
+    attempt_id = uuid.uuid4().hex
+    row = {**{k: spec.params[k] for k in TRIAL_COLUMNS_FROM_PARAMS}, **outcome["metrics"],
+           "trial_id": spec.trial_id, "field": f"{field}:{spec.field_key}", "status": outcome["status"],
+           "error_message": outcome["error_message"], "attempts": attempts,
+           "params_json": json.dumps(spec.params, sort_keys=True), "launch_id": launch_id,
+           "attempt_id": attempt_id, "worker": outcome.get("worker"), "finished_at": utc_now()}
+    iterations = [{**it, "trial_id": spec.trial_id, "attempt_id": attempt_id} for it in outcome["iterations"]]
+    return row, iterations
+
+
+def latest_attempts(frame):
+    """Per trial_id the last ok row, else the last row (rows ordered by finished_at)."""
+    if frame.empty:
+        return frame
+    frame = frame.assign(_ok=frame["status"] == "ok").sort_values(["_ok", "finished_at"], kind="stable")
+    return frame.drop_duplicates("trial_id", keep="last").drop(columns="_ok").sort_index().reset_index(drop=True)
+
+
+def owner_record(launch_id: str) -> dict:
+    return {"host": socket.gethostname(), "pid": os.getpid(), "launch_id": launch_id,
+            "started": utc_now().isoformat(timespec="seconds"), "heartbeat": time.time()}
+
+
+def read_owner(text: str | bytes) -> dict:
+    """The owner record of a lock; empty while its holder is still writing it."""
+    try:
+        return json.loads(text or "{}")
+    except json.JSONDecodeError:
+        return {}
+
+
+def locked_message(where: str, owner: dict) -> str:
+    who = ", ".join(f"{k} {owner[k]}" for k in ("host", "pid", "launch_id", "started") if k in owner)
+    return (f"results location {where} is in use by another launch ({who or 'owner unknown'}); "
+            "only one launch may write a results location at a time: wait for it to end or stop it")
+
+
+class LocalLock:
+    """An exclusive flock on ``LOCK`` in a local (or NFS-mounted) results directory.
+
+    The kernel releases it when the holder exits, however it exits (SIGKILL included).
+    """
+
+    def __init__(self, path: Path, launch_id: str, where: str):
+        self.path, self.launch_id, self.where, self._fd = path, launch_id, where, None
+
+    def __enter__(self):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise LaunchLocked(locked_message(self.where, read_owner(self.path.read_text()))) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, json.dumps(owner_record(self.launch_id)).encode())
+        self._fd = fd
+        return self
+
+    def __exit__(self, *exc):
+        os.close(self._fd)  # closing the descriptor releases the flock
+        self._fd = None
+
+
+class HeartbeatLock:
+    """A lock object for filesystems without flock (object stores).
+
+    ``LOCK.json`` holds the driver's host, pid, launch id and a heartbeat the driver refreshes
+    every ``interval`` seconds; a launch that finds a heartbeat younger than ``stale`` seconds
+    refuses to start. Object stores offer pyarrow no conditional write, so two launches started
+    within the same second could both pass: the design is one driver per results location, and
+    this lock catches the mistake of a second one, not a race between two started at once.
+    """
+
+    def __init__(self, fs: pafs.FileSystem, path: str, launch_id: str, where: str,
+                 interval: float = 10.0, stale: float = 60.0):
+        self.fs, self.path, self.launch_id, self.where = fs, path, launch_id, where
+        self.interval, self.stale = interval, stale
+        self._stop = threading.Event()
+        self._thread = None
+
+    def read(self) -> dict | None:
+        if self.fs.get_file_info(self.path).type == pafs.FileType.NotFound:
+            return None
+        with self.fs.open_input_stream(self.path) as stream:
+            return read_owner(stream.read())
+
+    def _write(self, record: dict) -> None:
+        with self.fs.open_output_stream(self.path) as stream:
+            stream.write(json.dumps(record).encode())
+
+    def __enter__(self):
+        owner = self.read()
+        if owner and time.time() - owner.get("heartbeat", 0) < self.stale:
+            raise LaunchLocked(locked_message(self.where, owner))
+        self.fs.create_dir(self.path.rsplit("/", 1)[0], recursive=True)
+        record = owner_record(self.launch_id)
+        self._write(record)
+        if (self.read() or {}).get("launch_id") != self.launch_id:
+            raise LaunchLocked(locked_message(self.where, self.read() or {}))
+        self._thread = threading.Thread(target=self._beat, args=(record,), daemon=True, name="lock-heartbeat")
+        self._thread.start()
+        return self
+
+    def _beat(self, record: dict) -> None:
+        while not self._stop.wait(self.interval):
+            self._write({**record, "heartbeat": time.time()})
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        if (self.read() or {}).get("launch_id") == self.launch_id:
+            self.fs.delete_file(self.path)

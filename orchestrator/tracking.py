@@ -1,0 +1,198 @@
+"""MLflow: one parent run per launch, one nested child run per trial.
+
+A child run has every trial setting as a param, the final errors and forward passes as metrics,
+the per-iteration errors as step metrics, and tags for the trial id, attempt, status and git
+commit. Logging happens on a background thread in batches (``MlflowClient.log_batch``) and never
+blocks or fails the grid: if MLflow is unreachable the tracker stops trying, the Parquet results
+stay complete, and ``python -m orchestrator.sync_mlflow RESULTS`` later makes MLflow match them.
+
+Default tracking store: ``sqlite:///<results>/mlflow.db`` (results on a local filesystem), else
+``./mlflow.db``; ``MLFLOW_TRACKING_URI`` or the grid's ``mlflow.tracking_uri`` choose another
+(e.g. an ``mlflow server``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+import os
+import queue
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+# An unreachable server must fail fast, not retry with back-off for minutes.
+os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
+os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
+
+from mlflow.entities import Metric, Param, RunTag, ViewType  # noqa: E402
+from mlflow.tracking import MlflowClient  # noqa: E402
+
+from orchestrator.storage import ResultStore, local_path  # noqa: E402
+
+FINAL_METRICS = ("error_pct", "translation_error_pct", "rotation_error_pct", "rotation_error_deg",
+                 "forward_passes", "forward_passes_to_10pct", "n_pixels_rendered", "wall_seconds")
+STEP_METRICS = ("error_pct", "translation_error_pct", "rotation_error_pct", "rotation_error_deg",
+                "best_weight", "cumulative_forward_passes")
+TAG = "nerfloc."  # prefix of this project's tags
+
+
+def resolve_tracking_uri(store: ResultStore, configured: str | None = None) -> str:
+    """$MLFLOW_TRACKING_URI, else the grid's setting, else sqlite beside the results."""
+    uri = os.environ.get("MLFLOW_TRACKING_URI") or configured
+    if uri:
+        return uri
+    folder = local_path(store.location) or Path.cwd()
+    return f"sqlite:///{folder / 'mlflow.db'}"
+
+
+def git_commit() -> str:
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return "unknown"
+    return out.stdout.strip() if out.returncode == 0 else "unknown"
+
+
+def run_name(params: dict) -> str:
+    return "{dataset}-{sampler}-{mode}-poses{n_poses}-px{n_pixels}-pts{n_pts}-seed{seed}".format(**params)
+
+
+def trial_payload(row: dict, iteration_rows: list[dict], commit: str) -> tuple[list, list, list]:
+    """(params, metrics, tags) of one trial attempt's child run."""
+    params = {**json.loads(row["params_json"]), "field": row["field"], "query_view": row["query_view"]}
+    stamp = int(time.time() * 1000)
+    metrics = [Metric(key, float(row[key]), stamp, 0) for key in FINAL_METRICS if is_number(row.get(key))]
+    metrics += [Metric(f"{key}_by_iteration", float(it[key]), stamp, int(it["iteration"]))
+                for it in iteration_rows for key in STEP_METRICS if is_number(it.get(key))]
+    tags = {"trial_id": row["trial_id"], "attempt_id": row["attempt_id"], "status": row["status"],
+            "launch_id": row["launch_id"], "complete": "true"}
+    tags = {TAG + k: str(v) for k, v in tags.items()} | {"mlflow.source.git.commit": commit}
+    if row["status"] != "ok":
+        tags[TAG + "error_message"] = str(row["error_message"])[:4000]
+    return ([Param(k, str(v)) for k, v in sorted(params.items())], metrics,
+            [RunTag(k, v) for k, v in tags.items()])
+
+
+def is_number(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and not math.isnan(value)
+
+
+class MlflowLog:
+    """Synchronous MLflow calls for the runs of one results location."""
+
+    def __init__(self, tracking_uri: str, experiment: str, results: str, artifact_root: str | None = None):
+        self.client = MlflowClient(tracking_uri)
+        self.tracking_uri, self.results, self.commit = tracking_uri, results, git_commit()
+        found = self.client.get_experiment_by_name(experiment)
+        self.experiment_id = found.experiment_id if found else self.client.create_experiment(
+            experiment, artifact_location=artifact_root)
+
+    def parent_run(self, launch_id: str, grid_name: str, n_trials: int) -> str:
+        """The parent run of a launch (created once, found again by its launch id)."""
+        found = self.search(f"tags.`{TAG}launch_id` = '{launch_id}' and tags.`{TAG}role` = 'launch'")
+        if found:
+            return found[0].info.run_id
+        run = self.client.create_run(self.experiment_id, run_name=f"launch-{launch_id}", tags={
+            TAG + "role": "launch", TAG + "launch_id": launch_id, TAG + "results": self.results,
+            "mlflow.source.git.commit": self.commit})
+        self.client.log_batch(run.info.run_id, params=[Param("grid", grid_name), Param("n_trials", str(n_trials))])
+        return run.info.run_id
+
+    def log_trial(self, parent_id: str, row: dict, iteration_rows: list[dict]) -> None:
+        params, metrics, tags = trial_payload(row, iteration_rows, self.commit)
+        run = self.client.create_run(self.experiment_id, run_name=run_name(json.loads(row["params_json"])), tags={
+            "mlflow.parentRunId": parent_id, TAG + "role": "trial", TAG + "results": self.results})
+        for start in range(0, len(metrics), 1000):  # log_batch takes at most 1000 metrics per call
+            self.client.log_batch(run.info.run_id, metrics=metrics[start:start + 1000])
+        self.client.log_batch(run.info.run_id, params=params, tags=tags)  # tags last: `complete` marks it done
+        self.client.set_terminated(run.info.run_id, "FINISHED" if row["status"] == "ok" else "FAILED")
+
+    def finish_parent(self, parent_id: str, status: str = "FINISHED") -> None:
+        self.client.set_terminated(parent_id, status)
+
+    def search(self, filter_string: str) -> list:
+        """Every active run of this results location matching a filter."""
+        query = f"tags.`{TAG}results` = '{self.results}' and {filter_string}"
+        runs, token = [], None
+        while True:
+            page = self.client.search_runs([self.experiment_id], query, ViewType.ACTIVE_ONLY,
+                                           max_results=5000, page_token=token)
+            runs += list(page)
+            token = page.token
+            if not token:
+                return runs
+
+    def trial_runs(self) -> list:
+        return self.search(f"tags.`{TAG}role` = 'trial'")
+
+
+class BackgroundTracker:
+    """Queue trial results for MLflow on a daemon thread; the first failure switches it off."""
+
+    def __init__(self, connect, launch_id: str, grid_name: str, n_trials: int):
+        self._connect, self._launch = connect, (launch_id, grid_name, n_trials)
+        self._queue: queue.Queue = queue.Queue()
+        self.logged, self.error = 0, None
+        self._thread = threading.Thread(target=self._work, daemon=True, name="mlflow-tracker")
+        self._thread.start()
+
+    def log(self, row: dict, iteration_rows: list[dict]) -> None:
+        if self.error is None:
+            self._queue.put((row, iteration_rows))
+
+    def close(self, timeout: float, status: str = "FINISHED") -> None:
+        """Let queued trials be logged for up to ``timeout`` seconds, then close the parent run."""
+        self._queue.put(("close", status))
+        self._thread.join(timeout)
+        if self._thread.is_alive() and self.error is None:
+            self.error = f"still logging after {timeout:.0f} s"
+
+    def _work(self) -> None:
+        try:
+            log = self._connect()
+            parent = log.parent_run(*self._launch)
+            while True:
+                item = self._queue.get()
+                if item[0] == "close":
+                    log.finish_parent(parent, item[1])
+                    return
+                log.log_trial(parent, *item)
+                self.logged += 1
+        except Exception as error:  # noqa: BLE001 - MLflow must never fail the grid
+            self.error = f"{type(error).__name__}: {error}".splitlines()[0][:300]
+            print(f"MLflow logging stopped ({self.error}); the Parquet results stay complete: "
+                  "run `python -m orchestrator.sync_mlflow RESULTS` later", file=sys.stderr)
+
+
+def sync(store: ResultStore, log: MlflowLog) -> dict:
+    """Make the child runs of a results location match its trials table exactly.
+
+    Logs the kept attempt of every trial that has no complete run, deletes runs of superseded
+    attempts and runs left incomplete by an interruption. Idempotent.
+    """
+    trials = store.trials()
+    iterations = store.iterations()
+    kept = dict(zip(trials["attempt_id"], trials.to_dict("records")))
+    logged = set()
+    deleted = 0
+    for run in log.trial_runs():
+        attempt = run.data.tags.get(TAG + "attempt_id")
+        if run.data.tags.get(TAG + "complete") == "true" and attempt in kept and attempt not in logged:
+            logged.add(attempt)
+        else:
+            log.client.delete_run(run.info.run_id)
+            deleted += 1
+    by_attempt = {a: g.to_dict("records") for a, g in iterations.groupby("attempt_id")}
+    parents: dict[str, str] = {}
+    missing = [a for a in kept if a not in logged]
+    for attempt in missing:
+        row = kept[attempt]
+        if row["launch_id"] not in parents:
+            parents[row["launch_id"]] = log.parent_run(row["launch_id"], "sync", len(trials))
+        log.log_trial(parents[row["launch_id"]], row, by_attempt.get(attempt, []))
+    return {"trials": len(kept), "already_logged": len(logged), "logged": len(missing), "deleted": deleted}
