@@ -16,7 +16,7 @@ h1 { margin-bottom: 0.2em; } h2 { border-bottom: 2px solid #ccc; padding-bottom:
 nav a { margin-right: 1em; }
 table.report, table.meta { border-collapse: collapse; margin: 0.5em 0; font-size: 0.9em; }
 table.report th, table.report td, table.meta th, table.meta td { border: 1px solid #ddd; padding: 0.25em 0.6em; text-align: center; }
-table.meta th { text-align: left; background: #f4f4f4; }
+table.meta th, table.meta td { text-align: left; } table.meta th { background: #f4f4f4; }
 table.report thead th { background: #f4f4f4; }
 table.report tbody th { text-align: left; background: #fafafa; }
 .caption, figcaption { color: #555; font-size: 0.85em; max-width: 70em; }

@@ -17,12 +17,16 @@ from functools import cached_property
 from pathlib import Path
 
 import pandas as pd
+import yaml
 from matplotlib.figure import Figure
 
+from dashboards.page import render_page
+from orchestrator.grid import Grid, expand
 from orchestrator.report import compare, figures, paper_tables, stats
 from orchestrator.report.order import PAPER_ORDER
 from orchestrator.report.results import Results, read_results
 from orchestrator.report.table import Table
+from orchestrator.tracking import git_commit
 
 
 @dataclass
@@ -113,7 +117,14 @@ def result_figures(results: Results) -> list[ReportFigure]:
 
 
 def likelihood_figures(results: Results) -> list[ReportFigure]:
-    return []
+    if results.likelihood.empty:
+        return []
+    return [ReportFigure(
+        "likelihood", "Likelihood against rotation",
+        "The likelihood (Eq. 3) of the rendered pixels as the query pose is rotated away from the "
+        "test pose, per pixel sampler (the paper's likelihood figure).",
+        figures.likelihood_curves(results.likelihood),
+    )]  # fmt: skip
 
 
 def failed_table(failed: pd.DataFrame) -> Table:
@@ -130,8 +141,6 @@ def failed_table(failed: pd.DataFrame) -> Table:
 
 
 def run_metadata(results: Results) -> dict[str, str]:
-    from orchestrator.tracking import git_commit
-
     trials = results.trials
     finished = pd.to_datetime(pd.concat([trials["finished_at"], results.failed["finished_at"]]))
     expected = expected_trials(results)
@@ -152,19 +161,13 @@ def run_metadata(results: Results) -> dict[str, str]:
 def grid_name(results: Results) -> str:
     if results.grid_text is None:
         return "no grid.yaml in the results"
-    import yaml
-
     return str(yaml.safe_load(results.grid_text).get("name", "unnamed")) + " (grid.yaml)"
 
 
 def expected_trials(results: Results) -> int | None:
     """How many trials the launched grid has, if its grid.yaml is readable."""
-    from orchestrator.grid import Grid, expand
-
     if results.grid_text is None:
         return None
-    import yaml
-
     try:
         return len(expand(Grid.model_validate(yaml.safe_load(results.grid_text))))
     except ValueError:
@@ -187,15 +190,13 @@ def coverage_notes(results: Results, n_pixels: int, n_poses: int) -> list[str]:
         notes.append(f"No trials with N_pixels = {n_pixels} and N_poses = {n_poses} for the TE/RE table; "
                      f"(N_pixels, N_poses) present: {', '.join(map(str, present))}.")  # fmt: skip
     if not results.failed.empty:
-        notes.append(f"{len(results.failed)} trials failed and are not counted (see 'Failed trials').")
+        notes.append(f"Failed trials, not counted: {len(results.failed)} (see 'Failed trials').")
     if results.likelihood.empty:
         notes.append("No likelihood-study results (likelihood/*.csv).")
     return notes
 
 
 def write_report(report: Report, out: Path) -> None:
-    from dashboards.page import render_page
-
     for table in report.tables:
         table.write(out / "tables")
     for item in report.figures:

@@ -152,6 +152,11 @@ def test_partial_results_aggregate_and_say_what_is_missing(tmp_path):
     rows = [r for r in rows if r["n_poses"] == 5]  # no trial at the TE/RE setting (100, 45)
     failures = [failed_row({**rows[0], "trial_id": f"bad{n}"}, "worker died", n) for n in range(3)]
     write_results(tmp_path / "results", rows, failures)
+    angles = np.arange(-30, 31, 5)
+    study = pd.concat([pd.DataFrame({"sampler": s, "axis": a, "angle_deg": angles, "likelihood": np.exp(-(angles / w) ** 2)})
+                       for s, w in [("ORB", 5), ("MSER", 15)] for a in ("x", "y")])  # fmt: skip
+    (tmp_path / "results" / "likelihood").mkdir()
+    study.to_csv(tmp_path / "results" / "likelihood" / "lego.csv", index=False)
     main([str(tmp_path / "results"), "--out", str(tmp_path / "out")])
 
     out = tmp_path / "out"
@@ -159,7 +164,7 @@ def test_partial_results_aggregate_and_say_what_is_missing(tmp_path):
                  "sampler_pairs", "failed_trials"]:  # fmt: skip
         for suffix in ("md", "tex", "csv"):
             assert (out / "tables" / f"{name}.{suffix}").stat().st_size > 0
-    for name in ["heatmap_16pt", "heatmap_64pt", "convergence"]:
+    for name in ["heatmap_16pt", "heatmap_64pt", "convergence", "likelihood"]:
         assert (out / "figures" / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
         assert b"<svg" in (out / "figures" / f"{name}.svg").read_bytes()[:1000]
 
@@ -168,7 +173,8 @@ def test_partial_results_aggregate_and_say_what_is_missing(tmp_path):
     assert "No results for the paper's samplers: ORBrand, randfix, rand, MSERrand." in report
     assert "No results for the paper's modes: patch." in report
     assert "No trials with N_pixels = 100 and N_poses = 45" in report
-    assert "3 trials failed" in report
+    assert "Failed trials, not counted: 3" in report
+    assert "No likelihood-study results" not in report
     mean = pd.read_csv(out / "tables" / "mean_error.csv")
     assert mean["n_trials"].sum() == len(rows)  # failed attempts never count
     assert 99.0 not in set(mean["mean_error_pct"])

@@ -91,3 +91,27 @@ def convergence(trials: pd.DataFrame, iterations: pd.DataFrame) -> Figure:
         axes[1, column].set(xscale="log", xlabel="mean cumulative forward passes", ylabel="mean pose error (%)")
     figure.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
     return figure
+
+
+def likelihood_curves(study: pd.DataFrame) -> Figure:
+    """The likelihood study: likelihood against the angle the query pose is rotated by, a panel per
+    rotation axis, a colour per sampler and a line style per other setting that varies (dataset,
+    n_pixels); repeated rows (seeds) are averaged."""
+    study = ordered(study)
+    settings = [c for c in ("dataset", "n_pixels") if c in study and study[c].nunique() > 1]
+    combos = list(dict.fromkeys(zip(*(study[c] for c in settings)))) if settings else [()]
+    linestyle = {combo: ["-", "--", ":", "-."][i % 4] for i, combo in enumerate(combos)}
+    axes_names = sorted(study["axis"].unique()) if "axis" in study else ["x"]
+    figure = Figure(figsize=(4.2 * len(axes_names) + 2.5, 3.8), layout="constrained")
+    panels = figure.subplots(1, len(axes_names), squeeze=False)[0]
+    for panel, axis in zip(panels, axes_names):
+        rows = study[study["axis"] == axis] if "axis" in study else study
+        for key, line in rows.groupby(["sampler", *settings], observed=True):
+            sampler, *combo = key if isinstance(key, tuple) else (key,)
+            curve = line.groupby("angle_deg")["likelihood"].mean()
+            label = " ".join([str(sampler)] + [f"{name}={value}" for name, value in zip(settings, combo)])
+            panel.plot(curve.index, curve.to_numpy(), color=sampler_colour(str(sampler)),
+                       linestyle=linestyle[tuple(combo)], label=label)  # fmt: skip
+        panel.set(title=f"rotation about {axis}", xlabel="rotation (degrees)", ylabel="likelihood")
+    figure.legend(*panels[0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
+    return figure

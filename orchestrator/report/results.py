@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
+from pyarrow.fs import FileType
 
 from orchestrator.storage import ResultStore, local_path
 
@@ -32,15 +33,23 @@ def read_results(location: str | Path) -> Results:
     iterations = store.iterations()
     iterations = iterations[iterations["trial_id"].isin(trials["trial_id"])]
     directory = local_path(location)
-    grid = directory / "grid.yaml" if directory else None
     return Results(
         location=str(location),
         trials=trials,
         iterations=iterations.sort_values(["trial_id", "iteration"]).reset_index(drop=True),
         failed=latest[~ok].reset_index(drop=True),
         likelihood=read_likelihood(directory / "likelihood") if directory else pd.DataFrame(),
-        grid_text=grid.read_text() if grid and grid.is_file() else None,
+        grid_text=read_text(store, "grid.yaml"),
     )
+
+
+def read_text(store: ResultStore, name: str) -> str | None:
+    """A text file at the top of the results location, or None where there is none."""
+    path = store.path(name)
+    if store.fs.get_file_info(path).type == FileType.NotFound:
+        return None
+    with store.fs.open_input_stream(path) as stream:
+        return stream.read().decode()
 
 
 def read_likelihood(directory: Path) -> pd.DataFrame:
