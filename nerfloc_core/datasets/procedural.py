@@ -164,12 +164,15 @@ def procedural_camera(resolution: int) -> Camera:
 
 
 def load_procedural(resolution: int = 100, n_train: int = 100, n_test: int = 25, seed: int = 0,
-                    forward: bool = False) -> SceneDataset:
-    """The procedural scene as a dataset (splits ``train`` and ``test``), rendered in memory."""
+                    splits: tuple[str, ...] = ("train", "test"), forward: bool = False) -> SceneDataset:
+    """The procedural scene as a dataset, rendered in memory (about 1.3 M field points per 100x100 view).
+
+    splits: which of ``train`` and ``test`` to render (localisation needs only ``test``).
+    """
     if forward:
         raise NotImplementedError("the forward-facing procedural variant is not built yet")
     camera = procedural_camera(resolution)
-    poses = camera_poses(n_train, n_test, seed)
+    poses = {split: p for split, p in camera_poses(n_train, n_test, seed).items() if split in splits}
     field = ProceduralField()
     images = {split: render_views(field, camera, p) for split, p in poses.items()}
     names = {split: [f"r_{i}" for i in range(p.shape[0])] for split, p in poses.items()}

@@ -1,0 +1,93 @@
+"""The built-in procedural scene: its exact field, deterministic views, detector behaviour, Blender export."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from nerfloc_core.datasets import load_dataset
+from nerfloc_core.datasets.blender import load_blender
+from nerfloc_core.datasets.procedural import (CUBE, DISCS, EDGE, SIGMA_MAX, ProceduralField, camera_poses,
+                                              load_procedural, procedural_camera, solids, write_blender)
+from nerfloc_core.fields.base import Field
+from nerfloc_core.renderer import render_image
+
+
+@pytest.fixture(scope="module")
+def small():
+    return load_procedural(resolution=24, n_train=3, n_test=2)
+
+
+def test_exact_field_values():
+    field = ProceduralField()
+    disc_x, disc_y, _, disc_colour = DISCS[0]
+    points = torch.tensor([CUBE["centre"], [0.0, 0.0, 3.0], [disc_x, disc_y, 0.1]])
+    rgb, sigma = field(points, torch.zeros_like(points))
+    assert sigma[0] == pytest.approx(SIGMA_MAX) and sigma[2] == pytest.approx(SIGMA_MAX)
+    assert sigma[1] < 1e-30  # far outside every solid
+    assert rgb[0].tolist() in [list(map(pytest.approx, c)) for c in CUBE["colours"]]
+    assert torch.allclose(rgb[2], torch.tensor(disc_colour))
+    surface = torch.tensor([[0.0, 0.0, 0.2]])  # top of the plate: half density on the boundary
+    assert field(surface, surface)[1].item() == pytest.approx(SIGMA_MAX / 2, rel=1e-3)
+    assert EDGE < 0.05
+
+
+def test_dataset_is_deterministic_with_blender_conventions(small):
+    again = load_procedural(resolution=24, n_train=3, n_test=2)
+    assert torch.equal(small.images["test"], again.images["test"]) and torch.equal(small.poses["train"], again.poses["train"])
+    assert small.camera.focal == pytest.approx(0.5 * 24 / np.tan(0.5 * 0.6911112070083618))
+    assert (small.camera.near, small.camera.far, small.camera.white_background) == (2.0, 6.0, True)
+    assert small.kind == "object" and small.max_distance == 12.0
+    assert small.images["train"].shape == (3, 24, 24, 3) and small.images["test"].shape == (2, 24, 24, 3)
+    poses = torch.cat([small.poses["train"], small.poses["test"]])
+    assert torch.allclose(poses[:, :3, 3].norm(dim=-1), torch.full((5,), 4.0))
+    looking = -poses[:, :3, 2]
+    assert torch.allclose(looking, -poses[:, :3, 3] / 4.0, atol=1e-6)  # every camera looks at the origin
+    assert torch.equal(small.images["test"][:, 0, 0], torch.ones(2, 3))  # the sky is white background
+
+
+def test_load_dataset_builds_only_requested_splits():
+    scene = load_dataset("procedural", resolution=16, n_test=3, splits=("test",))
+    assert list(scene.images) == ["test"] and scene.images["test"].shape == (3, 16, 16, 3)
+
+
+class TexturedMask(Field):
+    """Red where the nearest solid is the checkerboard cube or the striped pillar, green elsewhere."""
+
+    def forward(self, points, view_dirs):
+        distances, _ = solids(points)
+        nearest = distances.min(dim=-1)
+        textured = ((nearest.indices == 1) | (nearest.indices == 2)).float()
+        rgb = torch.stack([textured, 1.0 - textured, torch.zeros_like(textured)], dim=-1)
+        return rgb, SIGMA_MAX * torch.sigmoid(-nearest.values / EDGE)
+
+
+def test_corner_detector_prefers_texture_and_mser_the_flat_regions():
+    camera = procedural_camera(80)
+    pose = camera_poses(0, 25)["test"][12]
+    with torch.no_grad():
+        image = render_image(ProceduralField(), camera, pose, 64)
+        mask = render_image(TexturedMask(), dataclasses.replace(camera, white_background=False), pose, 64)
+    gray = cv2.cvtColor(np.round(image.numpy() * 255).astype(np.uint8), cv2.COLOR_RGB2GRAY)
+    textured = mask[..., 0].numpy() > 0.5
+    keypoints = cv2.ORB_create(nfeatures=500, edgeThreshold=8, patchSize=8).detect(gray, None)
+    regions, _ = cv2.MSER_create().detectRegions(gray)
+    assert len(keypoints) >= 20 and len(regions) >= 20
+    orb_on_texture = np.mean([textured[int(k.pt[1]), int(k.pt[0])] for k in keypoints])
+    pixels = np.concatenate(regions)
+    mser_on_texture = textured[pixels[:, 1], pixels[:, 0]].mean()
+    assert 0.1 < textured.mean() < 0.4
+    assert orb_on_texture > 0.5 > 0.3 > mser_on_texture
+
+
+def test_blender_export_round_trip(small, tmp_path):
+    folder = write_blender(small, tmp_path / "procedural")
+    loaded = load_blender(folder, splits=("train", "test"))
+    assert loaded.camera.focal == pytest.approx(small.camera.focal, rel=1e-6)
+    assert torch.allclose(loaded.poses["test"], small.poses["test"])
+    assert (loaded.images["train"] - small.images["train"]).abs().max() <= 0.5 / 255 + 1e-6
+    assert loaded.names == small.names
