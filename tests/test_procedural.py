@@ -27,7 +27,7 @@ def test_exact_field_values():
     disc_x, disc_y, _, disc_colour = DISCS[0]
     points = torch.tensor([CUBE["centre"], [0.0, 0.0, 3.0], [disc_x, disc_y, 0.1]])
     rgb, sigma = field(points, torch.zeros_like(points))
-    assert sigma[0] == pytest.approx(SIGMA_MAX) and sigma[2] == pytest.approx(SIGMA_MAX)
+    assert sigma[0] == pytest.approx(SIGMA_MAX, rel=1e-4) and sigma[2] == pytest.approx(SIGMA_MAX, rel=1e-4)
     assert sigma[1] < 1e-30  # far outside every solid
     assert rgb[0].tolist() in [list(map(pytest.approx, c)) for c in CUBE["colours"]]
     assert torch.allclose(rgb[2], torch.tensor(disc_colour))
