@@ -123,7 +123,7 @@ def rank_agreement(ours: dict[str, pd.DataFrame]) -> Table:
             "≤ 10% ranks last."
         ),
         data=data,
-        display=display.rename_axis(index=None, columns=None),
+        display=display.rename_axis(columns=None),
     )
 
 

@@ -70,7 +70,8 @@ def sampler_pairs_table(trials: pd.DataFrame) -> Table:
         ),
         data=data,
         display=display,
-        bold=pd.DataFrame({c: data["p_holm"].lt(0.05).to_numpy() for c in display}, index=display.index),
+        bold=pd.DataFrame({c: (c == "p (Holm)") & data["p_holm"].lt(0.05).to_numpy() for c in display},
+                          index=display.index),
     )
 
 

@@ -31,8 +31,8 @@ class Table:
         formatter = {"latex": _latex_cell, "html": None}[escape]
         return (
             styler.format(formatter, escape=escape)
-            .format_index(escape=escape, axis=0)
-            .format_index(escape=escape, axis=1)
+            .format_index(formatter, escape=escape, axis=0)
+            .format_index(formatter, escape=escape, axis=1)
         )
 
     def to_latex(self) -> str:
