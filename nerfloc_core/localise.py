@@ -1,0 +1,351 @@
+"""One localisation trial: the paper's Algorithm 1, its configuration and its result.
+
+:func:`localisation_steps` is Algorithm 1 as a generator: every iteration it yields a
+:class:`RenderRequest` (all particles x all selected pixels, one batch) and is sent back the
+renderer's :class:`~nerfloc_core.renderer.Rendered` answer. :func:`run_trial` answers each request
+with one ``render_pixels`` call; :func:`run_trials_batched` answers the requests of several trials
+of the same dataset with one concatenated call, with identical results.
+
+Randomness: a trial's query view, pixels and particles come from three ``numpy`` generators
+spawned from ``SeedSequence([seed, crc32(dataset)])`` (see :func:`trial_generators`). The same
+config and seed give identical results on CPU, batched or not; trials that differ only in sampler
+or mode start from the same query view and the same initial particles.
+
+Run one trial from the command line::
+
+    python -m nerfloc_core.localise --dataset procedural --field exact --sampler MSERrand \\
+        --poses 45 --pixels 100 --pts 16 --seed 0 --json out.json --figure out.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import json
+import math
+import time
+import zlib
+from dataclasses import asdict, dataclass, field as dataclass_field
+from pathlib import Path
+from typing import Callable, Generator
+
+import numpy as np
+import torch
+
+from nerfloc_core.fields.base import Field
+from nerfloc_core.likelihood import average_error, weights as likelihood_weights
+from nerfloc_core.metrics import pose_errors, top_indices
+from nerfloc_core.poses import perturb_poses, pose_spherical, spherical_range
+from nerfloc_core.rays import pixel_rays
+from nerfloc_core.renderer import Rendered, render_pixels, render_rays
+from nerfloc_core.resamplers import cem, pick_and_perturb
+from nerfloc_core.samplers import SAMPLERS, expand_patches, make_sampler, patch_centres
+from nerfloc_core.scene import SceneDataset
+
+MODES = ("pixel", "patch")
+QUERY_SPLIT = "test"
+TEN_PERCENT = 10.0
+DEFAULT_MAX_POINTS_PER_CALL = 1 << 22  # points per batched render call in run_trials_batched
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    """Everything that defines a trial; plain data. Only ``dataset`` has no default."""
+
+    dataset: str
+    sampler: str = "MSERrand"  # a name in samplers.SAMPLERS
+    mode: str = "pixel"  # "pixel" | "patch" (3x3 patches around round(n_pixels / 9) centres)
+    n_poses: int = 45
+    n_pixels: int = 100
+    n_pts: int = 16
+    iterations: int = 20
+    sigma_e: float = 2.0
+    colour_scale: float = 255.0  # errors computed on colours * colour_scale
+    seed: int = 0
+    query_view: int | None = None  # index into the test split; chosen from the seed when None
+    n_top: int = 5  # particles averaged by the metrics
+    # CEM (object-centric scenes): the elite is the best ceil(fraction * n_poses), at least 2.
+    cem_elite_fraction: float = 0.2
+    # Forward-facing scenes: initial particles are training poses perturbed by these (degrees of
+    # rotation about the camera's axes, world translation; standard deviations per component) ...
+    init_rotation_deg: float = 10.0
+    init_translation: float = 0.1
+    # ... and pick-and-perturb keeps the best fraction and perturbs kept poses by these.
+    keep_fraction: float = 1.0 / 3.0
+    perturb_rotation_deg: float = 2.0
+    perturb_translation: float = 0.02
+
+    def validate(self, dataset: SceneDataset | None = None) -> None:
+        """Raise ``ValueError`` naming the bad setting; with a dataset, also check the query view."""
+        if self.sampler not in SAMPLERS:
+            near = difflib.get_close_matches(self.sampler, SAMPLERS, n=1, cutoff=0.0)
+            raise ValueError(f"unknown sampler {self.sampler!r}; did you mean {near[0]!r}? known: {sorted(SAMPLERS)}")
+        if self.mode not in MODES:
+            raise ValueError(f"unknown mode {self.mode!r}; known: {list(MODES)}")
+        positive = dict(n_pixels=self.n_pixels, n_top=self.n_top, iterations=self.iterations, sigma_e=self.sigma_e,
+                        colour_scale=self.colour_scale)
+        for name, value in positive.items():
+            if not value > 0:
+                raise ValueError(f"{name} must be positive, got {value}")
+        if self.n_pts < 2:
+            raise ValueError(f"n_pts must be at least 2, got {self.n_pts}")
+        if self.n_poses < self.n_top:
+            raise ValueError(f"n_poses ({self.n_poses}) must be at least n_top ({self.n_top}), the particles averaged")
+        if self.mode == "patch" and self.n_pixels < 9:
+            raise ValueError(f"patch mode renders 3x3 patches: n_pixels must be at least 9, got {self.n_pixels}")
+        if not 0.0 < self.cem_elite_fraction <= 1.0 or not 0.0 < self.keep_fraction <= 1.0:
+            raise ValueError("cem_elite_fraction and keep_fraction must be in (0, 1]")
+        if dataset is not None:
+            n_views = dataset.split(QUERY_SPLIT)[0].shape[0]
+            if self.query_view is not None and not 0 <= self.query_view < n_views:
+                raise ValueError(f"query_view {self.query_view} is outside the {QUERY_SPLIT} split of "
+                                 f"{dataset.name!r} (0..{n_views - 1})")
+
+
+@dataclass
+class IterationRecord:
+    iteration: int  # 1-based
+    error_pct: float
+    translation_error_pct: float
+    rotation_error_pct: float
+    rotation_error_deg: float
+    best_weight: float
+    cumulative_forward_passes: int
+
+
+@dataclass
+class TrialResult:
+    config: TrialConfig
+    query_view: int
+    error_pct: float
+    translation_error_pct: float
+    rotation_error_pct: float
+    rotation_error_deg: float
+    forward_passes: int
+    forward_passes_to_10pct: int | None
+    n_pixels_rendered: int  # pixels rendered per pose per iteration (patch: centres * 9)
+    iterations: list[IterationRecord]
+    top_poses: list  # (n_top, 4, 4) nested lists, highest weight first
+    top_weights: list[float]
+    pixels: list  # (k, 2) [row, col] rendered at the last iteration
+    wall_seconds: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class RenderRequest:
+    """Render ``pixels`` (K, 2) long (row, col) from every pose (P, 4, 4) with ``n_pts`` samples per ray."""
+
+    poses: torch.Tensor
+    pixels: torch.Tensor
+    n_pts: int
+
+
+@dataclass
+class Trace:
+    """What Algorithm 1 returns: the per-iteration records and the last iteration's top particles."""
+
+    iterations: list[IterationRecord] = dataclass_field(default_factory=list)
+    top_poses: np.ndarray | None = None  # (n_top, 4, 4)
+    top_weights: np.ndarray | None = None  # (n_top,)
+    pixels: np.ndarray | None = None  # (k, 2)
+
+
+# ---- randomness -------------------------------------------------------------------------------
+
+def trial_generators(config: TrialConfig) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
+    """(query view, pixels, particles) generators from ``SeedSequence([seed, crc32(dataset)])``."""
+    sequence = np.random.SeedSequence([config.seed, zlib.crc32(config.dataset.encode())])
+    query, pixels, particles = (np.random.default_rng(child) for child in sequence.spawn(3))
+    return query, pixels, particles
+
+
+def resolve_query_view(config: TrialConfig, dataset: SceneDataset) -> int:
+    """The configured test view, or one drawn uniformly from the seed."""
+    if config.query_view is not None:
+        return config.query_view
+    return int(trial_generators(config)[0].integers(dataset.split(QUERY_SPLIT)[0].shape[0]))
+
+
+# ---- the pieces Algorithm 1 calls -------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ParticleSearch:
+    """How a scene kind's particles start, are resampled and become (P, 4, 4) poses."""
+
+    initial: Callable[[np.random.Generator], np.ndarray]
+    resample: Callable[[np.ndarray, np.ndarray, np.random.Generator], np.ndarray]
+    to_poses: Callable[[np.ndarray], np.ndarray]
+
+
+def particle_search(config: TrialConfig, dataset: SceneDataset) -> ParticleSearch:
+    """Object scenes: spherical particles in the training poses' range, CEM. Forward-facing
+    scenes: perturbed training poses, pick-and-perturb."""
+    train = dataset.split("train")[1].double().numpy()
+    if dataset.kind == "object":
+        region = spherical_range(train)
+        return ParticleSearch(initial=lambda rng: region.sample(config.n_poses, rng),
+                              resample=lambda p, w, rng: cem(p, w, config.cem_elite_fraction, rng),
+                              to_poses=lambda p: pose_spherical(p[:, 0], p[:, 1], p[:, 2]))
+
+    def initial(rng):
+        starts = train[rng.integers(len(train), size=config.n_poses)]
+        return perturb_poses(starts, config.init_rotation_deg, config.init_translation, rng)
+
+    return ParticleSearch(initial=initial,
+                          resample=lambda p, w, rng: pick_and_perturb(
+                              p, w, config.keep_fraction, config.perturb_rotation_deg, config.perturb_translation, rng),
+                          to_poses=lambda p: p)
+
+
+def pixel_plan(config: TrialConfig, image: torch.Tensor, rng: np.random.Generator) -> Callable[[], np.ndarray]:
+    """The draw function of the configured sampler on the observed image (H, W, 3) in [0, 1].
+
+    Pixel mode: ``n_pixels`` pixels. Patch mode: ``round(n_pixels / 9)`` centres at least one
+    pixel from the border, each expanded to its 3x3 patch. Returns () -> (k, 2) int64.
+    """
+    image_u8 = (image.clamp(0, 1) * 255.0).round().to(torch.uint8).numpy()
+    if config.mode == "pixel":
+        return make_sampler(config.sampler, image_u8, config.n_pixels, rng)
+    draw_centres = make_sampler(config.sampler, image_u8, patch_centres(config.n_pixels), rng, margin=1)
+    return lambda: expand_patches(draw_centres())
+
+
+def iteration_record(iteration: int, poses: np.ndarray, weights: np.ndarray, top: np.ndarray, truth: np.ndarray,
+                     max_distance: float, forward_passes: int) -> IterationRecord:
+    errors = pose_errors(truth, poses[top], max_distance)
+    return IterationRecord(iteration=iteration, best_weight=float(weights[top[0]]),
+                           cumulative_forward_passes=forward_passes, **asdict(errors))
+
+
+# ---- Algorithm 1 ------------------------------------------------------------------------------
+
+def localisation_steps(config: TrialConfig, dataset: SceneDataset, query_image: torch.Tensor,
+                       query_pose: torch.Tensor) -> Generator[RenderRequest, Rendered, Trace]:
+    """Algorithm 1. query_image: (H, W, 3) in [0, 1]; query_pose: (4, 4), used only for the metrics.
+
+    Iteration 1's particles are drawn from the pose range with equal weights; every later
+    iteration resamples from the previous weights ``w = exp(-e_ave / sigma_e)``.
+    """
+    _, pixel_rng, particle_rng = trial_generators(config)
+    search = particle_search(config, dataset)
+    draw_pixels = pixel_plan(config, query_image, pixel_rng)
+    truth = query_pose.double().numpy()
+    trace, forward_passes = Trace(), 0
+    particles = search.initial(particle_rng)
+    for iteration in range(1, config.iterations + 1):
+        if iteration > 1:
+            particles = search.resample(particles, weights, particle_rng)
+        poses, pixels = search.to_poses(particles), draw_pixels()
+        rendered = yield RenderRequest(torch.as_tensor(poses, dtype=torch.float32), torch.as_tensor(pixels),
+                                       config.n_pts)
+        observed = query_image[pixels[:, 0], pixels[:, 1]]
+        errors = average_error(rendered.rgb, observed, config.colour_scale)
+        weights = likelihood_weights(errors, config.sigma_e).double().numpy()
+        forward_passes += rendered.points_queried
+        top = top_indices(weights, config.n_top)
+        trace.iterations.append(iteration_record(iteration, poses, weights, top, truth, dataset.max_distance,
+                                                 forward_passes))
+    trace.top_poses, trace.top_weights, trace.pixels = poses[top], weights[top], pixels
+    return trace
+
+
+# ---- drivers ----------------------------------------------------------------------------------
+
+def field_device(field: Field) -> torch.device:
+    parameter = next(iter(field.parameters()), None)
+    return parameter.device if parameter is not None else torch.device("cpu")
+
+
+def trial_result(config: TrialConfig, query_view: int, trace: Trace, wall_seconds: float) -> TrialResult:
+    last = trace.iterations[-1]
+    to_10pct = next((r.cumulative_forward_passes for r in trace.iterations if r.error_pct <= TEN_PERCENT), None)
+    return TrialResult(config=config, query_view=query_view, error_pct=last.error_pct,
+                       translation_error_pct=last.translation_error_pct, rotation_error_pct=last.rotation_error_pct,
+                       rotation_error_deg=last.rotation_error_deg, forward_passes=last.cumulative_forward_passes,
+                       forward_passes_to_10pct=to_10pct, n_pixels_rendered=len(trace.pixels),
+                       iterations=trace.iterations, top_poses=trace.top_poses.tolist(),
+                       top_weights=trace.top_weights.tolist(), pixels=trace.pixels.tolist(),
+                       wall_seconds=wall_seconds)
+
+
+def start_trial(config: TrialConfig, dataset: SceneDataset):
+    """(query view, Algorithm 1's generator) of a validated config."""
+    query_view = resolve_query_view(config, dataset)
+    images, poses = dataset.split(QUERY_SPLIT)
+    return query_view, localisation_steps(config, dataset, images[query_view], poses[query_view])
+
+
+@torch.no_grad()
+def run_trial(config: TrialConfig, field: Field, dataset: SceneDataset, device=None) -> TrialResult:
+    """One trial, every render request answered by one ``render_pixels`` call on ``device``
+    (default: the field's)."""
+    config.validate(dataset)
+    device = torch.device(device) if device is not None else field_device(field)
+    start = time.perf_counter()
+    query_view, steps = start_trial(config, dataset)
+    request = next(steps)
+    while True:
+        out = render_pixels(field, dataset.camera, request.poses.to(device), request.pixels.to(device), request.n_pts)
+        try:
+            request = steps.send(Rendered(rgb=out.rgb.cpu(), points_queried=out.points_queried))
+        except StopIteration as stop:
+            return trial_result(config, query_view, stop.value, time.perf_counter() - start)
+
+
+def render_requests(field: Field, dataset: SceneDataset, requests: list[RenderRequest], device,
+                    chunk_points: int | None = None) -> list[Rendered]:
+    """Answer several requests with the same n_pts by one concatenated ``render_rays`` call."""
+    rays = [pixel_rays(dataset.camera, r.poses.to(device), r.pixels.to(device)) for r in requests]
+    origins = torch.cat([o.reshape(-1, 3) for o, _ in rays])
+    directions = torch.cat([d.reshape(-1, 3) for _, d in rays])
+    rgb = render_rays(field, dataset.camera, origins, directions, requests[0].n_pts, chunk_points).rgb.cpu()
+    sizes = [r.poses.shape[0] * r.pixels.shape[0] for r in requests]
+    return [Rendered(rgb=part.reshape(r.poses.shape[0], r.pixels.shape[0], 3), points_queried=size * r.n_pts)
+            for r, part, size in zip(requests, rgb.split(sizes), sizes)]
+
+
+def batches(requests: dict[int, RenderRequest], max_points: int) -> list[list[int]]:
+    """Group request keys with equal n_pts, in order, at most ``max_points`` points a group
+    (a request larger than that is a group of its own)."""
+    groups, points = [], []
+    for key, request in requests.items():
+        size = request.poses.shape[0] * request.pixels.shape[0] * request.n_pts
+        for group, total in zip(groups, points):
+            if requests[group[0]].n_pts == request.n_pts and total[0] + size <= max_points:
+                group.append(key)
+                total[0] += size
+                break
+        else:
+            groups.append([key])
+            points.append([size])
+    return groups
+
+
+@torch.no_grad()
+def run_trials_batched(configs: list[TrialConfig], field: Field, dataset: SceneDataset, device=None,
+                       max_points_per_call: int = DEFAULT_MAX_POINTS_PER_CALL,
+                       chunk_points: int | None = None) -> list[TrialResult]:
+    """Run several trials of one dataset in lock-step, their render requests concatenated into
+    calls of at most ``max_points_per_call`` points. Results equal ``run_trial``'s one by one;
+    each trial's ``wall_seconds`` is the batch's wall time divided by the number of trials."""
+    for config in configs:
+        config.validate(dataset)
+    device = torch.device(device) if device is not None else field_device(field)
+    start = time.perf_counter()
+    started = [start_trial(config, dataset) for config in configs]
+    pending = {i: steps.send(None) for i, (_, steps) in enumerate(started)}
+    traces: dict[int, Trace] = {}
+    while pending:
+        for group in batches(pending, max_points_per_call):
+            answers = render_requests(field, dataset, [pending[i] for i in group], device, chunk_points)
+            for i, answer in zip(group, answers):
+                try:
+                    pending[i] = started[i][1].send(answer)
+                except StopIteration as stop:
+                    traces[i] = stop.value
+                    del pending[i]
+    wall = (time.perf_counter() - start) / max(1, len(configs))
+    return [trial_result(config, started[i][0], traces[i], wall) for i, config in enumerate(configs)]

@@ -1,0 +1,55 @@
+"""Section 5.1 pose errors: the test point [1, 1, 1], translation, viewing direction, geodesic angle.
+
+Every function compares one ground-truth pose ``(4, 4)`` with estimates ``(n, 4, 4)``
+(camera-to-world, numpy) and returns the mean over the estimates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+TEST_POINT = np.array([1.0, 1.0, 1.0])
+
+
+@dataclass(frozen=True)
+class PoseErrors:
+    error_pct: float  # test-point distance, % of the dataset's maximum distance
+    translation_error_pct: float  # camera-position distance, same scale
+    rotation_error_pct: float  # viewing-direction angle, % of 180 degrees
+    rotation_error_deg: float  # geodesic rotation angle, degrees
+
+
+def transform(poses: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) poses applied to a (3,) point -> (..., 3)."""
+    return poses[..., :3, :3] @ point + poses[..., :3, 3]
+
+
+def angle_deg(cosine: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0)))
+
+
+def pose_errors(truth: np.ndarray, estimates: np.ndarray, max_distance: float) -> PoseErrors:
+    """Mean Section 5.1 errors of ``estimates`` (n, 4, 4) against ``truth`` (4, 4).
+
+    error: ``|T_gt p - T_i p|`` for p = [1, 1, 1]; translation: ``|t_gt - t_i|``; both as % of
+    ``max_distance`` (12 for object scenes, 2 for forward-facing ones). Rotation: the angle between
+    the viewing directions (camera -z axes) as % of 180 degrees, and the geodesic angle
+    ``arccos((tr(R_gt^T R_i) - 1) / 2)`` in degrees.
+    """
+    truth, estimates = np.asarray(truth, np.float64), np.asarray(estimates, np.float64)
+    point_distance = np.linalg.norm(transform(estimates, TEST_POINT) - transform(truth, TEST_POINT), axis=-1)
+    translation = np.linalg.norm(estimates[:, :3, 3] - truth[:3, 3], axis=-1)
+    view_angle = angle_deg(estimates[:, :3, 2] @ truth[:3, 2])  # the -z axes' angle equals the z axes'
+    relative = np.swapaxes(estimates[:, :3, :3], -1, -2) @ truth[:3, :3]
+    geodesic = angle_deg((np.trace(relative, axis1=-2, axis2=-1) - 1.0) / 2.0)
+    return PoseErrors(error_pct=float(point_distance.mean() / max_distance * 100.0),
+                      translation_error_pct=float(translation.mean() / max_distance * 100.0),
+                      rotation_error_pct=float(view_angle.mean() / 180.0 * 100.0),
+                      rotation_error_deg=float(geodesic.mean()))
+
+
+def top_indices(weights: np.ndarray, n_top: int) -> np.ndarray:
+    """Indices of the ``n_top`` highest weights, highest first (ties: lower index first)."""
+    return np.argsort(-np.asarray(weights), kind="stable")[:n_top]

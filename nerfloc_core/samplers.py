@@ -1,0 +1,160 @@
+"""Pixel samplers: which pixels of the observed image are rendered, each iteration.
+
+A sampler is one small function registered by name::
+
+    @register("rand")
+    def rand(image, n, rng, margin) -> Callable[[], np.ndarray]
+
+It sees the observed image ``(H, W, 3)`` uint8, the number of pixels (or patch centres) ``n``, a
+``numpy.random.Generator``, and a ``margin``: candidates closer than ``margin`` to the border are
+not allowed (1 in patch mode, so every 3x3 patch fits). It returns a draw function called once per
+iteration, giving ``(k, 2)`` int64 ``(row, col)`` pixels, all distinct. Fixed samplers return the
+same array every time; ``...rand`` samplers draw anew from their pool.
+
+Fewer candidates than asked: a sampler never repeats a pixel and never invents one. When its
+pool holds fewer than ``n`` distinct pixels it uses the whole pool (``k < n``), every iteration;
+the caller records ``k``. An empty pool raises ``ValueError`` before any rendering.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import cv2
+import numpy as np
+
+Draw = Callable[[], np.ndarray]
+Sampler = Callable[[np.ndarray, int, np.random.Generator, int], Draw]
+
+SAMPLERS: dict[str, Sampler] = {}
+ORB_POOL_SIZE = 5000  # keypoints asked of ORB for ORBrand's pool
+ORB_SETTINGS = dict(scaleFactor=1.2, nlevels=8, edgeThreshold=8, patchSize=15, fastThreshold=10)
+
+
+def register(name: str):
+    """Decorator adding a sampler to :data:`SAMPLERS` under ``name``."""
+    def add(sampler: Sampler) -> Sampler:
+        SAMPLERS[name] = sampler
+        return sampler
+    return add
+
+
+def make_sampler(name: str, image: np.ndarray, n: int, rng: np.random.Generator, margin: int = 0) -> Draw:
+    """The draw function of sampler ``name`` on ``image`` (H, W, 3) uint8; raises if its pool is empty."""
+    return SAMPLERS[name](image, n, rng, margin)
+
+
+# ---- candidate pools --------------------------------------------------------------------------
+
+def inside(pixels: np.ndarray, shape: tuple[int, ...], margin: int) -> np.ndarray:
+    """The rows of ``pixels`` (m, 2) at least ``margin`` away from the border of an image of ``shape``."""
+    rows, cols = pixels[:, 0], pixels[:, 1]
+    keep = (rows >= margin) & (rows < shape[0] - margin) & (cols >= margin) & (cols < shape[1] - margin)
+    return pixels[keep]
+
+
+def unique_in_order(pixels: np.ndarray) -> np.ndarray:
+    """Distinct rows of ``pixels`` (m, 2), keeping the first occurrence's order."""
+    _, first = np.unique(pixels, axis=0, return_index=True)
+    return pixels[np.sort(first)]
+
+
+def all_pixels(image: np.ndarray, margin: int) -> np.ndarray:
+    """Every allowed pixel, row-major: (m, 2)."""
+    rows, cols = np.mgrid[margin:image.shape[0] - margin, margin:image.shape[1] - margin]
+    return np.stack([rows.ravel(), cols.ravel()], -1).astype(np.int64)
+
+
+def grey(image: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
+
+
+def orb_keypoints(image: np.ndarray, max_count: int, margin: int) -> np.ndarray:
+    """Up to ``max_count`` distinct ORB keypoint pixels (m, 2), strongest response first."""
+    keypoints = cv2.ORB_create(nfeatures=max_count, **ORB_SETTINGS).detect(grey(image), None)
+    keypoints = sorted(keypoints, key=lambda kp: -kp.response)
+    if not keypoints:
+        return np.zeros((0, 2), np.int64)
+    pixels = np.array([[round(kp.pt[1]), round(kp.pt[0])] for kp in keypoints], np.int64)
+    return unique_in_order(inside(pixels, image.shape, margin))[:max_count]
+
+
+def mser_pixels(image: np.ndarray, margin: int) -> np.ndarray:
+    """Every distinct pixel inside any MSER region (OpenCV defaults), row-major: (m, 2)."""
+    regions, _ = cv2.MSER_create().detectRegions(grey(image))
+    if not regions:
+        return np.zeros((0, 2), np.int64)
+    pixels = np.unique(np.concatenate(regions)[:, ::-1].astype(np.int64), axis=0)  # (x, y) -> (row, col)
+    return inside(pixels, image.shape, margin)
+
+
+def choose(pool: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``min(n, len(pool))`` distinct rows of ``pool``, uniformly without replacement."""
+    return pool[rng.choice(len(pool), size=min(n, len(pool)), replace=False)]
+
+
+def checked(pool: np.ndarray, name: str) -> np.ndarray:
+    if len(pool) == 0:
+        raise ValueError(f"sampler {name!r} found no candidate pixels in the observed image")
+    return pool
+
+
+def fixed(pixels: np.ndarray) -> Draw:
+    return lambda: pixels
+
+
+def redrawn(pool: np.ndarray, n: int, rng: np.random.Generator) -> Draw:
+    return lambda: choose(pool, n, rng)
+
+
+# ---- the samplers -----------------------------------------------------------------------------
+
+@register("rand")
+def rand(image, n, rng, margin):
+    """N uniform random pixels, new each iteration."""
+    return redrawn(all_pixels(image, margin), n, rng)
+
+
+@register("randfix")
+def randfix(image, n, rng, margin):
+    """N uniform random pixels drawn once."""
+    return fixed(choose(all_pixels(image, margin), n, rng))
+
+
+@register("ORB")
+def orb(image, n, rng, margin):
+    """The N strongest ORB keypoints, fixed."""
+    return fixed(checked(orb_keypoints(image, n, margin), "ORB"))
+
+
+@register("ORBrand")
+def orb_rand(image, n, rng, margin):
+    """N drawn each iteration from a pool of up to ORB_POOL_SIZE ORB keypoints detected once."""
+    return redrawn(checked(orb_keypoints(image, max(ORB_POOL_SIZE, n), margin), "ORBrand"), n, rng)
+
+
+@register("MSER")
+def mser(image, n, rng, margin):
+    """N pixels drawn once from the pixels inside MSER regions, fixed."""
+    return fixed(choose(checked(mser_pixels(image, margin), "MSER"), n, rng))
+
+
+@register("MSERrand")
+def mser_rand(image, n, rng, margin):
+    """N pixels drawn each iteration from the pixels inside MSER regions."""
+    return redrawn(checked(mser_pixels(image, margin), "MSERrand"), n, rng)
+
+
+# ---- patches ----------------------------------------------------------------------------------
+
+PATCH_OFFSETS = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], indexing="ij"), -1).reshape(9, 2)
+
+
+def patch_centres(n_pixels: int) -> int:
+    """Patch centres for a budget of ``n_pixels`` rendered pixels: ``round(n_pixels / 9)``, at least 1."""
+    return max(1, round(n_pixels / 9))
+
+
+def expand_patches(centres: np.ndarray) -> np.ndarray:
+    """(c, 2) patch centres -> (c * 9, 2) pixels, each centre's 3x3 patch contiguous, row-major."""
+    return (centres[:, None, :] + PATCH_OFFSETS[None]).reshape(-1, 2)

@@ -1,0 +1,46 @@
+import math
+
+import numpy as np
+import torch
+
+from nerfloc_core.likelihood import average_error, weights
+from nerfloc_core.metrics import pose_errors, top_indices
+from nerfloc_core.poses import axis_angle_matrix
+
+
+def test_pure_translation_and_rotation_errors():
+    truth = np.eye(4)
+    shifted = np.eye(4)
+    shifted[:3, 3] = [0.0, 1.2, 0.0]
+    errors = pose_errors(truth, shifted[None], max_distance=12.0)
+    assert math.isclose(errors.error_pct, 10.0) and math.isclose(errors.translation_error_pct, 10.0)
+    assert errors.rotation_error_pct == 0.0 and errors.rotation_error_deg == 0.0
+
+    turned = np.eye(4)
+    turned[:3, :3] = axis_angle_matrix(np.array([0.0, math.radians(9.0), 0.0]))  # yaw: view direction turns 9 deg
+    errors = pose_errors(truth, turned[None], max_distance=2.0)
+    assert math.isclose(errors.rotation_error_pct, 5.0) and math.isclose(errors.rotation_error_deg, 9.0)
+    assert errors.translation_error_pct == 0.0
+    # the test point [1, 1, 1] moves by |R p - p|
+    moved = np.linalg.norm(turned[:3, :3] @ np.ones(3) - np.ones(3))
+    assert math.isclose(errors.error_pct, moved / 2.0 * 100.0)
+
+    rolled = np.eye(4)
+    rolled[:3, :3] = axis_angle_matrix(np.array([0.0, 0.0, math.radians(30.0)]))  # roll: view direction unchanged
+    errors = pose_errors(truth, rolled[None], 12.0)
+    assert errors.rotation_error_pct < 1e-6 and math.isclose(errors.rotation_error_deg, 30.0)
+
+
+def test_errors_average_over_estimates():
+    estimates = np.repeat(np.eye(4)[None], 4, axis=0)
+    estimates[:, 2, 3] = [0.0, 0.0, 2.4, 2.4]
+    assert math.isclose(pose_errors(np.eye(4), estimates, 12.0).translation_error_pct, 10.0)
+
+
+def test_eq2_error_and_eq3_weights():
+    observed = torch.tensor([[0.0, 0.5, 1.0], [1.0, 1.0, 1.0]])
+    rendered = torch.stack([observed, observed + torch.tensor([[0.1, -0.1, 0.0], [0.0, 0.0, -0.3]])])
+    errors = average_error(rendered, observed, colour_scale=255.0)
+    torch.testing.assert_close(errors, torch.tensor([0.0, 255.0 * 0.5 / 6.0]))
+    torch.testing.assert_close(weights(errors, sigma_e=2.0), torch.exp(-errors / 2.0))
+    assert top_indices(np.array([0.2, 0.9, 0.9, 0.1]), 3).tolist() == [1, 2, 0]
