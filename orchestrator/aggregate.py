@@ -74,7 +74,7 @@ def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Re
             "forward_passes": paper_tables.forward_pass_table(trials),
         }
         report.sections += [
-            ("The paper's tables", list(ours.values())),
+            ("The paper's tables", [t for t in ours.values() if not t.data.empty]),  # coverage notes say why not
             ("Figures", result_figures(results)),
             ("Comparison with the paper", comparison_tables(ours, n_pixels, n_poses)),
             ("Statistics beyond the paper", [stats.sampler_pairs_table(trials)]),

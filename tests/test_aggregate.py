@@ -160,7 +160,8 @@ def test_partial_results_aggregate_and_say_what_is_missing(tmp_path):
     main([str(tmp_path / "results"), "--out", str(tmp_path / "out")])
 
     out = tmp_path / "out"
-    for name in ["mean_error", "te_re", "forward_passes", "compare_mean_error", "rank_agreement",
+    assert not (out / "tables" / "te_re.csv").exists()  # no trials at its setting: the notes say so
+    for name in ["mean_error", "forward_passes", "compare_mean_error", "compare_te", "rank_agreement",
                  "sampler_pairs", "failed_trials"]:  # fmt: skip
         for suffix in ("md", "tex", "csv"):
             assert (out / "tables" / f"{name}.{suffix}").stat().st_size > 0

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter
 
 from orchestrator.report.order import PAPER_ORDER, ordered
 
@@ -89,6 +90,7 @@ def convergence(trials: pd.DataFrame, iterations: pd.DataFrame) -> Figure:
             axes[1, column].plot(line["cumulative_forward_passes"].to_numpy(), line["error_pct"].to_numpy(), **style)
         axes[0, column].set(title=dataset, xlabel="iteration", ylabel="mean pose error (%)")
         axes[1, column].set(xscale="log", xlabel="mean cumulative forward passes", ylabel="mean pose error (%)")
+        axes[1, column].xaxis.set_minor_formatter(NullFormatter())  # minor labels overlap on short ranges
     figure.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
     return figure
 
