@@ -1,0 +1,135 @@
+import json
+import statistics
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from nerfloc_core.datasets import procedural
+from nerfloc_core.localise import TrialConfig, run_trial, run_trials_batched
+from nerfloc_core.scene import SceneDataset
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """The exact field is elementwise work: on a shared 2-core machine one thread is much faster."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def small_procedural(resolution: int, n_test: int, kind: str = "object") -> SceneDataset:
+    """The procedural scene with only its test images rendered (the trial reads training poses only)."""
+    camera = procedural.procedural_camera(resolution)
+    poses = procedural.camera_poses(100, n_test)
+    images = {"train": torch.zeros(0, resolution, resolution, 3),
+              "test": procedural.render_views(procedural.ProceduralField(), camera, poses["test"], n_pts=64)}
+    return SceneDataset(name="procedural", kind=kind, camera=camera, images=images, poses=poses)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return small_procedural(64, 4)
+
+
+@pytest.fixture(scope="module")
+def field():
+    return procedural.ProceduralField()
+
+
+class CountingField(procedural.ProceduralField):
+    calls = 0
+
+    def forward(self, points, view_dirs):
+        self.calls += 1
+        return super().forward(points, view_dirs)
+
+
+def comparable(result):
+    out = result.to_dict()
+    out.pop("wall_seconds")
+    return out
+
+
+def test_pixel_mode_forward_passes_are_exact_and_patch_mode_within_one_percent(scene, field):
+    base = TrialConfig(dataset="procedural", sampler="rand", n_poses=10, n_pixels=100, n_pts=8, iterations=3)
+    pixel = run_trial(base, field, scene)
+    assert pixel.forward_passes == 10 * 100 * 8 * 3
+    assert [r.cumulative_forward_passes for r in pixel.iterations] == [8000, 16000, 24000]
+    assert pixel.n_pixels_rendered == 100 and len(pixel.pixels) == 100
+    patch = run_trial(replace(base, mode="patch"), field, scene)
+    assert patch.n_pixels_rendered == 99  # 11 centres x 9
+    assert abs(patch.forward_passes - pixel.forward_passes) <= 0.01 * pixel.forward_passes
+    pixels = np.array(patch.pixels).reshape(11, 9, 2)
+    np.testing.assert_array_equal(pixels - pixels[:, 4:5], np.broadcast_to(
+        np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], indexing="ij"), -1).reshape(9, 2), (11, 9, 2)))
+
+
+def test_same_config_and_seed_give_identical_results(scene, field):
+    config = TrialConfig(dataset="procedural", sampler="MSERrand", n_poses=10, n_pixels=50, n_pts=8, iterations=4,
+                         seed=7)
+    first, second = run_trial(config, field, scene), run_trial(config, field, scene)
+    assert comparable(first) == comparable(second)
+    other = run_trial(replace(config, seed=8), field, scene)
+    assert other.top_poses != first.top_poses
+    json.dumps(first.to_dict())  # plain data
+
+
+def test_batched_equals_unbatched_per_trial(scene, field):
+    configs = [TrialConfig(dataset="procedural", sampler=sampler, mode=mode, n_poses=8, n_pixels=45, n_pts=n_pts,
+                           iterations=3, seed=seed)
+               for sampler, mode, n_pts, seed in [("rand", "pixel", 8, 0), ("MSERrand", "patch", 8, 1),
+                                                  ("ORB", "pixel", 12, 2), ("randfix", "pixel", 8, 3),
+                                                  ("MSER", "patch", 12, 0)]]
+    alone = [run_trial(config, field, scene) for config in configs]
+    counting = CountingField()
+    # room for about two trials per call: several groups, and n_pts 8 and 12 never share one
+    batched = run_trials_batched(configs, counting, scene, max_points_per_call=2 * 8 * 45 * 12)
+    assert [comparable(b) for b in batched] == [comparable(a) for a in alone]
+    assert counting.calls < sum(len(a.iterations) for a in alone)
+
+
+def test_bad_settings_fail_before_rendering(scene):
+    never = CountingField()
+    bad = [(dict(sampler="MSERand"), "did you mean 'MSERrand'"), (dict(n_pixels=0), "n_pixels must be positive"),
+           (dict(n_poses=4), "n_poses \\(4\\) must be at least n_top \\(5\\)"), (dict(query_view=4), "outside the test"),
+           (dict(mode="patches"), "unknown mode"), (dict(mode="patch", n_pixels=5), "at least 9")]
+    for change, message in bad:
+        with pytest.raises(ValueError, match=message):
+            run_trial(TrialConfig(dataset="procedural", **change), never, scene)
+        with pytest.raises(ValueError, match=message):
+            run_trials_batched([TrialConfig(dataset="procedural"), TrialConfig(dataset="procedural", **change)],
+                               never, scene)
+    assert never.calls == 0
+
+
+def test_query_view_from_the_seed(scene, field):
+    views = {run_trial(TrialConfig(dataset="procedural", sampler="rand", n_poses=5, n_pixels=10, n_pts=4,
+                                   iterations=1, seed=seed), field, scene).query_view for seed in range(8)}
+    assert len(views) > 1 and views <= set(range(4))
+
+
+def test_rand_and_mserrand_converge_on_the_exact_field(scene, field):
+    """CI-sized version of the issue's check (full size: benchmarks/bench_localise.py)."""
+    for sampler in ("rand", "MSERrand"):
+        results = [run_trial(TrialConfig(dataset="procedural", sampler=sampler, n_poses=40, n_pixels=200, n_pts=16,
+                                         iterations=10, seed=seed), field, scene) for seed in range(3)]
+        assert statistics.median(r.error_pct for r in results) < 3.0, [r.error_pct for r in results]
+        for r in results:
+            assert r.iterations[0].error_pct > r.error_pct
+            assert r.forward_passes_to_10pct is not None and r.forward_passes_to_10pct <= r.forward_passes
+
+
+def test_forward_facing_scenes_use_pick_and_perturb(field):
+    scene = small_procedural(48, 2, kind="forward")
+    config = TrialConfig(dataset="procedural", sampler="randfix", n_poses=30, n_pixels=100, n_pts=16, iterations=8,
+                         init_rotation_deg=3.0, init_translation=0.1, query_view=0)
+    result = run_trial(config, field, scene)
+    kept = [np.array(p) for p in result.top_poses]
+    assert all(np.allclose(p[:3, :3] @ p[:3, :3].T, np.eye(3), atol=1e-5) for p in kept)
+    assert result.error_pct < result.iterations[0].error_pct
+    # the best third is kept and re-rendered at the same (fixed) pixels: the best weight never drops
+    best = [r.best_weight for r in result.iterations]
+    assert all(later >= earlier for earlier, later in zip(best, best[1:])) and best[-1] > best[0]

@@ -1,0 +1,102 @@
+import cv2
+import numpy as np
+import pytest
+
+from nerfloc_core.samplers import (SAMPLERS, expand_patches, make_sampler, mser_pixels, orb_keypoints, patch_centres,
+                                   register)
+
+
+def checker_and_disc(size: int = 96) -> np.ndarray:
+    """A checkerboard in the top-left quarter (corners) and a flat dark disc (a stable region) on grey."""
+    image = np.full((size, size, 3), 170, np.uint8)
+    cells = (np.add.outer(np.arange(size // 2) // 8, np.arange(size // 2) // 8) % 2).astype(bool)
+    image[:size // 2, :size // 2][cells] = 20
+    image[:size // 2, :size // 2][~cells] = 240
+    cv2.circle(image, (3 * size // 4, 3 * size // 4), size // 6, (40, 60, 120), -1)
+    return image
+
+
+def draws(name, image, n, margin=0, times=3, seed=0):
+    draw = make_sampler(name, image, n, np.random.default_rng(seed), margin)
+    return [draw() for _ in range(times)]
+
+
+def distinct(pixels):
+    return len(np.unique(pixels, axis=0)) == len(pixels)
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLERS))
+def test_every_sampler_gives_distinct_pixels_in_bounds(name):
+    image = checker_and_disc()
+    for pixels in draws(name, image, 40, margin=1):
+        assert pixels.dtype == np.int64 and pixels.shape[1] == 2 and 0 < len(pixels) <= 40
+        assert distinct(pixels)
+        assert pixels.min() >= 1 and pixels.max() <= image.shape[0] - 2
+
+
+@pytest.mark.parametrize("name, redrawn", [("rand", True), ("randfix", False), ("ORB", False), ("ORBrand", True),
+                                           ("MSER", False), ("MSERrand", True)])
+def test_fixed_and_redrawn_samplers(name, redrawn):
+    first, second, _ = draws(name, checker_and_disc(), 30)
+    assert len(first) == 30
+    assert (not np.array_equal(first, second)) == redrawn
+
+
+def test_orb_finds_corners_and_mser_finds_flat_regions():
+    image = checker_and_disc()
+    gradient = np.hypot(*np.gradient(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(float)))
+    orb = orb_keypoints(image, 50, 0)
+    mser = mser_pixels(image, 0)
+    near_edges = cv2.dilate((gradient > 0).astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+    assert len(orb) > 10 and near_edges[orb[:, 0], orb[:, 1]].all()
+    assert (orb.max(axis=1) < 48).sum() > len(orb) / 2  # most on the checkerboard's corners
+    on_edges = lambda pixels: (gradient[pixels[:, 0], pixels[:, 1]] > 0).mean()
+    assert on_edges(mser) < 0.5 * on_edges(orb)  # measured 0.13 vs 0.38
+    # the disc's interior is one of the MSER regions
+    assert any((row, col) == (72, 72) for row, col in mser)
+
+
+def test_fewer_candidates_than_asked_uses_the_whole_pool_every_time():
+    image = checker_and_disc()
+    pool = orb_keypoints(image, 5000, 0)
+    assert len(pool) < 1000
+    for name in ("ORB", "ORBrand"):
+        for pixels in draws(name, image, 1000):
+            assert len(pixels) == len(pool)
+            assert {tuple(p) for p in pixels} == {tuple(p) for p in pool}
+
+
+def test_empty_pool_raises():
+    flat = np.full((64, 64, 3), 128, np.uint8)
+    for name in ("ORB", "ORBrand"):
+        with pytest.raises(ValueError, match="no candidate pixels"):
+            make_sampler(name, flat, 10, np.random.default_rng(0))
+    # a flat image is one stable region for MSER; random samplers need no features
+    for name in ("MSER", "MSERrand", "rand", "randfix"):
+        assert len(make_sampler(name, flat, 10, np.random.default_rng(0))()) == 10
+
+
+def test_same_seed_same_pixels():
+    image = checker_and_disc()
+    for name in SAMPLERS:
+        np.testing.assert_array_equal(draws(name, image, 25, seed=3)[2], draws(name, image, 25, seed=3)[2])
+
+
+def test_patches_fit_the_budget():
+    assert [patch_centres(n) for n in (9, 100, 500, 1000)] == [1, 11, 56, 111]
+    for n in (100, 500, 1000):
+        assert abs(patch_centres(n) * 9 - n) <= 0.01 * n
+    patch = expand_patches(np.array([[5, 7]]))
+    assert patch.tolist() == [[4, 6], [4, 7], [4, 8], [5, 6], [5, 7], [5, 8], [6, 6], [6, 7], [6, 8]]
+
+
+def test_adding_a_sampler_is_one_function():
+    @register("centre")
+    def centre(image, n, rng, margin):
+        pixels = np.array([[image.shape[0] // 2, image.shape[1] // 2]])
+        return lambda: pixels
+
+    try:
+        assert make_sampler("centre", checker_and_disc(), 5, np.random.default_rng(0))().tolist() == [[48, 48]]
+    finally:
+        del SAMPLERS["centre"]
