@@ -150,12 +150,21 @@ def run_metadata(results: Results) -> dict[str, str]:
         "git commit (aggregating code)": git_commit(),
         "trials done": str(len(trials)) + (f" of {expected}" if expected else ""),
         "trials failed": str(len(results.failed)),
+        "launches": launches(pd.concat([trials, results.failed])),
         "total forward passes": f"{int(trials['forward_passes'].sum()):,}",
         "trial compute time": f"{trials['wall_seconds'].sum():.1f} s",
         "wall time (first to last finished trial)": f"{(finished.max() - finished.min()).total_seconds():.1f} s"
         if len(finished) else "–",
         "generated": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }  # fmt: skip
+
+
+def launches(attempts: pd.DataFrame) -> str:
+    """How many launches wrote these trials, and the latest one's id."""
+    if attempts.empty:
+        return "–"
+    latest = attempts.sort_values("finished_at")["launch_id"].iloc[-1]
+    return f"{attempts['launch_id'].nunique()} (latest {latest})"
 
 
 def grid_name(results: Results) -> str:

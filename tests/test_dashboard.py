@@ -145,6 +145,7 @@ def test_dashboard_in_chromium(synthetic):
     tables = check_dashboard(results, out)
     trials = raw_ok_trials(results)
 
+    assert dict(tables["metadata"])["launches"] == "1 (latest L1)"
     forward = tables["T_forward_passes"]
     assert body_row(forward, "pixel", "ORB") == ["–", "–"]  # no ORB trial is below 10%
     compare = tables["T_compare_mean_error"]
