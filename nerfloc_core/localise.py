@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import difflib
 import json
-import math
 import time
 import zlib
 from dataclasses import asdict, dataclass, field as dataclass_field
@@ -96,6 +95,8 @@ class TrialConfig:
         if not 0.0 < self.cem_elite_fraction <= 1.0 or not 0.0 < self.keep_fraction <= 1.0:
             raise ValueError("cem_elite_fraction and keep_fraction must be in (0, 1]")
         if dataset is not None:
+            if "train" not in dataset.poses:
+                raise ValueError(f"dataset {dataset.name!r} has no train poses: the particles' range comes from them")
             n_views = dataset.split(QUERY_SPLIT)[0].shape[0]
             if self.query_view is not None and not 0 <= self.query_view < n_views:
                 raise ValueError(f"query_view {self.query_view} is outside the {QUERY_SPLIT} split of "
@@ -183,7 +184,7 @@ class ParticleSearch:
 def particle_search(config: TrialConfig, dataset: SceneDataset) -> ParticleSearch:
     """Object scenes: spherical particles in the training poses' range, CEM. Forward-facing
     scenes: perturbed training poses, pick-and-perturb."""
-    train = dataset.split("train")[1].double().numpy()
+    train = dataset.poses["train"].double().numpy()
     if dataset.kind == "object":
         region = spherical_range(train)
         return ParticleSearch(initial=lambda rng: region.sample(config.n_poses, rng),
@@ -349,3 +350,120 @@ def run_trials_batched(configs: list[TrialConfig], field: Field, dataset: SceneD
                     del pending[i]
     wall = (time.perf_counter() - start) / max(1, len(configs))
     return [trial_result(config, started[i][0], traces[i], wall) for i, config in enumerate(configs)]
+
+
+# ---- command line -----------------------------------------------------------------------------
+
+def load_trial_field(args, dataset: SceneDataset, device) -> Field:
+    """The field named on the command line: ``--checkpoint PATH`` or ``--field exact`` (procedural scenes)."""
+    if args.field == "exact":
+        if dataset.source != "procedural":
+            raise SystemExit("--field exact is only known for the procedural scenes")
+        from nerfloc_core.datasets.procedural import exact_field
+
+        return exact_field(dataset).to(device)
+    if args.checkpoint is None:
+        raise SystemExit("give --checkpoint PATH (a trained field) or --field exact (procedural scenes)")
+    from nerfloc_core.fields.io import load_field
+
+    return load_field(args.checkpoint, device=device)[0]
+
+
+def summary(result: TrialResult) -> str:
+    c = result.config
+    return "\n".join([
+        f"{c.dataset} view {result.query_view}: {c.sampler} {c.mode}, {c.n_poses} poses x "
+        f"{result.n_pixels_rendered} pixels x {c.n_pts} pts, {c.iterations} iterations, seed {c.seed}",
+        f"error {result.error_pct:.2f}%  TE {result.translation_error_pct:.2f}%  RE {result.rotation_error_pct:.2f}%"
+        f"  rotation {result.rotation_error_deg:.2f} deg",
+        f"forward passes {result.forward_passes:,} (to <=10%: "
+        f"{'never' if result.forward_passes_to_10pct is None else f'{result.forward_passes_to_10pct:,}'})"
+        f"  wall {result.wall_seconds:.1f} s",
+    ])
+
+
+@torch.no_grad()
+def save_figure(result: TrialResult, field: Field, dataset: SceneDataset, path: str | Path) -> None:
+    """Observed image with the last iteration's pixels, the render at the best estimate, error vs iteration."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from nerfloc_core.renderer import render_image
+
+    observed = dataset.split(QUERY_SPLIT)[0][result.query_view].numpy()
+    best = torch.tensor(result.top_poses[0], dtype=torch.float32, device=field_device(field))
+    rendered = render_image(field, dataset.camera, best, result.config.n_pts).clamp(0, 1).cpu().numpy()
+    pixels = np.array(result.pixels)
+    figure, axes = plt.subplots(1, 3, figsize=(13, 4.2))
+    axes[0].imshow(observed)
+    axes[0].scatter(pixels[:, 1], pixels[:, 0], s=4, c="red")
+    axes[0].set_title(f"observed view {result.query_view}, {len(pixels)} {result.config.sampler} pixels")
+    axes[1].imshow(rendered)
+    axes[1].set_title(f"render at the best estimate ({result.error_pct:.2f}% error)")
+    for axis in axes[:2]:
+        axis.axis("off")
+    iterations = [r.iteration for r in result.iterations]
+    for key, label in [("error_pct", "error"), ("translation_error_pct", "TE"), ("rotation_error_pct", "RE")]:
+        axes[2].plot(iterations, [getattr(r, key) for r in result.iterations], marker="o", ms=3, label=label)
+    axes[2].axhline(TEN_PERCENT, color="grey", ls=":", lw=1)
+    axes[2].set(xlabel="iteration", ylabel="% (of max distance / of 180 deg)", yscale="log", title="top-5 error")
+    axes[2].legend()
+    figure.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    defaults = TrialConfig(dataset="")
+    parser = argparse.ArgumentParser(prog="python -m nerfloc_core.localise", description="Run one localisation trial.")
+    parser.add_argument("--data-root", default=None, help="data root (else $NERFLOC_DATA_ROOT, else ./data)")
+    parser.add_argument("--dataset", required=True, help="scene name: lego, fern, procedural, ...")
+    parser.add_argument("--format", default=None, help="blender, llff or procedural (default: from the name)")
+    parser.add_argument("--checkpoint", default=None, help="trained field checkpoint")
+    parser.add_argument("--field", choices=["exact"], default=None, help="the procedural scene's exact field")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--sampler", default=defaults.sampler, help=f"one of {sorted(SAMPLERS)}")
+    parser.add_argument("--mode", default=defaults.mode, choices=MODES)
+    parser.add_argument("--poses", type=int, default=defaults.n_poses)
+    parser.add_argument("--pixels", type=int, default=defaults.n_pixels)
+    parser.add_argument("--pts", type=int, default=defaults.n_pts)
+    parser.add_argument("--iterations", type=int, default=defaults.iterations)
+    parser.add_argument("--sigma-e", type=float, default=defaults.sigma_e)
+    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--query-view", type=int, default=None)
+    parser.add_argument("--json", default=None, help="write the full result here")
+    parser.add_argument("--figure", default=None, help="save a PNG: pixels, render at the estimate, error curve")
+    return parser.parse_args(argv)
+
+
+def main(argv=None) -> TrialResult:
+    from nerfloc_core.datasets import load_dataset
+
+    args = parse_args(argv)
+    config = TrialConfig(dataset=args.dataset, sampler=args.sampler, mode=args.mode, n_poses=args.poses,
+                         n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
+                         seed=args.seed, query_view=args.query_view)
+    try:
+        config.validate()
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from None
+    dataset = load_dataset(args.dataset, args.format, args.data_root)
+    field = load_trial_field(args, dataset, args.device)
+    try:
+        result = run_trial(config, field, dataset, device=args.device)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from None
+    print(summary(result))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result.to_dict(), indent=1))
+    if args.figure:
+        save_figure(result, field, dataset, args.figure)
+    return result
+
+
+if __name__ == "__main__":
+    main()

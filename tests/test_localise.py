@@ -26,7 +26,7 @@ def small_procedural(resolution: int, n_test: int, kind: str = "object") -> Scen
     poses = procedural.camera_poses(100, n_test)
     images = {"train": torch.zeros(0, resolution, resolution, 3),
               "test": procedural.render_views(procedural.ProceduralField(), camera, poses["test"], n_pts=64)}
-    return SceneDataset(name="procedural", kind=kind, camera=camera, images=images, poses=poses)
+    return SceneDataset(name="procedural", kind=kind, camera=camera, images=images, poses=poses, source="procedural")
 
 
 @pytest.fixture(scope="module")
@@ -133,3 +133,20 @@ def test_forward_facing_scenes_use_pick_and_perturb(field):
     # the best third is kept and re-rendered at the same (fixed) pixels: the best weight never drops
     best = [r.best_weight for r in result.iterations]
     assert all(later >= earlier for earlier, later in zip(best, best[1:])) and best[-1] > best[0]
+
+
+def test_command_line_writes_json_and_figure(scene, tmp_path, monkeypatch, capsys):
+    from nerfloc_core import localise
+
+    monkeypatch.setattr("nerfloc_core.datasets.load_dataset", lambda name, format=None, data_root=None: scene)
+    out = tmp_path / "trial.json"
+    localise.main(["--dataset", "procedural", "--field", "exact", "--sampler", "MSERrand", "--poses", "10",
+                   "--pixels", "50", "--pts", "8", "--iterations", "3", "--seed", "1", "--json", str(out),
+                   "--figure", str(tmp_path / "trial.png")])
+    saved = json.loads(out.read_text())
+    assert saved["config"]["sampler"] == "MSERrand" and saved["forward_passes"] == 10 * 50 * 8 * 3
+    assert len(saved["iterations"]) == 3 and len(saved["top_poses"]) == 5
+    assert "error" in capsys.readouterr().out
+    assert (tmp_path / "trial.png").stat().st_size > 10_000
+    with pytest.raises(SystemExit, match="did you mean 'ORBrand'"):
+        localise.main(["--dataset", "procedural", "--field", "exact", "--sampler", "ORBrnd"])
