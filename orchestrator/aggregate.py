@@ -67,22 +67,20 @@ class Report:
 def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Report:
     report = Report(run_metadata(results), coverage_notes(results, n_pixels, n_poses), results.grid_text)
     trials = results.trials
-    if not trials.empty:
-        ours = {
-            "mean_error": paper_tables.mean_error_table(trials),
-            "te_re": paper_tables.te_re_table(trials, n_pixels, n_poses),
-            "forward_passes": paper_tables.forward_pass_table(trials),
-        }
-        report.sections += [
-            ("The paper's tables", [t for t in ours.values() if not t.data.empty]),  # coverage notes say why not
-            ("Figures", result_figures(results)),
-            ("Comparison with the paper", comparison_tables(ours, n_pixels, n_poses)),
-            ("Statistics beyond the paper", [stats.sampler_pairs_table(trials)]),
-        ]
-    elif not results.likelihood.empty:
-        report.sections.append(("Figures", likelihood_figures(results)))
-    if not results.failed.empty:
-        report.sections.append(("Failed trials", [failed_table(results.failed)]))
+    ours = {} if trials.empty else {
+        "mean_error": paper_tables.mean_error_table(trials),
+        "te_re": paper_tables.te_re_table(trials, n_pixels, n_poses),
+        "forward_passes": paper_tables.forward_pass_table(trials),
+    }  # fmt: skip
+    plots = (trial_figures(results) if ours else []) + likelihood_figures(results)
+    sections = [
+        ("The paper's tables", [t for t in ours.values() if not t.data.empty]),  # the notes say why not
+        ("Figures", plots),
+        ("Comparison with the paper", comparison_tables(ours, n_pixels, n_poses) if ours else []),
+        ("Statistics beyond the paper", [stats.sampler_pairs_table(trials)] if ours else []),
+        ("Failed trials", [failed_table(results.failed)] if not results.failed.empty else []),
+    ]
+    report.sections = [(title, items) for title, items in sections if items]
     return report
 
 
@@ -99,7 +97,7 @@ def comparison_tables(ours: dict[str, Table], n_pixels: int, n_poses: int) -> li
     return tables + [compare.rank_agreement(data)]
 
 
-def result_figures(results: Results) -> list[ReportFigure]:
+def trial_figures(results: Results) -> list[ReportFigure]:
     items = [
         ReportFigure(f"heatmap_{n_pts}pt", f"Final error, {n_pts} points per ray",
                      "Mean final pose error (%) over seeds per sampler and mode (rows) against "
@@ -113,7 +111,7 @@ def result_figures(results: Results) -> list[ReportFigure]:
             "the mean cumulative forward passes spent by then (bottom). Solid: pixel, dashed: patch.",
             figures.convergence(results.trials, results.iterations),
         ))  # fmt: skip
-    return items + likelihood_figures(results)
+    return items
 
 
 def likelihood_figures(results: Results) -> list[ReportFigure]:
