@@ -8,7 +8,6 @@ from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from orchestrator.storage import ResultStore
 
@@ -24,7 +23,7 @@ def trial_rows(datasets=("lego", "drums", "procedural"), samplers=SAMPLERS, mode
     rows = []
     axes = itertools.product(datasets, samplers, modes, *GRID_AXES.values())
     for n, (dataset, sampler, mode, n_poses, n_pixels, n_pts, s) in enumerate(axes):
-        error = (60 - 8 * samplers.index(sampler) if sampler in samplers else 30) * rng.uniform(0.5, 1.5)
+        error = (60 - 8 * samplers.index(sampler)) * rng.uniform(0.5, 1.5)
         fp = n_poses * n_pixels * n_pts * ITERATIONS
         rows.append({
             "trial_id": f"t{n:05d}", "dataset": dataset, "sampler": sampler, "mode": mode,
@@ -69,7 +68,3 @@ def write_results(location: Path, rows: list[dict], failed: list[dict] = (), gri
         store.write(list(failed), [])
     if grid_yaml is not None:
         (Path(location) / "grid.yaml").write_text(grid_yaml)
-
-
-def frame(rows: list[dict]) -> pd.DataFrame:
-    return pd.DataFrame(rows)
