@@ -1,0 +1,180 @@
+"""The paper's likelihood figure: how each sampler's likelihood falls off as the pose turns away.
+
+For one test view and each sampler, the sampler's first draw of pixels (1000 on a 100x100 image by
+default) is rendered from the ground-truth pose turned by each angle about the camera's own x axis
+(optionally y and z too), and the likelihood ``w = exp(-e_ave / sigma_e)`` (Eq. 2, 3) is recorded.
+Corner samplers (ORB) should cut off more sharply than stable-region ones (MSER).
+
+CLI::
+
+    python -m nerfloc_core.likelihood_study --dataset procedural --field exact --out out/likelihood
+    python -m nerfloc_core.likelihood_study --data-root DATA --dataset lego --checkpoint field.pt --out ...
+
+writes ``likelihood.csv`` (sampler, axis, angle_deg, error, likelihood, n_pixels) and ``likelihood.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from nerfloc_core.fields.base import Field
+from nerfloc_core.likelihood import average_error, weights
+from nerfloc_core.localise import QUERY_SPLIT, field_device, load_trial_field
+from nerfloc_core.poses import axis_angle_matrix
+from nerfloc_core.renderer import render_pixels
+from nerfloc_core.samplers import SAMPLERS, make_sampler
+from nerfloc_core.scene import SceneDataset
+
+AXES = {"x": 0, "y": 1, "z": 2}
+COLUMNS = ("sampler", "axis", "angle_deg", "error", "likelihood", "n_pixels")
+
+
+def turned_poses(pose: np.ndarray, axis: str, angles_deg: np.ndarray) -> np.ndarray:
+    """``pose`` (4, 4) turned about its own ``axis`` by each angle: (n_angles, 4, 4)."""
+    rotvecs = np.zeros((len(angles_deg), 3))
+    rotvecs[:, AXES[axis]] = np.radians(angles_deg)
+    poses = np.repeat(pose[None].astype(np.float64), len(angles_deg), axis=0)
+    poses[:, :3, :3] = poses[:, :3, :3] @ axis_angle_matrix(rotvecs)
+    return poses
+
+
+def at_width(dataset: SceneDataset, width: int) -> SceneDataset:
+    """The dataset with its test images area-resized to ``width`` (aspect kept) and the focal scaled."""
+    camera = dataset.camera
+    if camera.width == width:
+        return dataset
+    height = round(camera.height * width / camera.width)
+    images = torch.from_numpy(np.stack([cv2.resize(image.numpy(), (width, height), interpolation=cv2.INTER_AREA)
+                                        for image in dataset.split(QUERY_SPLIT)[0]]))
+    return replace(dataset, camera=replace(camera, width=width, height=height, focal=camera.focal * width / camera.width),
+                   images={**dataset.images, QUERY_SPLIT: images})
+
+
+@torch.no_grad()
+def likelihood_curves(field: Field, dataset: SceneDataset, query_view: int, samplers: list[str], n_pixels: int,
+                      n_pts: int, angles_deg: np.ndarray, axes: list[str], sigma_e: float = 2.0,
+                      colour_scale: float = 255.0, seed: int = 0) -> tuple[list[dict], dict[str, np.ndarray]]:
+    """Rows (one per sampler, axis and angle) and each sampler's pixels (k, 2)."""
+    images, poses = dataset.split(QUERY_SPLIT)
+    image, pose = images[query_view], poses[query_view].double().numpy()
+    image_u8 = (image.clamp(0, 1) * 255).round().to(torch.uint8).numpy()
+    device = field_device(field)
+    rows, chosen = [], {}
+    for sampler in samplers:
+        pixels = make_sampler(sampler, image_u8, n_pixels, np.random.default_rng(seed))()
+        chosen[sampler] = pixels
+        observed = image[pixels[:, 0], pixels[:, 1]]
+        for axis in axes:
+            turned = torch.as_tensor(turned_poses(pose, axis, angles_deg), dtype=torch.float32, device=device)
+            rgb = render_pixels(field, dataset.camera, turned, torch.as_tensor(pixels, device=device), n_pts).rgb.cpu()
+            errors = average_error(rgb, observed, colour_scale)
+            for angle, error, w in zip(angles_deg, errors.tolist(), weights(errors, sigma_e).tolist()):
+                rows.append(dict(sampler=sampler, axis=axis, angle_deg=float(angle), error=error, likelihood=w,
+                                 n_pixels=len(pixels)))
+    return rows, chosen
+
+
+def write_csv(rows: list[dict], path: Path) -> None:
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def plot(rows: list[dict], image: np.ndarray, pixels: dict[str, np.ndarray], path: Path) -> None:
+    """Top: each sampler's pixels on the view. Bottom: likelihood against angle, one panel per axis."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    samplers, axes = list(pixels), sorted({r["axis"] for r in rows}, key=list(AXES).index)
+    figure = plt.figure(figsize=(max(12, 2.2 * len(samplers)), 7))
+    grid = figure.add_gridspec(2, max(len(samplers), len(axes)))
+    for i, sampler in enumerate(samplers):
+        panel = figure.add_subplot(grid[0, i])
+        panel.imshow(image)
+        panel.scatter(pixels[sampler][:, 1], pixels[sampler][:, 0], s=1, c="red")
+        panel.set_title(f"{sampler} ({len(pixels[sampler])})", fontsize=9)
+        panel.axis("off")
+    width = grid.ncols // len(axes)
+    for j, axis in enumerate(axes):
+        panel = figure.add_subplot(grid[1, j * width:(j + 1) * width])
+        for sampler in samplers:
+            curve = [r for r in rows if r["sampler"] == sampler and r["axis"] == axis]
+            panel.plot([r["angle_deg"] for r in curve], [r["likelihood"] for r in curve], label=sampler)
+        panel.set(xlabel=f"rotation about the camera's {axis} axis (deg)", ylabel="likelihood exp(-e/sigma_e)")
+        panel.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m nerfloc_core.likelihood_study", description=__doc__.split("\n")[0])
+    parser.add_argument("--data-root", default=None)
+    parser.add_argument("--dataset", default="procedural")
+    parser.add_argument("--format", default=None)
+    parser.add_argument("--checkpoint", default=None, help="trained field checkpoint")
+    parser.add_argument("--field", choices=["exact"], default=None, help="the procedural scene's exact field")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--view", type=int, default=0, help="index into the test split")
+    parser.add_argument("--width", type=int, default=100, help="test images resized to this width")
+    parser.add_argument("--pixels", type=int, default=1000)
+    parser.add_argument("--pts", type=int, default=32)
+    parser.add_argument("--samplers", nargs="+", default=sorted(SAMPLERS, key=str.lower))
+    parser.add_argument("--axes", nargs="+", default=["x"], choices=list(AXES))
+    parser.add_argument("--max-angle", type=float, default=40.0)
+    parser.add_argument("--step", type=float, default=2.0)
+    parser.add_argument("--sigma-e", type=float, default=2.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="out/likelihood", help="folder for likelihood.csv and likelihood.png")
+    return parser.parse_args(argv)
+
+
+def main(argv=None) -> Path:
+    from nerfloc_core.datasets import dataset_format, load_dataset
+
+    args = parse_args(argv)
+    unknown = [s for s in args.samplers if s not in SAMPLERS]
+    if unknown:
+        raise SystemExit(f"unknown samplers {unknown}; known: {sorted(SAMPLERS)}")
+    if args.field is None and args.checkpoint is None and args.dataset.startswith("procedural"):
+        args.field = "exact"
+    options = dict(splits=(QUERY_SPLIT,), resolution=args.width) if dataset_format(args.dataset, args.format) == \
+        "procedural" else {}
+    dataset = at_width(load_dataset(args.dataset, args.format, args.data_root, **options), args.width)
+    if not 0 <= args.view < dataset.split(QUERY_SPLIT)[0].shape[0]:
+        raise SystemExit(f"--view {args.view} is outside the {QUERY_SPLIT} split")
+    field = load_trial_field(args, dataset, args.device)
+    angles = np.arange(-args.max_angle, args.max_angle + 0.5 * args.step, args.step)
+    rows, pixels = likelihood_curves(field, dataset, args.view, args.samplers, args.pixels, args.pts, angles, args.axes,
+                                     args.sigma_e, seed=args.seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(rows, out / "likelihood.csv")
+    plot(rows, dataset.split(QUERY_SPLIT)[0][args.view].numpy(), pixels, out / "likelihood.png")
+    for sampler in args.samplers:
+        curve = [r for r in rows if r["sampler"] == sampler and r["axis"] == args.axes[0]]
+        print(f"{sampler:>9}: likelihood at 0 deg {max(r['likelihood'] for r in curve):.3g}, "
+              f"half-width {half_width(curve):.1f} deg ({curve[0]['n_pixels']} pixels)")
+    print(f"wrote {out / 'likelihood.csv'} and {out / 'likelihood.png'}")
+    return out
+
+
+def half_width(curve: list[dict]) -> float:
+    """Half the angular width where the likelihood is at least half its maximum, degrees."""
+    peak = max(r["likelihood"] for r in curve)
+    above = [r["angle_deg"] for r in curve if r["likelihood"] >= 0.5 * peak]
+    return 0.5 * (max(above) - min(above))
+
+
+if __name__ == "__main__":
+    main()
