@@ -11,8 +11,9 @@ import torch
 
 from nerfloc_core.datasets import load_dataset
 from nerfloc_core.datasets.blender import load_blender
-from nerfloc_core.datasets.procedural import (CUBE, DISCS, EDGE, SIGMA_MAX, ProceduralField, camera_poses,
-                                              load_procedural, procedural_camera, solids, write_blender)
+from nerfloc_core.datasets.procedural import (CUBE, DISCS, EDGE, SIGMA_MAX, ProceduralField, camera_poses, exact_field,
+                                              forward_frame, load_procedural, procedural_camera, solids,
+                                              write_blender)
 from nerfloc_core.fields.base import Field
 from nerfloc_core.renderer import render_image
 
@@ -91,3 +92,29 @@ def test_blender_export_round_trip(small, tmp_path):
     assert torch.allclose(loaded.poses["test"], small.poses["test"])
     assert (loaded.images["train"] - small.images["train"]).abs().max() <= 0.5 / 255 + 1e-6
     assert loaded.names == small.names
+
+
+def test_forward_variant_llff_conventions():
+    scene = load_dataset("procedural_forward", resolution=16)
+    assert scene.kind == "forward" and scene.max_distance == 2.0
+    assert scene.camera.ndc and (scene.camera.near, scene.camera.far) == (0.0, 1.0) and not scene.camera.white_background
+    assert (scene.camera.height, scene.camera.width, scene.camera.focal) == (12, 16, 1.2 * 16)
+    assert scene.names["test"] == ["image000", "image008", "image016"] and scene.images["train"].shape == (17, 12, 16, 3)
+    poses = torch.cat([scene.poses["train"], scene.poses["test"]])
+    assert torch.equal(poses[:, :3, :3], torch.eye(3).expand(20, 3, 3))  # all look down -z of the frame
+    assert poses[:, 2, 3].abs().max() == 0 and poses[:, :2, 3].abs().max() < 0.5
+    assert scene.images["test"].min() > 0.05  # the backdrop: every ray hits something
+
+
+def test_forward_field_inverts_ndc():
+    height, width, focal = 12, 16, 1.2 * 16
+    field = exact_field(load_procedural(resolution=16, forward=True, splits=("test",)))
+    assert field.forward_camera == (height, width, focal)
+    frame = torch.tensor([[0.3, -0.2, -1.5], [-1.0, 0.4, -4.0], [0.0, 0.0, -1.0]])
+    x, y, z = frame.unbind(-1)
+    ndc = torch.stack([-2 * focal / width * x / z, -2 * focal / height * y / z, 1 + 2 / z], dim=-1)
+    world_from_frame, scale = forward_frame()
+    expected = frame.double() / scale @ torch.tensor(world_from_frame[:3, :3]).T + torch.tensor(world_from_frame[:3, 3])
+    assert torch.allclose(field.world_points(ndc).double(), expected, atol=1e-5)
+    world = ProceduralField()(expected.float(), expected.float())
+    assert torch.allclose(field(ndc, ndc)[1], world[1], atol=1e-3)  # same density where the wall is not nearest

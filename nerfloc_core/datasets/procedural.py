@@ -44,6 +44,10 @@ PILLAR = dict(centre=(0.55, 0.55, 0.75), half=(0.18, 0.18, 0.55), yaw=-0.3, stri
               colours=((0.95, 0.50, 0.10), (0.10, 0.35, 0.20)))
 BLOCK = dict(centre=(0.55, -0.75, 0.4), half=(0.35, 0.25, 0.2), yaw=0.2, colour=(0.25, 0.65, 0.35))
 SPHERE = dict(centre=(-0.55, 0.45, 0.55), radius=0.35, colour=(0.55, 0.30, 0.70))
+# forward-facing variant only: a wall behind the scene with large two-tone squares, so every ray hits
+BACKDROP = dict(centre=(0.0, 2.4, 0.0), half=(10.0, 0.2, 10.0), square=1.5,
+                colours=((0.70, 0.80, 0.90), (0.55, 0.65, 0.80)))
+FORWARD_VIEW = dict(direction=(0.0, -1.0, 0.35), distance=4.0, grid=(5, 4), spread=(1.2, 0.8), n_views=20)
 
 
 def box_local(points: torch.Tensor, centre, yaw: float = 0.0) -> torch.Tensor:
@@ -85,8 +89,18 @@ def plate_colour(points: torch.Tensor) -> torch.Tensor:
     return colour
 
 
-def solids(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Signed distances (n, n_solids) and colours (n, n_solids, 3) of every solid at ``points`` (n, 3)."""
+def backdrop_colour(points: torch.Tensor) -> torch.Tensor:
+    """(n, 3) the backdrop's large squares, in its x-z plane."""
+    cells = torch.floor(points[:, [0, 2]] / BACKDROP["square"]).sum(dim=-1).remainder(2)[:, None]
+    first, second = (points.new_tensor(c) for c in BACKDROP["colours"])
+    return first + cells * (second - first)
+
+
+def solids(points: torch.Tensor, backdrop: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """Signed distances (n, n_solids) and colours (n, n_solids, 3) of every solid at ``points`` (n, 3).
+
+    Solids in order: plate, cube, pillar, block, sphere (and the backdrop if asked).
+    """
     cube = box_local(points, CUBE["centre"], CUBE["yaw"])
     pillar = box_local(points, PILLAR["centre"], PILLAR["yaw"])
     block = box_local(points, BLOCK["centre"], BLOCK["yaw"])
@@ -106,20 +120,49 @@ def solids(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         points.new_tensor(BLOCK["colour"]).expand(n, 3),
         points.new_tensor(SPHERE["colour"]).expand(n, 3),
     ], dim=1)
+    if backdrop:
+        wall = box_sdf(box_local(points, BACKDROP["centre"]), BACKDROP["half"])
+        distances = torch.cat([distances, wall[:, None]], dim=1)
+        colours = torch.cat([colours, backdrop_colour(points)[:, None]], dim=1)
     return distances, colours
 
 
 class ProceduralField(Field):
-    """The procedural scene's exact density and colour (no view dependence), in world coordinates."""
+    """The procedural scene's exact density and colour (no view dependence).
+
+    Object-centric (default): points are world coordinates. Forward-facing (``forward_camera`` =
+    (height, width, focal) of the NDC camera): points are NDC coordinates of the normalised
+    forward frame (see :func:`forward_frame`), mapped back to the world before evaluation.
+    """
 
     field_type = "procedural"
 
+    def __init__(self, forward_camera: tuple[int, int, float] | None = None):
+        super().__init__()
+        self.forward_camera = None if forward_camera is None else tuple(forward_camera)
+        if self.forward_camera is not None:
+            world_from_frame, scale = forward_frame()
+            self.register_buffer("world_from_frame", torch.tensor(world_from_frame, dtype=torch.float32), persistent=False)
+            self.scale = scale
+
     def forward(self, points: torch.Tensor, view_dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        distances, colours = solids(points)
+        if self.forward_camera is not None:
+            points = self.world_points(points)
+        distances, colours = solids(points, backdrop=self.forward_camera is not None)
         nearest = distances.min(dim=-1)
         rgb = colours.gather(1, nearest.indices[:, None, None].expand(-1, 1, 3))[:, 0]
         sigma = SIGMA_MAX * torch.sigmoid(-nearest.values / EDGE)
         return rgb, sigma
+
+    def world_points(self, ndc: torch.Tensor) -> torch.Tensor:
+        """Invert nerf-pytorch's NDC map (near plane 1) and the forward frame: (n, 3) -> (n, 3) world."""
+        height, width, focal = self.forward_camera
+        z = 2.0 / (ndc[:, 2].clamp(max=1.0 - 1e-6) - 1.0)  # NDC z in [-1, 1) -> frame z in (-inf, -1]
+        frame = torch.stack([-ndc[:, 0] * z * width / (2 * focal), -ndc[:, 1] * z * height / (2 * focal), z], -1)
+        return frame / self.scale @ self.world_from_frame[:3, :3].T + self.world_from_frame[:3, 3]
+
+    def config(self) -> dict:
+        return {"forward_camera": None if self.forward_camera is None else list(self.forward_camera)}
 
 
 def look_at(position: np.ndarray, target: np.ndarray = np.zeros(3), up: np.ndarray = np.array([0.0, 0.0, 1.0])):
@@ -150,6 +193,33 @@ def camera_poses(n_train: int, n_test: int, seed: int = 0) -> dict[str, torch.Te
             for split, p in (("train", train), ("test", test))}
 
 
+def forward_frame() -> tuple[np.ndarray, float]:
+    """(world_from_frame (4, 4), scale) of the forward-facing variant, the LLFF way.
+
+    The frame is the cameras' common pose (looking at the scene from ``FORWARD_VIEW``); positions
+    in it are multiplied by ``scale = 1 / (0.75 * nearest scene depth)`` as LLFF loaders do.
+    """
+    direction = np.asarray(FORWARD_VIEW["direction"]) / np.linalg.norm(FORWARD_VIEW["direction"])
+    world_from_frame = look_at(FORWARD_VIEW["distance"] * direction)
+    nearest_depth = FORWARD_VIEW["distance"] - 1.7  # the scene lies within 1.7 of the origin
+    return world_from_frame, 1.0 / (0.75 * nearest_depth)
+
+
+def forward_poses(seed: int = 0) -> torch.Tensor:
+    """(n_views, 4, 4) poses in the forward frame: a grid of positions in the common image plane
+    (seeded jitter of 5 % of the spacing), all with the frame's orientation."""
+    _, scale = forward_frame()
+    columns, rows = FORWARD_VIEW["grid"]
+    spread_x, spread_y = FORWARD_VIEW["spread"]
+    rng = np.random.default_rng(seed)
+    xs, ys = np.meshgrid(np.linspace(-0.5, 0.5, columns) * spread_x, np.linspace(-0.5, 0.5, rows) * spread_y)
+    offsets = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=-1)
+    offsets[:, :2] += rng.uniform(-0.05, 0.05, (xs.size, 2)) * np.array([spread_x / columns, spread_y / rows])
+    poses = np.tile(np.eye(4), (xs.size, 1, 1))
+    poses[:, :3, 3] = offsets * scale
+    return torch.tensor(poses[:FORWARD_VIEW["n_views"]], dtype=torch.float32)
+
+
 @torch.no_grad()
 def render_views(field: Field, camera: Camera, poses: torch.Tensor, n_pts: int = IMAGE_PTS) -> torch.Tensor:
     """(n, H, W, 3) images of ``field`` from ``poses`` (n, 4, 4)."""
@@ -170,7 +240,7 @@ def load_procedural(resolution: int = 100, n_train: int = 100, n_test: int = 25,
     splits: which of ``train`` and ``test`` to render (localisation needs only ``test``).
     """
     if forward:
-        raise NotImplementedError("the forward-facing procedural variant is not built yet")
+        return load_procedural_forward(resolution, seed, splits)
     camera = procedural_camera(resolution)
     poses = {split: p for split, p in camera_poses(n_train, n_test, seed).items() if split in splits}
     field = ProceduralField()
@@ -178,6 +248,32 @@ def load_procedural(resolution: int = 100, n_train: int = 100, n_test: int = 25,
     names = {split: [f"r_{i}" for i in range(p.shape[0])] for split, p in poses.items()}
     return SceneDataset(name="procedural", kind="object", camera=camera, images=images, poses=poses, names=names,
                         source="procedural")
+
+
+def load_procedural_forward(resolution: int = 100, seed: int = 0,
+                            splits: tuple[str, ...] = ("train", "test")) -> SceneDataset:
+    """The forward-facing variant (LLFF conventions): ``resolution`` wide, 3:4 aspect, 20 views
+    with every 8th held out for ``test``, rendered in NDC (near 0, far 1), no white background."""
+    height = resolution * 3 // 4
+    camera = Camera(height=height, width=resolution, focal=1.2 * resolution, near=0.0, far=1.0, ndc=True)
+    field = ProceduralField(forward_camera=(height, resolution, camera.focal))
+    poses = forward_poses(seed)
+    index = np.arange(poses.shape[0])
+    chosen = {"train": index[index % 8 != 0], "test": index[::8]}
+    chosen = {split: i for split, i in chosen.items() if split in splits}
+    return SceneDataset(
+        name="procedural_forward", kind="forward", camera=camera,
+        images={split: render_views(field, camera, poses[i]) for split, i in chosen.items()},
+        poses={split: poses[i] for split, i in chosen.items()},
+        names={split: [f"image{j:03d}" for j in i] for split, i in chosen.items()},
+        source="procedural",
+    )
+
+
+def exact_field(dataset: SceneDataset) -> ProceduralField:
+    """The ground-truth field of a procedural dataset (either variant), in the space it is rendered in."""
+    camera = dataset.camera
+    return ProceduralField(forward_camera=(camera.height, camera.width, camera.focal) if camera.ndc else None)
 
 
 def write_blender(dataset: SceneDataset, out_dir: str | Path) -> Path:
