@@ -8,7 +8,7 @@
 #       python -m orchestrator.launch /opt/nerfloc/experiments/full_grid.yaml --address ray-head:6379
 #
 # Published ports bind the host's loopback (127.0.0.1) unless NERFLOC_BIND_ADDRESS says otherwise:
-# Ray dashboard http://127.0.0.1:8265 (it asks for the token), Ray client 127.0.0.1:10001,
+# Ray dashboard http://127.0.0.1:8265 (it needs the token), Ray client 127.0.0.1:10001,
 # MLflow http://127.0.0.1:5000. Ray nodes on several machines need host networking instead of
 # this file's bridge network: docs/cluster.md.
 

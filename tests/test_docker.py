@@ -4,6 +4,7 @@ compose file parses and references only things that exist. No Docker engine is n
 from __future__ import annotations
 
 import re
+import shlex
 import subprocess
 import sys
 import tomllib
@@ -265,3 +266,44 @@ def test_compose_commands_use_options_the_installed_tools_have(compose):
         for name in services:
             unknown = set(flags(compose["services"][name]["command"])) - known
             assert not unknown, f"{name}: `{command.name}` has no option {sorted(unknown)}"
+
+
+# --- docs/cluster.md ----------------------------------------------------------------------------
+
+def doc_commands() -> list[list[str]]:
+    """The shell commands of docs/cluster.md's code blocks: continuations joined, $PORTS expanded,
+    <placeholders> filled in, split into words."""
+    text = (REPO / "docs" / "cluster.md").read_text()
+    lines = "\n".join(re.findall(r"```bash\n(.*?)```", text, re.DOTALL)).replace("\\\n", " ").splitlines()
+    ports = next(line.split("=", 1)[1].strip('"') for line in lines if line.startswith("PORTS="))
+    commands = []
+    for line in lines:
+        line = line.split(" #")[0].replace("$PORTS", ports)
+        line = re.sub(r"<[^>]+>", "placeholder", line)
+        if line.strip() and not line.startswith(("#", "PORTS=")):
+            commands.append(shlex.split(line))
+    return commands
+
+
+def test_cluster_docs_launch_commands_parse_and_name_existing_grids():
+    from orchestrator.launch import parse_args
+
+    launches = [words[words.index("orchestrator.launch") + 1:] for words in doc_commands()
+                if "orchestrator.launch" in words]
+    assert len(launches) >= 4
+    for arguments in launches:
+        args = parse_args(arguments)  # exits (SystemExit) on an option the launch does not have
+        grid = args.grid.removeprefix("/opt/nerfloc/")  # the image's copy of the repository
+        assert (REPO / grid).is_file(), f"docs/cluster.md launches a grid that does not exist: {args.grid}"
+
+
+def test_cluster_docs_ray_start_commands_use_existing_options():
+    from ray.scripts.scripts import start as ray_start
+
+    known = {option for parameter in ray_start.params for option in parameter.opts}
+    starts = [words[words.index("start") + 1:] for words in doc_commands() if words[:2] == ["ray", "start"]]
+    starts += [words[words.index(IMAGE) + 1:] for words in doc_commands() if IMAGE in words and "run" in words]
+    assert len(starts) >= 4
+    for arguments in starts:
+        unknown = {word.split("=")[0] for word in arguments if word.startswith("--")} - known
+        assert not unknown, f"docs/cluster.md: `ray start` has no option {sorted(unknown)}"

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import subprocess
-import sys
 
 import pytest
 import torch
@@ -15,6 +14,7 @@ from benchmarks.gpu_check import (
     check_precisions,
     fixed_batch,
     grid_workload,
+    main,
     precision,
     psnr,
     report,
@@ -77,12 +77,12 @@ def test_gpu_check_script_smoke_on_cpu():
     assert "full grid: 17,820 trials" in run.stdout
 
 
-def test_gpu_check_refuses_to_run_without_cuda_unless_told():
+def test_gpu_check_refuses_to_run_without_cuda_unless_told(capsys):
     if torch.cuda.is_available():
         pytest.skip("this machine has a GPU")
-    run = subprocess.run([sys.executable, str(REPO / "benchmarks" / "gpu_check.py")], capture_output=True,
-                         text=True, timeout=60)
-    assert run.returncode == 2 and "use --cpu" in run.stderr
+    with pytest.raises(SystemExit) as exit_info:
+        main([])
+    assert exit_info.value.code == 2 and "use --cpu" in capsys.readouterr().err
 
 
 @pytest.mark.cuda
