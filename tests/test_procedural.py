@@ -87,7 +87,7 @@ def test_corner_detector_prefers_texture_and_mser_the_flat_regions():
 
 def test_blender_export_round_trip(small, tmp_path):
     folder = write_blender(small, tmp_path / "procedural")
-    loaded = load_blender(folder, splits=("train", "test"))
+    loaded = load_blender(folder)
     assert loaded.camera.focal == pytest.approx(small.camera.focal, rel=1e-6)
     assert torch.allclose(loaded.poses["test"], small.poses["test"])
     assert (loaded.images["train"] - small.images["train"]).abs().max() <= 0.5 / 255 + 1e-6

@@ -14,6 +14,7 @@ from nerfloc_core.datasets.images import DatasetError, composite_on_white, read_
 from nerfloc_core.scene import Camera, SceneDataset
 
 SPLITS = ("train", "val", "test")
+REQUIRED_SPLITS = ("train", "test")  # val is read when its transforms file exists
 NEAR, FAR = 2.0, 6.0
 
 
@@ -51,13 +52,17 @@ def load_frame(root: Path, frame: dict, transforms_path: Path, downscale: int) -
     return image, pose
 
 
-def load_blender(path: str | Path, downscale: int = 1, splits: tuple[str, ...] = SPLITS) -> SceneDataset:
+def load_blender(path: str | Path, downscale: int = 1, splits: tuple[str, ...] | None = None) -> SceneDataset:
     """Load a Blender scene folder at any image resolution (optionally area-downscaled by an integer).
+
+    splits: those to read; by default train and test, and val where ``transforms_val.json`` exists.
 
     The focal length is ``0.5 * W / tan(0.5 * camera_angle_x)`` at the loaded width; near 2, far 6,
     white background. Every image of every split must have the same size.
     """
     root = Path(path)
+    if splits is None:
+        splits = tuple(s for s in SPLITS if s in REQUIRED_SPLITS or (root / f"transforms_{s}.json").is_file())
     images, poses, names = {}, {}, {}
     camera_angle_x, shape = None, None
     for split in splits:

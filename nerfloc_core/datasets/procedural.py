@@ -288,3 +288,22 @@ def write_blender(dataset: SceneDataset, out_dir: str | Path) -> Path:
         meta = {"camera_angle_x": camera_angle_x, "frames": frames}
         (out / f"transforms_{split}.json").write_text(json.dumps(meta, indent=2))
     return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m nerfloc_core.datasets.procedural --out DIR``: write the object-centric scene in Blender format."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("--out", required=True, help="folder to write (transforms_{train,test}.json, train/, test/)")
+    parser.add_argument("--resolution", type=int, default=100)
+    parser.add_argument("--n-train", type=int, default=100)
+    parser.add_argument("--n-test", type=int, default=25)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    dataset = load_procedural(args.resolution, args.n_train, args.n_test, args.seed)
+    print(f"wrote {write_blender(dataset, args.out)}")
+
+
+if __name__ == "__main__":
+    main()
