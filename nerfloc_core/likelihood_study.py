@@ -33,6 +33,7 @@ from nerfloc_core.samplers import SAMPLERS, make_sampler
 from nerfloc_core.scene import SceneDataset
 
 AXES = {"x": 0, "y": 1, "z": 2}
+REPORT_ANGLES = (0, 2, 5, 10, 20, 40)
 COLUMNS = ("sampler", "axis", "angle_deg", "error", "likelihood", "n_pixels")
 
 
@@ -89,15 +90,16 @@ def write_csv(rows: list[dict], path: Path) -> None:
 
 
 def plot(rows: list[dict], image: np.ndarray, pixels: dict[str, np.ndarray], path: Path) -> None:
-    """Top: each sampler's pixels on the view. Bottom: likelihood against angle, one panel per axis."""
+    """Top: each sampler's pixels on the view. Below, one column per axis: the error e_ave and the
+    likelihood (log scale) against the angle."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     samplers, axes = list(pixels), sorted({r["axis"] for r in rows}, key=list(AXES).index)
-    figure = plt.figure(figsize=(max(12, 2.2 * len(samplers)), 7))
-    grid = figure.add_gridspec(2, max(len(samplers), len(axes)))
+    figure = plt.figure(figsize=(max(12, 2.2 * len(samplers)), 10))
+    grid = figure.add_gridspec(3, max(len(samplers), len(axes)))
     for i, sampler in enumerate(samplers):
         panel = figure.add_subplot(grid[0, i])
         panel.imshow(image)
@@ -106,12 +108,14 @@ def plot(rows: list[dict], image: np.ndarray, pixels: dict[str, np.ndarray], pat
         panel.axis("off")
     width = grid.ncols // len(axes)
     for j, axis in enumerate(axes):
-        panel = figure.add_subplot(grid[1, j * width:(j + 1) * width])
-        for sampler in samplers:
-            curve = [r for r in rows if r["sampler"] == sampler and r["axis"] == axis]
-            panel.plot([r["angle_deg"] for r in curve], [r["likelihood"] for r in curve], label=sampler)
-        panel.set(xlabel=f"rotation about the camera's {axis} axis (deg)", ylabel="likelihood exp(-e/sigma_e)")
-        panel.legend(fontsize=8)
+        for row, key, label in [(1, "error", "error e_ave (Eq. 2)"), (2, "likelihood", "likelihood exp(-e/sigma_e)")]:
+            panel = figure.add_subplot(grid[row, j * width:(j + 1) * width])
+            for sampler in samplers:
+                curve = [r for r in rows if r["sampler"] == sampler and r["axis"] == axis]
+                panel.plot([r["angle_deg"] for r in curve], [r[key] for r in curve], label=sampler)
+            panel.set(xlabel=f"rotation about the camera's {axis} axis (deg)", ylabel=label,
+                      yscale="log" if key == "likelihood" else "linear")
+            panel.legend(fontsize=8)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
@@ -132,7 +136,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--samplers", nargs="+", default=sorted(SAMPLERS, key=str.lower))
     parser.add_argument("--axes", nargs="+", default=["x"], choices=list(AXES))
     parser.add_argument("--max-angle", type=float, default=40.0)
-    parser.add_argument("--step", type=float, default=2.0)
+    parser.add_argument("--step", type=float, default=1.0)
     parser.add_argument("--sigma-e", type=float, default=2.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="out/likelihood", help="folder for likelihood.csv and likelihood.png")
@@ -161,19 +165,19 @@ def main(argv=None) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     write_csv(rows, out / "likelihood.csv")
     plot(rows, dataset.split(QUERY_SPLIT)[0][args.view].numpy(), pixels, out / "likelihood.png")
+    print(f"error e_ave about the {args.axes[0]} axis, at 0 deg and averaged over +-angle:")
     for sampler in args.samplers:
         curve = [r for r in rows if r["sampler"] == sampler and r["axis"] == args.axes[0]]
-        print(f"{sampler:>9}: likelihood at 0 deg {max(r['likelihood'] for r in curve):.3g}, "
-              f"half-width {half_width(curve):.1f} deg ({curve[0]['n_pixels']} pixels)")
+        angles = {abs(r["angle_deg"]) for r in curve}
+        errors = "  ".join(f"{angle:g}: {error_at(curve, angle):6.2f}" for angle in REPORT_ANGLES if angle in angles)
+        print(f"{sampler:>9} ({curve[0]['n_pixels']} px)  {errors}")
     print(f"wrote {out / 'likelihood.csv'} and {out / 'likelihood.png'}")
     return out
 
 
-def half_width(curve: list[dict]) -> float:
-    """Half the angular width where the likelihood is at least half its maximum, degrees."""
-    peak = max(r["likelihood"] for r in curve)
-    above = [r["angle_deg"] for r in curve if r["likelihood"] >= 0.5 * peak]
-    return 0.5 * (max(above) - min(above))
+def error_at(curve: list[dict], angle: float) -> float:
+    """Mean error of a curve's rows at +-angle (degrees)."""
+    return float(np.mean([r["error"] for r in curve if abs(abs(r["angle_deg"]) - angle) < 1e-9]))
 
 
 if __name__ == "__main__":

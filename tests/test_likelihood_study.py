@@ -61,4 +61,4 @@ def test_command_line_writes_csv_and_plot(scene, tmp_path, monkeypatch, capsys):
         rows = list(csv.DictReader(handle))
     assert len(rows) == 2 * 5 and set(rows[0]) == set(likelihood_study.COLUMNS)
     assert (out / "likelihood.png").stat().st_size > 10_000
-    assert "half-width" in capsys.readouterr().out
+    assert "MSERrand (" in capsys.readouterr().out
