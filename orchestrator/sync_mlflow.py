@@ -1,0 +1,51 @@
+"""Make MLflow match a results location: ``python -m orchestrator.sync_mlflow RESULTS``.
+
+Logs a child run for every trial in the Parquet trials table that has none (e.g. because the
+tracking server was down during the launch), deletes runs of superseded attempts and runs an
+interruption left incomplete. Running it again changes nothing. It holds the results lock, so it
+does not run beside a launch on the same results.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import yaml
+
+from orchestrator.storage import LaunchLocked, ResultStore
+from orchestrator.tracking import MlflowLog, local_path, resolve_tracking_uri, sync
+
+
+def grid_settings(store: ResultStore) -> dict:
+    """The launched grid's name and MLflow settings, from the copy a launch keeps in the results."""
+    with store.fs.open_input_stream(store.path("grid.yaml")) as stream:
+        grid = yaml.safe_load(stream.read())
+    return {"name": grid["name"], **grid.get("mlflow", {})}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m orchestrator.sync_mlflow", description=__doc__.split("\n")[0])
+    parser.add_argument("results", help="results location (path or URI) of a launched grid")
+    parser.add_argument("--tracking-uri", help="default: $MLFLOW_TRACKING_URI, the grid's, else sqlite in the results")
+    parser.add_argument("--experiment", help="default: the grid's mlflow.experiment, else its name")
+    args = parser.parse_args(argv)
+    store = ResultStore(args.results)
+    settings = grid_settings(store)
+    uri = args.tracking_uri or resolve_tracking_uri(store, settings.get("tracking_uri"))
+    artifacts = local_path(store.location)
+    try:
+        with store.lock("sync_mlflow"):
+            log = MlflowLog(uri, args.experiment or settings.get("experiment") or settings["name"], store.canonical,
+                            str(artifacts / "mlartifacts") if artifacts else None)
+            counts = sync(store, log)
+    except LaunchLocked as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 4
+    print(f"MLflow at {uri}: {counts['trials']} trials, {counts['already_logged']} already logged, "
+          f"{counts['logged']} logged now, {counts['deleted']} stale runs deleted")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

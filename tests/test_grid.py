@@ -1,0 +1,122 @@
+"""Grid files: validation (malformed grids name their fault), expansion, stable ids, dry run."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from orchestrator.grid import GridError, expand, load_grid
+
+REPO = Path(__file__).resolve().parents[1]
+GOOD = {
+    "name": "good",
+    "datasets": [{"name": "procedural", "format": "procedural"}],
+    "samplers": ["rand", "MSER"], "modes": ["pixel", "patch"],
+    "n_poses": [5, 10], "n_pixels": [100], "n_pts": [16], "seeds": [0, 1],
+    "field": {"type": "exact"},
+}
+
+
+def write(tmp_path: Path, grid) -> Path:
+    path = tmp_path / "grid.yaml"
+    path.write_text(grid if isinstance(grid, str) else yaml.safe_dump(grid))
+    return path
+
+
+def changed(**changes) -> dict:
+    """GOOD with top-level keys replaced (or removed, with the value DELETE)."""
+    grid = {**GOOD, **changes}
+    return {k: v for k, v in grid.items() if v is not DELETE}
+
+
+DELETE = object()
+MALFORMED = {
+    "unknown top-level key": (changed(n_pose=[5]), "n_pose: unknown key"),
+    "unknown key in a dataset": (changed(datasets=[{"name": "lego", "format": "blender", "folder": "x"}]),
+                                 "datasets.0.folder: unknown key"),
+    "missing axis": (changed(samplers=DELETE), "samplers: Field required"),
+    "empty axis": (changed(n_pts=[]), "n_pts: List should have at least 1 item"),
+    "unknown sampler": (changed(samplers=["rand", "SIFT"]), "samplers.1"),
+    "unknown mode": (changed(modes=["pixels"]), "modes.0"),
+    "wrong type": (changed(n_pixels=["many"]), "n_pixels.0: Input should be a valid integer"),
+    "non-positive pose count": (changed(n_poses=[0, 5]), "n_poses.0: Input should be greater than 0"),
+    "repeated axis value": (changed(seeds=[0, 0]), "seeds: Value error, repeated values ['0']"),
+    "unknown dataset format": (changed(datasets=[{"name": "lego", "format": "colmap"}]), "datasets.0.format"),
+    "absolute dataset path": (changed(datasets=[{"name": "lego", "format": "blender", "path": "/data/lego"}]),
+                              "must be relative to the data root"),
+    "exact field on a real scene": (changed(datasets=[{"name": "lego", "format": "blender"}]),
+                                    "field type 'exact' exists only for procedural scenes"),
+    "GPU fraction above one": (changed(resources={"num_gpus": 2}), "resources.num_gpus"),
+    "unknown trial setting": (changed(trial={"n_topp": 3}), "trial.n_topp: unknown key"),
+    "axis set under trial": (changed(trial={"seed": 3}), "trial: Value error"),
+    "unknown training setting": (changed(field={"type": "grid", "train": {"stepz": 5}}),
+                                 "field.train.stepz: unknown key"),
+    "value TrialConfig rejects": (changed(n_poses=[3]), "n_poses (3) must be at least n_top"),
+    "not a mapping": ("- just\n- a list\n", "must be a mapping"),
+    "not YAML": ("name: [unclosed\n", "not valid YAML"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(MALFORMED))
+def test_malformed_grid_is_rejected_naming_the_fault_and_the_file(tmp_path, case):
+    grid, expected = MALFORMED[case]
+    path = write(tmp_path, grid)
+    with pytest.raises(GridError) as error:
+        load_grid(path)
+    assert str(path) in str(error.value)
+    assert expected in str(error.value)
+
+
+def test_missing_file_is_a_grid_error(tmp_path):
+    with pytest.raises(GridError, match="cannot read grid file"):
+        load_grid(tmp_path / "absent.yaml")
+
+
+def test_expansion_is_the_product_of_the_axes_with_stable_distinct_ids(tmp_path):
+    trials = expand(load_grid(write(tmp_path, GOOD)))
+    assert len(trials) == 2 * 2 * 2 * 1 * 1 * 2
+    assert len({t.trial_id for t in trials}) == len(trials)
+    reordered = {**GOOD, "samplers": ["MSER", "rand"], "seeds": [1, 0]}
+    again = {t.trial_id: t.params for t in expand(load_grid(write(tmp_path, reordered)))}
+    assert again == {t.trial_id: t.params for t in trials}  # same trials, same ids, any order
+
+
+def test_a_shared_setting_or_the_field_changes_every_id(tmp_path):
+    ids = {t.trial_id for t in expand(load_grid(write(tmp_path, GOOD)))}
+    more_iterations = {t.trial_id for t in expand(load_grid(write(tmp_path, {**GOOD, "iterations": 10})))}
+    other_scene = {**GOOD, "datasets": [{"name": "procedural", "format": "procedural", "options": {"resolution": 50}}]}
+    other_field = {t.trial_id for t in expand(load_grid(write(tmp_path, other_scene)))}
+    assert not ids & more_iterations and not ids & other_field
+
+
+def launch(*args, env=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "orchestrator.launch", *args], cwd=REPO, capture_output=True,
+                          text=True, timeout=120, env=env)
+
+
+def test_dry_run_of_the_full_grid_reports_17820_trials():
+    out = launch("experiments/full_grid.yaml", "--dry-run", "--data-root", str(REPO / "no-such-root"))
+    assert out.returncode == 0, out.stderr
+    assert "full_grid: 17,820 trials" in out.stdout
+    assert "forward passes: 2.419e+11" in out.stdout
+    assert "missing datasets: lego, drums, chair, fern, flower" in out.stdout
+    assert "estimate:" in out.stdout
+
+
+def test_launch_of_a_malformed_grid_exits_2_before_ray(tmp_path):
+    out = launch(str(write(tmp_path, changed(n_pose=[5]))))
+    assert out.returncode == 2
+    assert "n_pose: unknown key" in out.stderr and "ray" not in out.stderr.lower()
+
+
+def test_launch_with_a_missing_dataset_stops_naming_it(tmp_path):
+    grid = {**GOOD, "datasets": [{"name": "lego", "format": "blender"}], "field": {"type": "grid"},
+            "results": {"dir": str(tmp_path / "results")}}
+    out = launch(str(write(tmp_path, grid)), "--data-root", str(tmp_path / "empty"))
+    assert out.returncode == 3
+    assert "lego" in out.stderr and "--skip-missing" in out.stderr
+    assert not (tmp_path / "results").exists()

@@ -1,0 +1,108 @@
+"""Parquet results: atomic part files, dedup on read, readers while writing, launch locks."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+import pandas as pd
+import pyarrow.dataset as ds
+import pytest
+
+from orchestrator.storage import HeartbeatLock, LaunchLocked, ResultStore, open_location, utc_now
+
+
+def row(trial_id: str, status: str = "ok", **values) -> dict:
+    return {"trial_id": trial_id, "status": status, "attempt_id": uuid.uuid4().hex, "finished_at": utc_now(),
+            "error_pct": 1.0, **values}
+
+
+@pytest.fixture(params=["path", "file-uri", "fsspec-memory-uri"])
+def store(request, tmp_path):
+    location = {"path": str(tmp_path / "results"), "file-uri": f"file://{tmp_path}/results",
+                "fsspec-memory-uri": f"memory://nerfloc-test-{uuid.uuid4().hex}/results"}[request.param]
+    store = ResultStore(location)
+    store.makedirs()
+    return store
+
+
+def test_empty_store_reads_as_empty_tables(store):
+    assert store.trials().empty and store.iterations().empty and store.finished_ids() == set()
+
+
+def test_last_ok_attempt_wins_and_its_iterations_are_kept(store):
+    failed, ok, duplicate = row("a", "failed", error_message="boom"), row("a"), row("a", error_pct=2.0)
+    store.write([failed], [])
+    store.write([ok], [{"trial_id": "a", "iteration": 1, "attempt_id": ok["attempt_id"]}])
+    store.write([row("b", "failed")], [])
+    store.write([duplicate], [{"trial_id": "a", "iteration": 1, "attempt_id": duplicate["attempt_id"]}])
+    trials = store.trials().set_index("trial_id")
+    assert len(store.read("trials")) == 4 and sorted(trials.index) == ["a", "b"]
+    assert trials.loc["a", "attempt_id"] == duplicate["attempt_id"] and trials.loc["b", "status"] == "failed"
+    assert list(store.iterations()["attempt_id"]) == [duplicate["attempt_id"]]
+    assert store.finished_ids() == {"a", "b"} and store.finished_ids(retry_failed=True) == {"a"}
+
+
+def test_partial_files_are_invisible_to_readers(tmp_path):
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    store.write([row("a")], [])
+    (tmp_path / "results" / "trials" / ".part-crashed.parquet.partial").write_bytes(b"PAR1 half a file")
+    assert list(store.trials()["trial_id"]) == ["a"]
+    assert list(pd.read_parquet(tmp_path / "results" / "trials")["trial_id"]) == ["a"]
+    assert ds.dataset(tmp_path / "results" / "trials").to_table().num_rows == 1
+    assert len(list((tmp_path / "results" / "trials").glob("*.parquet"))) == 1  # what DuckDB's glob reads
+
+
+def test_a_second_lock_on_the_same_results_is_refused_and_names_the_holder(store):
+    with store.lock("first"):
+        with pytest.raises(LaunchLocked, match="in use by another launch.*launch_id first"):
+            with store.lock("second"):
+                pass
+    with store.lock("third"):  # released on exit
+        pass
+
+
+HOLD_LOCK = """
+import sys, time
+from orchestrator.storage import ResultStore
+with ResultStore(sys.argv[1]).lock("holder"):
+    print("locked", flush=True)
+    time.sleep(60)
+"""
+
+
+def test_flock_is_held_across_processes_and_freed_by_sigkill(tmp_path):
+    location = str(tmp_path / "results")
+    holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, location], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(LaunchLocked, match=f"pid {holder.pid}"):
+            with ResultStore(location).lock("mine"):
+                pass
+    finally:
+        os.kill(holder.pid, signal.SIGKILL)
+        holder.wait(10)
+    with ResultStore(location).lock("mine"):  # the kernel released the dead holder's lock
+        pass
+
+
+def test_heartbeat_lock_refuses_a_live_holder_and_takes_over_a_stale_one():
+    fs, path = open_location(f"memory://nerfloc-lock-{uuid.uuid4().hex}/results/LOCK.json")
+    first = HeartbeatLock(fs, path, "first", "here", interval=0.1, stale=1.0)
+    with first:
+        time.sleep(0.3)
+        assert time.time() - first.read()["heartbeat"] < 0.3  # refreshed while held
+        with pytest.raises(LaunchLocked, match="launch_id first"):
+            with HeartbeatLock(fs, path, "second", "here"):
+                pass
+    assert first.read() is None  # released
+    with fs.open_output_stream(path) as stream:  # a driver that died without releasing
+        stream.write(json.dumps({"launch_id": "dead", "heartbeat": time.time() - 5}).encode())
+    with HeartbeatLock(fs, path, "third", "here", stale=1.0) as third:
+        assert third.read()["launch_id"] == "third"
