@@ -22,6 +22,19 @@ from torch.nn import functional as F
 from nerfloc_core.fields.base import Field
 
 NETWORK_KEYS = {"coarse": "network_fn_state_dict", "fine": "network_fine_state_dict"}
+FUSED_CPU = torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+
+
+def dense(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu: bool = False) -> torch.Tensor:
+    """``x @ weight.T + bias`` (then ReLU): (n, in) -> (n, out).
+
+    CPU inference uses oneDNN's linear with the bias and ReLU fused into the matrix product (no
+    extra passes over the activations); otherwise ``F.linear``.
+    """
+    if FUSED_CPU and x.device.type == "cpu" and x.dtype == torch.float32 and not torch.is_grad_enabled():
+        return torch.ops.mkldnn._linear_pointwise(x, weight, bias, "relu" if relu else "none", [], "")
+    y = F.linear(x, weight, bias)
+    return F.relu(y) if relu else y
 
 
 def positional_encoding(x: torch.Tensor, n_freqs: int) -> torch.Tensor:
@@ -36,7 +49,7 @@ class NeRFMLP(Field):
     """nerf-pytorch's NeRF network: forward(points (n, 3), view_dirs (n, 3)) -> (rgb (n, 3), sigma (n,))."""
 
     field_type = "nerf_mlp"
-    chunk_points = 4096  # activations of bigger chunks outgrow the CPU cache (GUIDE.md)
+    chunk_points = 16384  # measured best on CPU among 2k-16k (benchmarks/bench_renderer.py)
 
     def __init__(self, depth: int = 8, width: int = 256, skip: int = 4, xyz_freqs: int = 10, dir_freqs: int = 4,
                  use_viewdirs: bool = True, output_ch: int = 4):
@@ -59,19 +72,29 @@ class NeRFMLP(Field):
             self.output_linear = nn.Linear(width, output_ch)
 
     def raw(self, points: torch.Tensor, view_dirs: torch.Tensor) -> torch.Tensor:
-        """nerf-pytorch's raw network output (n, 4): rgb logits and density before its ReLU."""
+        """nerf-pytorch's raw network output (n, 4): rgb logits and density before its ReLU.
+
+        With view directions, ``views_linears(cat(feature_linear(h), d))`` is evaluated as one
+        product of ``h`` with the folded weights ``W_views[:, :width] @ W_feature`` (stacked with
+        ``alpha_linear``) plus one of ``d``: the same function with 1.056 instead of 1.187 MFLOP per
+        point.
+        """
         encoded = positional_encoding(points, self.xyz_freqs)
         h = encoded
         for i, layer in enumerate(self.pts_linears):
             if i == self.skip + 1:
                 h = torch.cat([encoded, h], dim=-1)
-            h = F.relu(layer(h))
+            h = dense(h, layer.weight, layer.bias, relu=True)
         if not self.use_viewdirs:
-            return self.output_linear(h)[:, :4]
-        alpha = self.alpha_linear(h)
-        h = torch.cat([self.feature_linear(h), positional_encoding(view_dirs, self.dir_freqs)], dim=-1)
-        h = F.relu(self.views_linears[0](h))
-        return torch.cat([self.rgb_linear(h), alpha], dim=-1)
+            return dense(h, self.output_linear.weight, self.output_linear.bias)[:, :4]
+        views = self.views_linears[0]
+        w_feature, w_dirs = views.weight[:, :self.width], views.weight[:, self.width:]
+        weight = torch.cat([w_feature @ self.feature_linear.weight, self.alpha_linear.weight])  # (width/2 + 1, width)
+        bias = torch.cat([w_feature @ self.feature_linear.bias + views.bias, self.alpha_linear.bias])
+        folded = dense(h, weight, bias)  # (n, width/2 + 1)
+        half = self.width // 2
+        hidden = F.relu(torch.addmm(folded[:, :half], positional_encoding(view_dirs, self.dir_freqs), w_dirs.T))
+        return torch.cat([dense(hidden, self.rgb_linear.weight, self.rgb_linear.bias), folded[:, half:]], dim=-1)
 
     def forward(self, points: torch.Tensor, view_dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         raw = self.raw(points, view_dirs)
