@@ -9,6 +9,11 @@ Density is ``SIGMA_MAX * sigmoid(-sdf / EDGE)`` of the union's signed distance; 
 texture of the nearest solid. :class:`ProceduralField` is this exact function, and the dataset's
 images are volume renderings of it with ``IMAGE_PTS`` samples per ray, so a field rendered with
 fewer samples differs from the images only by its quadrature. Everything is deterministic.
+
+The forward-facing variant (``load_procedural(forward=True)``, dataset name
+``procedural_forward``) sees the same solids, in front of a backdrop wall, from a grid of cameras
+that share one orientation, in LLFF conventions: poses in the cameras' average frame, scaled by
+``1 / (0.75 * nearest depth)``, rendered in NDC; its exact field takes NDC points.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import torch
 from nerfloc_core.datasets.blender import FAR, NEAR
 from nerfloc_core.datasets.images import write_image
 from nerfloc_core.fields.base import Field
+from nerfloc_core.renderer import render_image
 from nerfloc_core.scene import Camera, SceneDataset
 
 SIGMA_MAX = 200.0
@@ -223,8 +229,6 @@ def forward_poses(seed: int = 0) -> torch.Tensor:
 @torch.no_grad()
 def render_views(field: Field, camera: Camera, poses: torch.Tensor, n_pts: int = IMAGE_PTS) -> torch.Tensor:
     """(n, H, W, 3) images of ``field`` from ``poses`` (n, 4, 4)."""
-    from nerfloc_core.renderer import render_image
-
     return torch.stack([render_image(field, camera, pose, n_pts) for pose in poses]).clamp(0, 1)
 
 
