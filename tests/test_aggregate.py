@@ -4,6 +4,7 @@ independent computation from the rows written, partial results, failed trials.""
 from __future__ import annotations
 
 import itertools
+import re
 
 import numpy as np
 import pandas as pd
@@ -168,6 +169,11 @@ def test_partial_results_aggregate_and_say_what_is_missing(tmp_path):
     for name in ["heatmap_16pt", "heatmap_64pt", "convergence", "likelihood"]:
         assert (out / "figures" / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
         assert b"<svg" in (out / "figures" / f"{name}.svg").read_bytes()[:1000]
+
+    for tex in (out / "tables").glob("*.tex"):
+        body = re.sub(r"\\label\{[^}]*\}", "", tex.read_text().split("\n", 1)[1])  # after "% needs ..."
+        assert all(rule in body for rule in ("\\toprule", "\\midrule", "\\bottomrule")), tex.name
+        assert re.search(r"(?<!\\)[%_#±≤−°]", body) is None, f"unescaped LaTeX in {tex.name}"
 
     report = (out / "report.md").read_text()
     assert "No results for the paper's datasets: lego, chair, flower." in report

@@ -65,10 +65,10 @@ class Table:
         directory.mkdir(parents=True, exist_ok=True)
         self.data.to_csv(directory / f"{self.name}.csv", index=False)
         (directory / f"{self.name}.md").write_text(self.to_markdown())
-        (directory / f"{self.name}.tex").write_text(self.to_latex())
+        (directory / f"{self.name}.tex").write_text("% needs \\usepackage{booktabs,multirow}\n" + self.to_latex())
 
 
-_LATEX_SYMBOLS = {"±": r"$\pm$", "–": "--", "≤": r"$\leq$", "°": r"$^\circ$"}
+_LATEX_SYMBOLS = {"±": r"$\pm$", "–": "--", "−": "$-$", "≤": r"$\leq$", "°": r"$^\circ$"}
 
 
 def _latex_cell(text: str) -> str:
