@@ -6,6 +6,12 @@ renderer's :class:`~nerfloc_core.renderer.Rendered` answer. :func:`run_trial` an
 with one ``render_pixels`` call; :func:`run_trials_batched` answers the requests of several trials
 of the same dataset with one concatenated call, with identical results.
 
+Likelihood: ``e_ave`` (Eq. 2) on colours scaled by ``colour_scale`` (default 255, 8-bit values)
+and ``w = exp(-e_ave / sigma_e)``. In patch mode the error compares each rendered 3x3 patch with the
+observed patch pixel by pixel, i.e. Eq. 2 over every pixel of every patch. CEM and pick-and-perturb
+use only the ranking of the weights, so ``sigma_e`` and ``colour_scale`` change the reported
+``best_weight`` but not the particles.
+
 Randomness: a trial's query view, pixels and particles come from three ``numpy`` generators
 spawned from ``SeedSequence([seed, crc32(dataset)])`` (see :func:`trial_generators`). The same
 config and seed give identical results on CPU, batched or not; trials that differ only in sampler
