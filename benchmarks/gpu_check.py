@@ -184,9 +184,6 @@ def main(argv: list[str] | None = None) -> None:
           f"batch: {n_poses} poses x {n_pixels} pixels x {args.pts} pts = {n_poses * n_pixels * args.pts:,} "
           f"points, {repeats} timed renders per precision")
     print(report(results, n_trials, forward_passes))
-    if not args.checkpoint:
-        print("note: random weights give densities near 0, where bf16 rounding decides whether the last sample "
-              "(spacing 1e10) is empty or opaque; a trained checkpoint gives the representative differences")
 
 
 if __name__ == "__main__":

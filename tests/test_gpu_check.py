@@ -93,5 +93,5 @@ def test_gpu_precisions_stay_close_to_fp32():
     fp32, tf32, bf16 = check_precisions(build_field(device), batch, repeats=2)
     assert fp32.max_abs_diff == 0.0
     assert 0.0 < tf32.max_abs_diff < 0.05  # TF32 rounds matmul inputs to 10 mantissa bits
-    assert bf16.max_abs_diff > 0.0
+    assert 0.0 < bf16.max_abs_diff < 0.05
     assert min(r.points_per_second for r in (fp32, tf32, bf16)) > 1e6  # any current GPU beats 1M points/s
