@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 from dashboards.page import render_page
 from orchestrator.grid import Grid, expand
 from orchestrator.report import compare, figures, paper_tables, stats
-from orchestrator.report.order import PAPER_ORDER
+from orchestrator.report.order import PAPER_ORDER, ordered
 from orchestrator.report.results import Results, read_results
 from orchestrator.report.table import Table
 from orchestrator.tracking import git_commit
@@ -65,7 +65,8 @@ class Report:
 
 
 def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Report:
-    report = Report(run_metadata(results), coverage_notes(results, n_pixels, n_poses), results.grid_text)
+    planned = planned_trials(results)
+    report = Report(run_metadata(results, planned), coverage_notes(results, n_pixels, n_poses), results.grid_text)
     trials = results.trials
     ours = {} if trials.empty else {
         "mean_error": paper_tables.mean_error_table(trials),
@@ -74,6 +75,7 @@ def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Re
     }  # fmt: skip
     plots = (trial_figures(results) if ours else []) + likelihood_figures(results)
     sections = [
+        ("Progress", [] if planned is None else [progress_table(results, planned)]),
         ("The paper's tables", [t for t in ours.values() if not t.data.empty]),  # the notes say why not
         ("Figures", plots),
         ("Comparison with the paper", comparison_tables(ours, n_pixels, n_poses) if ours else []),
@@ -138,15 +140,14 @@ def failed_table(failed: pd.DataFrame) -> Table:
     )
 
 
-def run_metadata(results: Results) -> dict[str, str]:
+def run_metadata(results: Results, planned: pd.DataFrame | None) -> dict[str, str]:
     trials = results.trials
     finished = pd.to_datetime(pd.concat([trials["finished_at"], results.failed["finished_at"]]))
-    expected = expected_trials(results)
     return {
         "results": results.location,
         "grid": grid_name(results),
         "git commit (aggregating code)": git_commit(),
-        "trials done": str(len(trials)) + (f" of {expected}" if expected else ""),
+        "trials done": str(len(trials)) + ("" if planned is None else f" of {len(planned)}"),
         "trials failed": str(len(results.failed)),
         "launches": launches(pd.concat([trials, results.failed])),
         "total forward passes": f"{int(trials['forward_passes'].sum()):,}",
@@ -171,14 +172,31 @@ def grid_name(results: Results) -> str:
     return str(yaml.safe_load(results.grid_text).get("name", "unnamed")) + " (grid.yaml)"
 
 
-def expected_trials(results: Results) -> int | None:
-    """How many trials the launched grid has, if its grid.yaml is readable."""
+def planned_trials(results: Results) -> pd.DataFrame | None:
+    """The launched grid's trials (trial_id and settings), if its grid.yaml is readable."""
     if results.grid_text is None:
         return None
     try:
-        return len(expand(Grid.model_validate(yaml.safe_load(results.grid_text))))
+        grid = Grid.model_validate(yaml.safe_load(results.grid_text))
     except ValueError:
         return None
+    return pd.DataFrame([{"trial_id": t.trial_id, **t.params} for t in expand(grid)])
+
+
+def progress_table(results: Results, planned: pd.DataFrame) -> Table:
+    """Per dataset: the grid's trials done, failed and still to run."""
+    state = pd.Series("to run", index=planned["trial_id"])
+    state[state.index.isin(results.trials["trial_id"])] = "done"
+    state[state.index.isin(results.failed["trial_id"])] = "failed"
+    counts = pd.crosstab(ordered(planned)["dataset"], state.to_numpy(), margins=True, margins_name="all")
+    counts = counts.reindex(columns=["done", "failed", "to run", "all"], fill_value=0)
+    return Table(
+        name="progress",
+        title="Progress of the grid",
+        caption="Trials of the launched grid (grid.yaml) per dataset: done (ok), failed (every attempt), still to run.",
+        data=counts.reset_index(),
+        display=counts.astype(str).rename_axis(index="dataset", columns=None),
+    )
 
 
 def coverage_notes(results: Results, n_pixels: int, n_poses: int) -> list[str]:

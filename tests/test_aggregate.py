@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import re
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -13,11 +14,13 @@ from scipy import stats
 from synthetic_results import failed_row, trial_rows, write_results
 
 from orchestrator.aggregate import build_report, main
+from orchestrator.grid import expand, load_grid
 from orchestrator.report.compare import REFERENCE
 from orchestrator.report.results import read_results
 from orchestrator.report.stats import holm, sampler_pairs
 
 KEYS = ["mode", "sampler", "dataset"]
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -203,3 +206,15 @@ def test_datasets_and_samplers_in_paper_order_then_others(report):
     assert list(shown.columns) == ["lego", "drums", "procedural"]
     samplers = ["ORB", "ORBrand", "randfix", "rand", "MSER", "MSERrand"]
     assert list(shown.index) == list(itertools.product(["patch", "pixel"], samplers))
+
+
+def test_progress_against_the_launched_grid(tmp_path):
+    grid_yaml = (REPO / "experiments" / "quickstart.yaml").read_text()
+    planned = [t.trial_id for t in expand(load_grid(REPO / "experiments" / "quickstart.yaml"))]
+    rows = [{**row, "trial_id": trial_id} for row, trial_id in zip(trial_rows(datasets=("procedural",)), planned[:10])]
+    failures = [failed_row({**rows[0], "trial_id": trial_id}, "boom", n) for n, trial_id in enumerate(planned[10:12])]
+    write_results(tmp_path, rows, failures, grid_yaml)
+    report = build_report(read_results(tmp_path))
+    progress = table(report, "progress").data.set_index("dataset")
+    assert progress.loc["procedural"].to_dict() == {"done": 10, "failed": 2, "to run": len(planned) - 12, "all": len(planned)}
+    assert report.metadata["trials done"] == f"10 of {len(planned)}"
