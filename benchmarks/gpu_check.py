@@ -6,7 +6,8 @@ precision, the points per second, the largest absolute colour difference and the
 the fp32 render, and the time the full grid's forward passes (counted from the grid file) would
 take on this device at that rate. That time is a lower bound: it assumes trials are batched
 enough to keep the GPU as busy as this batch does (``resources.batch_trials``), and leaves out
-sampling, resampling and scheduling.
+sampling, resampling and scheduling. For comparison it also times, in fp32, the paper's smallest
+trial (5 poses x 100 pixels) alone in a forward pass, which is what a GPU gets without batching.
 
     python benchmarks/gpu_check.py [--checkpoint lego.tar] [--grid experiments/full_grid.yaml]
     python benchmarks/gpu_check.py --cpu     # a quick smoke run of the same code on the CPU
@@ -179,11 +180,17 @@ def main(argv: list[str] | None = None) -> None:
     field = build_field(device, args.checkpoint)
     results = check_precisions(field, batch, repeats, args.chunk_points)
     n_trials, forward_passes = grid_workload(args.grid)
+    # The paper's smallest trial (5 poses x 100 pixels) alone in a forward pass: what no batching gives.
+    (unbatched,) = check_precisions(field, fixed_batch(5, 100, args.pts, device), repeats, args.chunk_points,
+                                    precisions=("fp32",))
     print(f"device: {describe_device(device)}")
     print(f"field: NeRFMLP, {'checkpoint ' + args.checkpoint if args.checkpoint else 'random weights (seed 0)'}; "
           f"batch: {n_poses} poses x {n_pixels} pixels x {args.pts} pts = {n_poses * n_pixels * args.pts:,} "
           f"points, {repeats} timed renders per precision")
     print(report(results, n_trials, forward_passes))
+    print(f"unbatched: one 5 poses x 100 pixels x {args.pts} pts trial per forward pass renders "
+          f"{unbatched.points_per_second:.3e} points/s in fp32 "
+          f"({forward_passes / unbatched.points_per_second / 3600:,.1f} h for the full grid)")
 
 
 if __name__ == "__main__":

@@ -75,6 +75,7 @@ def test_gpu_check_script_smoke_on_cpu():
     for name in PRECISIONS:
         assert f"| {name} |" in run.stdout
     assert "full grid: 17,820 trials" in run.stdout
+    assert "unbatched: one 5 poses x 100 pixels x 8 pts trial" in run.stdout
 
 
 def test_gpu_check_refuses_to_run_without_cuda_unless_told(capsys):
