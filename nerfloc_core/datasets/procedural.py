@@ -241,14 +241,15 @@ def load_procedural(resolution: int = 100, n_train: int = 100, n_test: int = 25,
                     splits: tuple[str, ...] = ("train", "test"), forward: bool = False) -> SceneDataset:
     """The procedural scene as a dataset, rendered in memory (about 1.3 M field points per 100x100 view).
 
-    splits: which of ``train`` and ``test`` to render (localisation needs only ``test``).
+    splits: which of ``train`` and ``test`` to render images for (localisation needs only ``test``'s);
+    every split's poses are kept (the particles' range comes from the train poses).
     """
     if forward:
         return load_procedural_forward(resolution, seed, splits)
     camera = procedural_camera(resolution)
-    poses = {split: p for split, p in camera_poses(n_train, n_test, seed).items() if split in splits}
+    poses = camera_poses(n_train, n_test, seed)
     field = ProceduralField()
-    images = {split: render_views(field, camera, p) for split, p in poses.items()}
+    images = {split: render_views(field, camera, p) for split, p in poses.items() if split in splits}
     names = {split: [f"r_{i}" for i in range(p.shape[0])] for split, p in poses.items()}
     return SceneDataset(name="procedural", kind="object", camera=camera, images=images, poses=poses, names=names,
                         source="procedural")
@@ -264,10 +265,9 @@ def load_procedural_forward(resolution: int = 100, seed: int = 0,
     poses = forward_poses(seed)
     index = np.arange(poses.shape[0])
     chosen = {"train": index[index % 8 != 0], "test": index[::8]}
-    chosen = {split: i for split, i in chosen.items() if split in splits}
     return SceneDataset(
         name="procedural_forward", kind="forward", camera=camera,
-        images={split: render_views(field, camera, poses[i]) for split, i in chosen.items()},
+        images={split: render_views(field, camera, poses[i]) for split, i in chosen.items() if split in splits},
         poses={split: poses[i] for split, i in chosen.items()},
         names={split: [f"image{j:03d}" for j in i] for split, i in chosen.items()},
         source="procedural",
