@@ -56,7 +56,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     start = time.perf_counter()
-    dataset = load_dataset(args.dataset, data_root=args.data_root)
+    options = dict(splits=("test",)) if args.dataset.startswith("procedural") else {}  # train poses only
+    dataset = load_dataset(args.dataset, data_root=args.data_root, **options)
     field = load_field(args, dataset)
     print(f"{args.dataset}: {dataset.camera.width}x{dataset.camera.height}, loaded in "
           f"{time.perf_counter() - start:.0f} s; {args.poses} poses x {args.pixels} pixels x {args.pts} pts x "
