@@ -27,6 +27,7 @@ from pathlib import Path
 # An unreachable server must fail fast, not retry with back-off for minutes.
 os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
 os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
+os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")  # one line per run otherwise
 
 from mlflow.entities import Metric, Param, RunTag, ViewType  # noqa: E402
 from mlflow.tracking import MlflowClient  # noqa: E402
@@ -107,9 +108,10 @@ class MlflowLog:
         params, metrics, tags = trial_payload(row, iteration_rows, self.commit)
         run = self.client.create_run(self.experiment_id, run_name=run_name(json.loads(row["params_json"])), tags={
             "mlflow.parentRunId": parent_id, TAG + "role": "trial", TAG + "results": self.results})
-        for start in range(0, len(metrics), 1000):  # log_batch takes at most 1000 metrics per call
-            self.client.log_batch(run.info.run_id, metrics=metrics[start:start + 1000])
-        self.client.log_batch(run.info.run_id, params=params, tags=tags)  # tags last: `complete` marks it done
+        chunks = [metrics[i:i + 1000] for i in range(0, len(metrics), 1000)] or [[]]  # log_batch's limit
+        for chunk in chunks[:-1]:
+            self.client.log_batch(run.info.run_id, metrics=chunk)
+        self.client.log_batch(run.info.run_id, metrics=chunks[-1], params=params, tags=tags)  # `complete` last
         self.client.set_terminated(run.info.run_id, "FINISHED" if row["status"] == "ok" else "FAILED")
 
     def finish_parent(self, parent_id: str, status: str = "FINISHED") -> None:

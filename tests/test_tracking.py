@@ -1,0 +1,109 @@
+"""MLflow: runs land on an mlflow server; the grid outlives the server; sync_mlflow fills exactly."""
+
+from __future__ import annotations
+
+import socket
+import urllib.request
+import uuid
+from pathlib import Path
+
+import pytest
+
+from orchestrator.grid import expand, load_grid
+from orchestrator.storage import ResultStore, utc_now
+from orchestrator.tracking import MlflowLog, sync
+from orchestrator_support import parquet_rows, run, small_grid, start, stop_group, trial_runs, wait_for
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def mlflow_server(folder: Path, log: Path):
+    """An mlflow server on 127.0.0.1 (one worker, no job runner) over a sqlite store in ``folder``."""
+    port = free_port()
+    server = start("mlflow", "server", "--host", "127.0.0.1", "--port", str(port), "--workers", "1",
+                   "--backend-store-uri", f"sqlite:///{folder / 'server.db'}",
+                   "--default-artifact-root", str(folder / "artifacts"), log=log,
+                   env={"MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"})
+    uri = f"http://127.0.0.1:{port}"
+
+    def healthy():
+        try:
+            return urllib.request.urlopen(f"{uri}/health", timeout=2).status == 200
+        except OSError:
+            return False
+
+    try:
+        wait_for(healthy, 120, "the mlflow server")
+    except TimeoutError:
+        stop_group(server)
+        raise
+    return server, uri
+
+
+@pytest.mark.slow
+def test_grid_completes_when_the_server_stops_and_sync_fills_mlflow_exactly(tmp_path):
+    results = tmp_path / "results"
+    grid = small_grid(tmp_path, str(results), str(tmp_path / "models"), seeds=[0, 1, 2, 3],
+                      resources={"num_cpus": 1, "trials_per_call": 1})
+    ids = sorted(t.trial_id for t in expand(load_grid(grid)))
+    server, uri = mlflow_server(tmp_path, tmp_path / "server.log")
+    try:
+        driver = start("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress",
+                       log=tmp_path / "driver.log", env={"MLFLOW_TRACKING_URI": uri})
+        try:
+            wait_for(lambda: len(trial_runs(uri, "quickstart")) >= 3, 240, "runs on the server")
+        finally:
+            stop_group(server)  # mid-grid
+        driver.wait(300)
+    finally:
+        stop_group(driver)
+    output = (tmp_path / "driver.log").read_text()
+    assert driver.returncode == 0, output
+    assert "MLflow logging stopped" in output and "incomplete" in output
+    assert parquet_rows(results) == len(ids)
+
+    server, uri = mlflow_server(tmp_path, tmp_path / "server2.log")  # the same store, back up
+    try:
+        logged_before = len(trial_runs(uri, "quickstart"))
+        assert logged_before < len(ids)
+        out = run("orchestrator.sync_mlflow", str(results), "--tracking-uri", uri)
+        assert out.returncode == 0, out.stdout + out.stderr
+        runs = trial_runs(uri, "quickstart")
+        assert sorted(r.data.tags["nerfloc.trial_id"] for r in runs) == ids
+        again = run("orchestrator.sync_mlflow", str(results), "--tracking-uri", uri)
+        assert f"{len(ids)} already logged, 0 logged now, 0 stale runs deleted" in again.stdout, again.stdout
+    finally:
+        stop_group(server)
+
+
+def attempt(trial_id: str, status: str, launch_id: str = "launch-1") -> dict:
+    return {"trial_id": trial_id, "status": status, "attempt_id": uuid.uuid4().hex, "finished_at": utc_now(),
+            "dataset": "procedural", "sampler": "rand", "mode": "pixel", "n_poses": 5, "n_pixels": 10,
+            "n_pts": 8, "seed": 0, "error_pct": 1.5 if status == "ok" else None, "field": "exact:x",
+            "query_view": 0, "error_message": None if status == "ok" else "boom", "launch_id": launch_id,
+            "params_json": '{"dataset": "procedural", "mode": "pixel", "n_pixels": 10, "n_poses": 5, '
+                           '"n_pts": 8, "sampler": "rand", "seed": 0}'}
+
+
+def test_sync_replaces_superseded_and_incomplete_runs_and_logs_missing_ones(tmp_path):
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    failed, retried, lone = attempt("t1", "failed"), attempt("t1", "ok", "launch-2"), attempt("t2", "ok")
+    store.write([failed, lone], [{"trial_id": "t2", "iteration": 1, "error_pct": 3.0, "attempt_id": lone["attempt_id"]}])
+    log = MlflowLog(f"sqlite:///{tmp_path / 'mlflow.db'}", "grid", store.canonical)
+    parent = log.parent_run("launch-1", "grid", 2)
+    log.log_trial(parent, failed, [])  # the failed attempt, logged by the first launch
+    half = log.client.create_run(log.experiment_id, tags={"nerfloc.role": "trial", "nerfloc.results": store.canonical})
+    store.write([retried], [])  # the retry, never logged; `half` is a run an interruption left behind
+
+    assert sync(store, log) == {"trials": 2, "already_logged": 0, "logged": 2, "deleted": 2}
+    runs = {r.data.tags["nerfloc.trial_id"]: r for r in log.trial_runs()}
+    assert sorted(runs) == ["t1", "t2"] and half.info.run_id not in {r.info.run_id for r in runs.values()}
+    assert runs["t1"].data.tags["nerfloc.attempt_id"] == retried["attempt_id"]
+    assert runs["t1"].data.tags["mlflow.parentRunId"] != runs["t2"].data.tags["mlflow.parentRunId"]  # its launch
+    assert [m.value for m in log.client.get_metric_history(runs["t2"].info.run_id, "error_pct_by_iteration")] == [3.0]
+    assert sync(store, log) == {"trials": 2, "already_logged": 2, "logged": 0, "deleted": 0}
