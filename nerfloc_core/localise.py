@@ -250,7 +250,7 @@ def localisation_steps(config: TrialConfig, dataset: SceneDataset, query_image: 
                                        config.n_pts)
         observed = query_image[pixels[:, 0], pixels[:, 1]]
         errors = average_error(rendered.rgb, observed, config.colour_scale)
-        weights = likelihood_weights(errors, config.sigma_e).double().numpy()
+        weights = likelihood_weights(errors.double(), config.sigma_e).numpy()  # float64: no ties from underflow
         forward_passes += rendered.points_queried
         top = top_indices(weights, config.n_top)
         trace.iterations.append(iteration_record(iteration, poses, weights, top, truth, dataset.max_distance,
