@@ -236,3 +236,14 @@ def test_cuda_render_matches_cpu(checkpoint):
                             pixels.cuda(), 32)
     assert gpu.rgb.is_cuda and gpu.points_queried == cpu.points_queried
     assert psnr(gpu.rgb.cpu(), cpu.rgb) > 40
+
+
+def test_inference_path_equals_training_path_and_gradients_reach_every_layer(checkpoint):
+    field = load_nerf_pytorch(checkpoint[0])
+    points, dirs = torch.randn(64, 3), F.normalize(torch.randn(64, 3), dim=-1)
+    rgb, sigma = field(points, dirs)  # autograd path (F.linear)
+    with torch.no_grad():
+        fused_rgb, fused_sigma = field(points, dirs)  # fused CPU inference path
+    assert torch.allclose(rgb, fused_rgb, atol=1e-5) and torch.allclose(sigma, fused_sigma, atol=1e-4)
+    (rgb.sum() + sigma.sum()).backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in field.parameters())
