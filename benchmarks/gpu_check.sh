@@ -11,7 +11,7 @@ export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"  # benchmarks import the che
 
 if [[ " $* " != *" --cpu "* ]]; then
   echo "== CUDA tests (pytest -m cuda)"
-  python -m pytest -m cuda -q -rs -p no:cacheprovider  # no cache: the image's checkout is read-only
+  python -m pytest -m cuda -q -rs -p no:cacheprovider  # no cache: the image's user may not write its checkout
 fi
 echo "== NeRF MLP field: fp32 / TF32 / bf16"
 python benchmarks/gpu_check.py "$@"

@@ -5,8 +5,8 @@
 #
 # The entrypoint is `ray start --block`; the default arguments make a worker that joins the head
 # `ray-head:6379` (the compose service); compose and docs/cluster.md give the head's arguments
-# and a worker's on other machines. No credentials are baked in:
-# pass them at run time: Ray's cluster token as RAY_AUTH_TOKEN or a file named by RAY_AUTH_TOKEN_PATH.
+# and a worker's on other machines. No credentials are baked in: give them at run time (Ray's
+# cluster token as RAY_AUTH_TOKEN, or a mounted file named by RAY_AUTH_TOKEN_PATH).
 FROM nvidia/cuda:12.8.1-runtime-ubuntu22.04
 
 # torch from the PyTorch CUDA index; keep TORCH_VERSION equal to the pin in docker/constraints.txt.
