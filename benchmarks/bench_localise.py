@@ -21,8 +21,7 @@ import time
 
 import torch
 
-from nerfloc_core.datasets import load_dataset
-from nerfloc_core.localise import TrialConfig, run_trial
+from nerfloc_core.localise import TrialConfig, load_trial_dataset, run_trial
 from nerfloc_core.samplers import SAMPLERS
 
 ORDER = ["ORB", "ORBrand", "randfix", "rand", "MSER", "MSERrand"]  # the paper's table order
@@ -56,8 +55,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     start = time.perf_counter()
-    options = dict(splits=("test",)) if args.dataset.startswith("procedural") else {}  # train poses only
-    dataset = load_dataset(args.dataset, data_root=args.data_root, **options)
+    dataset = load_trial_dataset(args.dataset, data_root=args.data_root)
     field = load_field(args, dataset)
     print(f"{args.dataset}: {dataset.camera.width}x{dataset.camera.height}, loaded in "
           f"{time.perf_counter() - start:.0f} s; {args.poses} poses x {args.pixels} pixels x {args.pts} pts x "

@@ -26,7 +26,7 @@ import torch
 
 from nerfloc_core.fields.base import Field
 from nerfloc_core.likelihood import average_error, weights
-from nerfloc_core.localise import QUERY_SPLIT, field_device, load_trial_field
+from nerfloc_core.localise import QUERY_SPLIT, field_device, load_trial_dataset, load_trial_field
 from nerfloc_core.poses import axis_angle_matrix
 from nerfloc_core.renderer import render_pixels
 from nerfloc_core.samplers import SAMPLERS, make_sampler
@@ -144,7 +144,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def main(argv=None) -> Path:
-    from nerfloc_core.datasets import dataset_format, load_dataset
+    from nerfloc_core.datasets import dataset_format
 
     args = parse_args(argv)
     unknown = [s for s in args.samplers if s not in SAMPLERS]
@@ -152,9 +152,8 @@ def main(argv=None) -> Path:
         raise SystemExit(f"unknown samplers {unknown}; known: {sorted(SAMPLERS)}")
     if args.field is None and args.checkpoint is None and args.dataset.startswith("procedural"):
         args.field = "exact"
-    options = dict(splits=(QUERY_SPLIT,), resolution=args.width) if dataset_format(args.dataset, args.format) == \
-        "procedural" else {}
-    dataset = at_width(load_dataset(args.dataset, args.format, args.data_root, **options), args.width)
+    options = dict(resolution=args.width) if dataset_format(args.dataset, args.format) == "procedural" else {}
+    dataset = at_width(load_trial_dataset(args.dataset, args.format, args.data_root, **options), args.width)
     if not 0 <= args.view < dataset.split(QUERY_SPLIT)[0].shape[0]:
         raise SystemExit(f"--view {args.view} is outside the {QUERY_SPLIT} split")
     field = load_trial_field(args, dataset, args.device)

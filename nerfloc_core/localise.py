@@ -360,6 +360,16 @@ def run_trials_batched(configs: list[TrialConfig], field: Field, dataset: SceneD
 
 # ---- command line -----------------------------------------------------------------------------
 
+def load_trial_dataset(name: str, format: str | None = None, data_root=None, **options) -> SceneDataset:
+    """A dataset as a trial needs it: for the procedural scenes, only the test views are rendered
+    (a trial reads the train split's poses, never its images)."""
+    from nerfloc_core.datasets import dataset_format, load_dataset
+
+    if dataset_format(name, format) == "procedural":
+        options = {"splits": (QUERY_SPLIT,), **options}
+    return load_dataset(name, format, data_root, **options)
+
+
 def load_trial_field(args, dataset: SceneDataset, device) -> Field:
     """The field named on the command line: ``--checkpoint PATH`` or ``--field exact`` (procedural scenes)."""
     if args.field == "exact":
@@ -446,8 +456,6 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def main(argv=None) -> TrialResult:
-    from nerfloc_core.datasets import load_dataset
-
     args = parse_args(argv)
     config = TrialConfig(dataset=args.dataset, sampler=args.sampler, mode=args.mode, n_poses=args.poses,
                          n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
@@ -456,7 +464,7 @@ def main(argv=None) -> TrialResult:
         config.validate()
     except ValueError as error:
         raise SystemExit(f"error: {error}") from None
-    dataset = load_dataset(args.dataset, args.format, args.data_root)
+    dataset = load_trial_dataset(args.dataset, args.format, args.data_root)
     field = load_trial_field(args, dataset, args.device)
     try:
         result = run_trial(config, field, dataset, device=args.device)

@@ -138,7 +138,7 @@ def test_forward_facing_scenes_use_pick_and_perturb(field):
 def test_command_line_writes_json_and_figure(scene, tmp_path, monkeypatch, capsys):
     from nerfloc_core import localise
 
-    monkeypatch.setattr("nerfloc_core.datasets.load_dataset", lambda name, format=None, data_root=None: scene)
+    monkeypatch.setattr("nerfloc_core.datasets.load_dataset", lambda *args, **kwargs: scene)
     out = tmp_path / "trial.json"
     localise.main(["--dataset", "procedural", "--field", "exact", "--sampler", "MSERrand", "--poses", "10",
                    "--pixels", "50", "--pts", "8", "--iterations", "3", "--seed", "1", "--json", str(out),
