@@ -109,7 +109,7 @@ def flags(command: list[str]) -> dict[str, str]:
 
 
 def mount_points(service: dict) -> dict[str, str]:
-    """container path -> source (volume name or host path)."""
+    """container path -> the named volume mounted there."""
     return {volume.split(":")[1]: volume.split(":")[0] for volume in service.get("volumes", [])}
 
 
