@@ -1,0 +1,116 @@
+"""A fast CPU radiance field: a dense density grid plus a low-dimensional colour-feature grid
+decoded with a tiny view-dependent MLP (DVGO-style), in pure PyTorch.
+
+Both grids are sampled trilinearly (``grid_sample``, ``channels_last_3d``) over an axis-aligned
+box whose corners are grid vertices. Density is post-activated:
+``sigma = density_scale * softplus(raw + density_shift)``, set to exactly 0 below ``min_sigma``
+and outside the box. Colour is ``sigmoid(mlp([features, PE(view_dir)]))``, computed only where
+``sigma > 0``; elsewhere ``rgb`` is 0 (it carries no weight in any render).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from nerfloc_core.fields.base import Field
+
+
+def direction_encoding(dirs: torch.Tensor, n_freqs: int) -> torch.Tensor:
+    """(n, 3) -> (n, 3 * (1 + 2 * n_freqs)): the directions, then sin and cos at 2^k, k < n_freqs."""
+    freqs = 2.0 ** torch.arange(n_freqs, device=dirs.device, dtype=dirs.dtype)
+    scaled = (dirs[:, None, :] * freqs[None, :, None]).reshape(dirs.shape[0], 3 * n_freqs)
+    return torch.cat([dirs, torch.sin(scaled), torch.cos(scaled)], dim=-1)
+
+
+def inverse_softplus(y: float) -> float:
+    return y + math.log(-math.expm1(-y))
+
+
+class GridField(Field):
+    """Dense voxel grids over ``[bbox_min, bbox_max]`` with ``resolution`` = (nx, ny, nz) vertices.
+
+    forward(points (n, 3), view_dirs (n, 3)) -> (rgb (n, 3), sigma (n,)). The density grid
+    starts at ``sigma_init`` everywhere, the features at 0.
+    """
+
+    field_type = "grid"
+
+    def __init__(self, bbox_min, bbox_max, resolution, n_features: int = 12, hidden: int = 64,
+                 view_freqs: int = 4, density_scale: float = 50.0, density_shift: float | None = None,
+                 sigma_init: float = 0.5, min_sigma: float = 0.01):
+        super().__init__()
+        self.register_buffer("bbox_min", torch.as_tensor(bbox_min, dtype=torch.float32).clone())
+        self.register_buffer("bbox_max", torch.as_tensor(bbox_max, dtype=torch.float32).clone())
+        self.resolution = [int(r) for r in resolution]
+        self.n_features, self.hidden, self.view_freqs = n_features, hidden, view_freqs
+        self.density_scale, self.min_sigma = float(density_scale), float(min_sigma)
+        self.density_shift = (inverse_softplus(sigma_init / density_scale) if density_shift is None
+                              else float(density_shift))
+        nx, ny, nz = self.resolution
+        grid_shape = (nz, ny, nx)  # grid_sample reads (x, y, z) coordinates as (W, H, D)
+        self.density = nn.Parameter(torch.zeros(1, 1, *grid_shape).contiguous(memory_format=torch.channels_last_3d))
+        self.features = nn.Parameter(
+            torch.zeros(1, n_features, *grid_shape).contiguous(memory_format=torch.channels_last_3d))
+        in_dim = n_features + 3 * (1 + 2 * view_freqs)
+        self.colour_mlp = nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                                        nn.Linear(hidden, 3))
+
+    def config(self) -> dict:
+        return {"bbox_min": self.bbox_min.tolist(), "bbox_max": self.bbox_max.tolist(),
+                "resolution": list(self.resolution), "n_features": self.n_features, "hidden": self.hidden,
+                "view_freqs": self.view_freqs, "density_scale": self.density_scale,
+                "density_shift": self.density_shift, "min_sigma": self.min_sigma}
+
+    @property
+    def voxel_size(self) -> torch.Tensor:
+        """(3,) spacing of the grid vertices along x, y, z."""
+        return (self.bbox_max - self.bbox_min) / (torch.tensor(self.resolution, dtype=torch.float32) - 1)
+
+    def normalise(self, points: torch.Tensor) -> torch.Tensor:
+        """(n, 3) -> (n, 3) box coordinates in [-1, 1] (grid_sample's ``align_corners=True`` frame)."""
+        return (points - self.bbox_min) * (2.0 / (self.bbox_max - self.bbox_min)) - 1.0
+
+    def sample(self, grid: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
+        """Trilinear lookup of grid (1, C, nz, ny, nx) at box coords (n, 3): (n, C)."""
+        out = F.grid_sample(grid, coords.reshape(1, 1, 1, -1, 3), mode="bilinear", align_corners=True)
+        return out.reshape(grid.shape[1], -1).t()
+
+    def density_at(self, coords: torch.Tensor) -> torch.Tensor:
+        """sigma (n,) at box coords (n, 3): 0 outside the box and below ``min_sigma``."""
+        raw = self.sample(self.density, coords)[:, 0]
+        sigma = self.density_scale * F.softplus(raw + self.density_shift)
+        inside = (coords.abs() <= 1.0).all(dim=-1)
+        return torch.where(inside & (sigma >= self.min_sigma), sigma, torch.zeros_like(sigma))
+
+    def colour_at(self, coords: torch.Tensor, view_dirs: torch.Tensor) -> torch.Tensor:
+        """rgb (n, 3) in [0, 1] at box coords (n, 3) seen along unit view_dirs (n, 3)."""
+        features = self.sample(self.features, coords)
+        return torch.sigmoid(self.colour_mlp(torch.cat([features, direction_encoding(view_dirs, self.view_freqs)], -1)))
+
+    def forward(self, points: torch.Tensor, view_dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        coords = self.normalise(points)
+        sigma = self.density_at(coords)
+        occupied = (sigma > 0).nonzero()[:, 0]
+        rgb = points.new_zeros(points.shape[0], 3)
+        rgb = rgb.index_copy(0, occupied, self.colour_at(coords[occupied], view_dirs[occupied]))
+        return rgb, sigma
+
+    @torch.no_grad()
+    def resampled(self, bbox_min, bbox_max, resolution) -> "GridField":
+        """A copy of this field on a new box (inside this one) and resolution: grids resampled
+        trilinearly, MLP copied."""
+        config = self.config() | {"bbox_min": bbox_min, "bbox_max": bbox_max, "resolution": resolution}
+        new = GridField(**config)
+        new.colour_mlp.load_state_dict(self.colour_mlp.state_dict())
+        axes = [torch.linspace(float(lo), float(hi), int(n)) for lo, hi, n in zip(bbox_min, bbox_max, resolution)]
+        zz, yy, xx = torch.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
+        coords = self.normalise(torch.stack([xx, yy, zz], dim=-1).reshape(-1, 3)).clamp(-1.0, 1.0)
+        for name in ("density", "features"):
+            values = self.sample(getattr(self, name), coords)  # (n_vertices, C), zero outside the old box
+            grid = values.t().reshape(1, -1, *zz.shape).contiguous(memory_format=torch.channels_last_3d)
+            getattr(new, name).data.copy_(grid)
+        return new

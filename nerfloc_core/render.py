@@ -1,0 +1,78 @@
+"""Render a dataset view, or a given pose, from a field checkpoint to a PNG.
+
+``python -m nerfloc_core.render --checkpoint field.pt --data-root DIR --dataset lego --view 0
+--split test --pts 64 --out view.png`` renders test view 0 and prints its PSNR against the
+dataset image. ``--pose`` takes a camera-to-world pose instead of a view: 16 numbers (row-major
+4x4) or a JSON file holding a 4x4 list (or a dict with ``transform_matrix``); the dataset then only
+provides the camera.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+from nerfloc_core.datasets.images import write_image
+from nerfloc_core.fields.io import load_field
+from nerfloc_core.renderer import render_image
+
+
+def parse_pose(values: list[str]) -> torch.Tensor:
+    """(4, 4) camera-to-world from 16 numbers or one JSON file path."""
+    if len(values) == 16:
+        return torch.tensor([float(v) for v in values], dtype=torch.float32).reshape(4, 4)
+    if len(values) == 1:
+        path = Path(values[0])
+        if not path.is_file():
+            raise SystemExit(f"pose file not found: {path}")
+        data = json.loads(path.read_text())
+        matrix = torch.tensor(data["transform_matrix"] if isinstance(data, dict) else data, dtype=torch.float32)
+        if matrix.shape != (4, 4):
+            raise SystemExit(f"pose file {path} does not hold a 4x4 matrix")
+        return matrix
+    raise SystemExit(f"--pose takes 16 numbers or one JSON file, got {len(values)} values")
+
+
+def psnr(rendered: torch.Tensor, target: torch.Tensor) -> float:
+    return float(-10.0 * torch.log10(torch.mean((rendered.clamp(0, 1) - target) ** 2)))
+
+
+def main(argv=None) -> None:
+    from nerfloc_core.datasets import load_dataset
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--checkpoint", required=True, help="field.pt, or a nerf-pytorch .tar")
+    parser.add_argument("--network", default="coarse", choices=["coarse", "fine"], help="network of a .tar")
+    parser.add_argument("--data-root", default=None, help="data root (else $NERFLOC_DATA_ROOT, else ./data)")
+    parser.add_argument("--dataset", required=True)
+    parser.add_argument("--format", default=None, help="blender, llff or procedural (default: from the name)")
+    parser.add_argument("--split", default="test")
+    view = parser.add_mutually_exclusive_group(required=True)
+    view.add_argument("--view", type=int, help="index of the view in the split")
+    view.add_argument("--pose", nargs="+", help="16 numbers (row-major 4x4 camera-to-world) or a JSON file")
+    parser.add_argument("--pts", type=int, default=64, help="samples per ray (N_pts)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--out", required=True, help="PNG to write")
+    args = parser.parse_args(argv)
+
+    field, _ = load_field(args.checkpoint, args.device, network=args.network)
+    dataset = load_dataset(args.dataset, args.format, args.data_root)
+    images, poses = dataset.split(args.split)
+    if args.view is not None:
+        if not 0 <= args.view < poses.shape[0]:
+            raise SystemExit(f"--view {args.view} out of range: split {args.split!r} has {poses.shape[0]} views")
+        pose = poses[args.view]
+    else:
+        pose = parse_pose(args.pose)
+    rgb = render_image(field, dataset.camera, pose.to(args.device), args.pts).cpu().clamp(0, 1)
+    write_image(Path(args.out), rgb.numpy())
+    print(f"wrote {args.out} ({dataset.camera.width}x{dataset.camera.height}, {args.pts} samples per ray)")
+    if args.view is not None:
+        print(f"PSNR against {args.split} view {args.view}: {psnr(rgb, images[args.view]):.2f} dB")
+
+
+if __name__ == "__main__":
+    main()

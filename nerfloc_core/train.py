@@ -1,0 +1,464 @@
+"""Train a :class:`~nerfloc_core.fields.grid.GridField` on a dataset's train split.
+
+Training marches each ray through the field's box at a fixed spacing (``step_voxels`` voxels,
+jittered), evaluates colour only where a sample carries weight, and composites with the same
+quadrature as :mod:`nerfloc_core.renderer`. The grids start coarse and are resampled to finer
+resolutions as training progresses; the first resampling also shrinks the box to the occupied
+region. Progress is the fraction of ``steps`` done, or of ``minutes`` of training time.
+
+CLI: ``python -m nerfloc_core.train --data-root DIR --dataset lego --out DIR [--minutes 10] [--seed 0]``.
+The out dir receives ``field.pt`` and ``field.json`` (see :mod:`nerfloc_core.fields.io`),
+``curve.png`` (test PSNR against training time) and ``train_state.pt``, from which a rerun with the
+same out dir resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from nerfloc_core.fields.grid import GridField
+from nerfloc_core.fields.io import save_field
+from nerfloc_core.rays import image_pixels, ndc_rays, pixel_rays
+from nerfloc_core.renderer import render_image
+from nerfloc_core.scene import Camera, SceneDataset
+
+STATE_FILE = "train_state.pt"
+
+
+@dataclass
+class TrainConfig:
+    """Every knob of a training run. Set ``steps`` > 0 for a fixed number of steps, else ``minutes``."""
+
+    steps: int = 0
+    minutes: float = 10.0
+    seed: int = 0
+    batch_rays: int = 8192
+    resolutions: tuple[int, ...] = (64, 96, 128, 160)  # vertices along the box's longest side, per stage
+    stage_starts: tuple[float, ...] = (0.0, 0.1, 0.25, 0.45)  # progress at which each stage begins
+    n_features: int = 12
+    hidden: int = 64
+    object_bound: float = 1.5  # initial box of object scenes: [-b, b]^3 (NDC scenes: [-1, 1]^3)
+    shrink_margin: float = 0.05  # margin added around the occupied box, as a fraction of its size
+    occupied_alpha: float = 1e-3  # a voxel is occupied when its density gives this alpha over one voxel
+    carve_background: bool = True  # white-background scenes: start empty wherever a train view sees background
+    step_voxels: float = 0.5  # spacing of the training samples along a ray, in voxels
+    weight_threshold: float = 1e-4  # samples with less weight than this are skipped
+    lr_grid: float = 0.1
+    lr_mlp: float = 1e-3
+    lr_final_factor: float = 0.1  # learning rates decay exponentially to this factor at the end
+    eval_every_s: float = 60.0  # PSNR-vs-time curve: evaluate every this many training seconds
+    curve_views: int = 5  # on this many test views (the final evaluation uses all)
+    eval_pts: tuple[int, ...] = (16, 32, 64)  # renderer N_pts to report test PSNR at
+    test_views: int = 0  # final evaluation on the first this many test views (0: all)
+    checkpoint_every_s: float = 60.0
+
+    def __post_init__(self):
+        self.resolutions, self.stage_starts = tuple(self.resolutions), tuple(self.stage_starts)
+        self.eval_pts = tuple(self.eval_pts)
+        if len(self.resolutions) != len(self.stage_starts) or self.stage_starts[0] != 0.0:
+            raise ValueError("resolutions and stage_starts need the same length, and stage_starts[0] must be 0")
+        if self.steps <= 0 and self.minutes <= 0:
+            raise ValueError("set steps > 0 or minutes > 0")
+
+
+@dataclass
+class Rays:
+    """Rays in render space (world, or NDC for forward-facing cameras) and what they should show.
+
+    origins, directions: (n, 3) as the renderer samples them (t in [near, far]); view_dirs: (n, 3)
+    unit world directions; colours: (n, 3) target pixel colours (or None).
+    """
+
+    origins: torch.Tensor
+    directions: torch.Tensor
+    view_dirs: torch.Tensor
+    colours: torch.Tensor | None = None
+
+    def __getitem__(self, index) -> "Rays":
+        return Rays(self.origins[index], self.directions[index], self.view_dirs[index],
+                    None if self.colours is None else self.colours[index])
+
+    def __len__(self) -> int:
+        return self.origins.shape[0]
+
+
+def camera_rays(camera: Camera, poses: torch.Tensor, images: torch.Tensor | None = None) -> Rays:
+    """All pixels' rays of poses (P, 4, 4), in render space; colours from images (P, H, W, 3)."""
+    origins, directions = pixel_rays(camera, poses, image_pixels(camera))
+    origins, directions = origins.reshape(-1, 3), directions.reshape(-1, 3)
+    view_dirs = directions / directions.norm(dim=-1, keepdim=True)
+    if camera.ndc:
+        origins, directions = ndc_rays(camera, origins, directions)
+    colours = None if images is None else images.reshape(-1, 3)
+    return Rays(origins, directions, view_dirs, colours)
+
+
+def ray_box(origins: torch.Tensor, directions: torch.Tensor, box_min: torch.Tensor, box_max: torch.Tensor,
+            near: float, far: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Entry and exit t (n,) of rays (n, 3) through a box, clipped to [near, far]; empty when t0 >= t1."""
+    safe = torch.where(directions.abs() < 1e-9, torch.full_like(directions, 1e-9), directions)
+    t_a, t_b = (box_min - origins) / safe, (box_max - origins) / safe
+    t0 = torch.minimum(t_a, t_b).amax(dim=-1).clamp(min=near)
+    t1 = torch.maximum(t_a, t_b).amin(dim=-1).clamp(max=far)
+    return t0, t1
+
+
+def march(field: GridField, camera: Camera, rays: Rays, step_len: float, jitter: torch.Tensor | None):
+    """Samples every ``step_len`` (render-space length) along rays inside the field's box.
+
+    jitter: (n,) offsets in [0, 1) of the first sample (None: 0.5). Returns ray index and sample
+    index (m,) of each sample, and its points (m, 3).
+    """
+    norms = rays.directions.norm(dim=-1)
+    t0, t1 = ray_box(rays.origins, rays.directions, field.bbox_min, field.bbox_max, camera.near, camera.far)
+    n_samples = int(math.ceil(float((field.bbox_max - field.bbox_min).norm()) / step_len)) + 1
+    offsets = torch.arange(n_samples, dtype=torch.float32)[None, :] + (0.5 if jitter is None else jitter[:, None])
+    t = t0[:, None] + offsets * (step_len / norms)[:, None]  # (n, n_samples)
+    ray_idx, sample_idx = (t < t1[:, None]).nonzero(as_tuple=True)
+    points = rays.origins[ray_idx] + t[ray_idx, sample_idx, None] * rays.directions[ray_idx]
+    return ray_idx, sample_idx, points, n_samples
+
+
+def transmittance(optical_depth: torch.Tensor, ray_idx: torch.Tensor, sample_idx: torch.Tensor, n_rays: int,
+                  n_samples: int) -> torch.Tensor:
+    """T_i = exp(-sum_{j<i} sigma_j delta_j) at each sample; optical_depth: (m,) sigma * delta."""
+    padded = torch.zeros(n_rays, n_samples, dtype=optical_depth.dtype)
+    padded = padded.index_put((ray_idx, sample_idx), optical_depth)
+    before = torch.cumsum(padded, dim=1) - padded
+    return torch.exp(-before[ray_idx, sample_idx])
+
+
+def render_marched(field: GridField, camera: Camera, rays: Rays, step_voxels: float, weight_threshold: float,
+                   jitter: torch.Tensor | None = None) -> torch.Tensor:
+    """Colours (n, 3) of rays rendered by marching (differentiable when grad is enabled).
+
+    A no-grad density pass finds the samples with weight above ``weight_threshold``; only those
+    are evaluated (again, with grad) and composited.
+    """
+    step_len = float(field.voxel_size.min()) * step_voxels
+    ray_idx, sample_idx, points, n_samples = march(field, camera, rays, step_len, jitter)
+    coords = field.normalise(points)
+    with torch.no_grad():
+        sigma = field.density_at(coords)
+        alpha = -torch.expm1(-sigma * step_len)
+        weight = alpha * transmittance(sigma * step_len, ray_idx, sample_idx, len(rays), n_samples)
+        keep = (weight > weight_threshold).nonzero()[:, 0]
+    ray_idx, sample_idx, coords = ray_idx[keep], sample_idx[keep], coords[keep]
+    sigma = field.density_at(coords) if torch.is_grad_enabled() else sigma[keep]
+    rgb = field.colour_at(coords, rays.view_dirs[ray_idx])
+    weight = -torch.expm1(-sigma * step_len) * transmittance(sigma * step_len, ray_idx, sample_idx, len(rays),
+                                                             n_samples)
+    colour = torch.zeros(len(rays), 3).index_add(0, ray_idx, weight[:, None] * rgb)
+    if camera.white_background:
+        colour = colour + (1.0 - torch.zeros(len(rays)).index_add(0, ray_idx, weight))[:, None]
+    return colour
+
+
+def psnr(rendered: torch.Tensor, target: torch.Tensor) -> float:
+    mse = torch.mean((rendered.clamp(0, 1) - target) ** 2)
+    return float(-10.0 * torch.log10(mse))
+
+
+@torch.no_grad()
+def marched_test_psnr(field: GridField, dataset: SceneDataset, config: TrainConfig, views: int | None = None,
+                      chunk_rays: int = 8192) -> float:
+    """Mean PSNR over test views rendered by marching (the training sampler, no jitter)."""
+    images, poses = dataset.split("test")
+    scores = []
+    for image, pose in list(zip(images, poses))[:views]:
+        rays = camera_rays(dataset.camera, pose[None])
+        rgb = torch.cat([render_marched(field, dataset.camera, rays[i:i + chunk_rays], config.step_voxels,
+                                        config.weight_threshold) for i in range(0, len(rays), chunk_rays)])
+        scores.append(psnr(rgb, image.reshape(-1, 3)))
+    return sum(scores) / len(scores)
+
+
+@torch.no_grad()
+def renderer_test_psnr(field: GridField, dataset: SceneDataset, n_pts: int, views: int | None = None) -> float:
+    """Mean PSNR over test views rendered by :func:`nerfloc_core.renderer.render_image`."""
+    images, poses = dataset.split("test")
+    pairs = list(zip(images, poses))[:views]
+    return sum(psnr(render_image(field, dataset.camera, pose, n_pts), image) for image, pose in pairs) / len(pairs)
+
+
+def initial_box(dataset: SceneDataset, config: TrainConfig) -> tuple[list[float], list[float]]:
+    bound = 1.0 if dataset.camera.ndc else config.object_bound
+    return [-bound] * 3, [bound] * 3
+
+
+def stage_resolution(box_min, box_max, longest: int) -> list[int]:
+    """Vertices per axis giving cubic voxels with ``longest`` vertices along the longest side."""
+    extent = torch.as_tensor(box_max) - torch.as_tensor(box_min)
+    voxel = float(extent.max()) / (longest - 1)
+    return [max(2, int(round(float(e) / voxel)) + 1) for e in extent]
+
+
+@torch.no_grad()
+def occupied_box(field: GridField, config: TrainConfig) -> tuple[list[float], list[float]]:
+    """The box around vertices whose alpha over one voxel exceeds ``occupied_alpha``, with a margin,
+    inside the current box (the whole box if nothing is occupied)."""
+    voxel = float(field.voxel_size.min())
+    raw = field.density[0, 0]
+    sigma = field.density_scale * torch.nn.functional.softplus(raw + field.density_shift)
+    occupied = (-torch.expm1(-sigma * voxel) > config.occupied_alpha).nonzero()  # (k, 3) as (z, y, x)
+    if occupied.shape[0] == 0:
+        return field.bbox_min.tolist(), field.bbox_max.tolist()
+    index_min, index_max = occupied.amin(0).flip(0).float(), occupied.amax(0).flip(0).float()
+    low = field.bbox_min + index_min * field.voxel_size
+    high = field.bbox_min + index_max * field.voxel_size
+    margin = config.shrink_margin * (high - low) + field.voxel_size
+    low = torch.maximum(low - margin, field.bbox_min)
+    high = torch.minimum(high + margin, field.bbox_max)
+    return low.tolist(), high.tolist()
+
+
+def make_optimizer(field: GridField, config: TrainConfig) -> torch.optim.Optimizer:
+    return torch.optim.Adam([
+        {"params": [field.density, field.features], "lr": config.lr_grid, "base_lr": config.lr_grid},
+        {"params": list(field.colour_mlp.parameters()), "lr": config.lr_mlp, "base_lr": config.lr_mlp},
+    ], betas=(0.9, 0.99), fused=True)
+
+
+def set_learning_rate(optimizer: torch.optim.Optimizer, config: TrainConfig, progress: float) -> None:
+    for group in optimizer.param_groups:
+        group["lr"] = group["base_lr"] * config.lr_final_factor ** min(progress, 1.0)
+
+
+def stage_at(config: TrainConfig, progress: float) -> int:
+    return max(i for i, start in enumerate(config.stage_starts) if progress >= start)
+
+
+@dataclass
+class TrainState:
+    """Everything needed to continue a run exactly where it stopped."""
+
+    field: GridField
+    optimizer: torch.optim.Optimizer
+    generator: torch.Generator
+    step: int = 0
+    seconds: float = 0.0  # training time so far (excludes the PSNR-curve evaluations)
+    stage: int = 0
+    curve: list = field(default_factory=list)  # [{"seconds", "step", "psnr"}]
+
+    def save(self, path: Path, config: TrainConfig) -> None:
+        tmp = path.with_suffix(".tmp")
+        torch.save({"config": dataclasses.asdict(config), "field_config": self.field.config(),
+                    "field_state": self.field.state_dict(), "optimizer": self.optimizer.state_dict(),
+                    "generator": self.generator.get_state(), "step": self.step, "seconds": self.seconds,
+                    "stage": self.stage, "curve": self.curve}, tmp)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Path, config: TrainConfig) -> "TrainState":
+        saved = torch.load(path, weights_only=True)
+        if saved["config"] != json.loads(json.dumps(dataclasses.asdict(config))):
+            raise ValueError(f"{path} was written by a run with a different TrainConfig; use another out dir")
+        field = GridField(**saved["field_config"])
+        field.load_state_dict(saved["field_state"])
+        optimizer = make_optimizer(field, config)
+        optimizer.load_state_dict(saved["optimizer"])
+        generator = torch.Generator()
+        generator.set_state(saved["generator"])
+        return cls(field, optimizer, generator, saved["step"], saved["seconds"], saved["stage"], saved["curve"])
+
+
+def initial_field(box_min, box_max, config: TrainConfig) -> GridField:
+    """The stage-0 grid on a box; densities in units of its voxel, starting at alpha 0.01 per voxel."""
+    resolution = stage_resolution(box_min, box_max, config.resolutions[0])
+    voxel = (box_max[0] - box_min[0]) / (resolution[0] - 1)
+    return GridField(box_min, box_max, resolution, n_features=config.n_features, hidden=config.hidden,
+                     density_scale=1.0 / voxel, sigma_init=-math.log(0.99) / voxel)
+
+
+def new_state(dataset: SceneDataset, config: TrainConfig) -> TrainState:
+    """A fresh run: with carving, the box is first shrunk to what no train view sees as background."""
+    torch.manual_seed(config.seed)
+    field = initial_field(*initial_box(dataset, config), config)
+    if config.carve_background and dataset.camera.white_background:
+        carve(field, dataset)
+        field = initial_field(*occupied_box(field, config), config)
+        carve(field, dataset)
+    return TrainState(field, make_optimizer(field, config), torch.Generator().manual_seed(config.seed))
+
+
+@torch.no_grad()
+def carve(field: GridField, dataset: SceneDataset, background: float = 0.999, dilate: int = 1) -> None:
+    """Space carving: make empty every vertex that some train view sees at a pure-background pixel
+    (all channels >= ``background``), then grow what is left by ``dilate`` voxels."""
+    camera = dataset.camera
+    images, poses = dataset.split("train")
+    is_background = (images >= background).all(dim=-1).reshape(images.shape[0], -1)  # (n_views, H * W)
+    nx, ny, nz = field.resolution
+    axes = [torch.linspace(float(lo), float(hi), n) for lo, hi, n in zip(field.bbox_min, field.bbox_max, (nx, ny, nz))]
+    zz, yy, xx = torch.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
+    vertices = torch.stack([xx, yy, zz], dim=-1).reshape(-1, 3)
+    empty = torch.zeros(vertices.shape[0], dtype=torch.bool)
+    for background_pixels, pose in zip(is_background, poses):
+        local = (vertices - pose[:3, 3]) @ pose[:3, :3]  # camera axes: x right, y up, looking down -z
+        depth = -local[:, 2]
+        col = torch.round(camera.cx + camera.focal * local[:, 0] / depth)
+        row = torch.round(camera.cy - camera.focal * local[:, 1] / depth)
+        seen = (depth > 0) & (col >= 0) & (col < camera.width) & (row >= 0) & (row < camera.height)
+        pixel = torch.where(seen, row * camera.width + col, torch.zeros_like(row)).long()
+        empty |= seen & background_pixels[pixel]
+    solid = (~empty).reshape(1, 1, nz, ny, nx).float()
+    solid = torch.nn.functional.max_pool3d(solid, 2 * dilate + 1, stride=1, padding=dilate)[0, 0] > 0
+    field.density.data[0, 0][~solid] = -30.0
+
+
+def enter_stage(state: TrainState, config: TrainConfig, stage: int) -> None:
+    """Resample the field to the stage's resolution (the first resampling shrinks the box)."""
+    box_min, box_max = (occupied_box(state.field, config) if state.stage == 0
+                        else (state.field.bbox_min.tolist(), state.field.bbox_max.tolist()))
+    resolution = stage_resolution(box_min, box_max, config.resolutions[stage])
+    state.field = state.field.resampled(box_min, box_max, resolution)
+    state.optimizer = make_optimizer(state.field, config)
+    state.stage = stage
+
+
+def train_step(state: TrainState, rays: Rays, camera: Camera, config: TrainConfig) -> tuple[float, float]:
+    """One Adam step on a random batch of rays; returns (loss, batch PSNR)."""
+    index = torch.randint(len(rays), (config.batch_rays,), generator=state.generator)
+    jitter = torch.rand(config.batch_rays, generator=state.generator)
+    batch = rays[index]
+    colour = render_marched(state.field, camera, batch, config.step_voxels, config.weight_threshold, jitter)
+    loss = torch.mean((colour - batch.colours) ** 2)
+    state.optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    state.optimizer.step()
+    state.step += 1
+    loss = loss.item()
+    return loss, -10.0 * math.log10(max(loss, 1e-10))
+
+
+def progress_of(state: TrainState, config: TrainConfig) -> float:
+    return state.step / config.steps if config.steps > 0 else state.seconds / (60.0 * config.minutes)
+
+
+@dataclass
+class TrainSummary:
+    out_dir: Path
+    field_path: Path
+    metadata: dict
+
+
+def train_field(dataset: SceneDataset, config: TrainConfig, out_dir: str | Path, progress_bar: bool = True
+                ) -> TrainSummary:
+    """Train (or resume training, from ``out_dir/train_state.pt``) a grid field; evaluate; save."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    state_path = out_dir / STATE_FILE
+    state = TrainState.load(state_path, config) if state_path.exists() else new_state(dataset, config)
+    images, poses = dataset.split("train")
+    rays = camera_rays(dataset.camera, poses, images)
+    total = config.steps if config.steps > 0 else int(60 * config.minutes)
+    bar = tqdm(total=total, initial=state.step if config.steps > 0 else int(state.seconds), disable=not progress_bar,
+               unit="step" if config.steps > 0 else "s", desc=f"train {dataset.name}")
+    last_eval = state.curve[-1]["seconds"] if state.curve else 0.0
+    last_save = state.seconds
+    while progress_of(state, config) < 1.0:
+        stage = stage_at(config, progress_of(state, config))
+        if stage != state.stage:
+            enter_stage(state, config, stage)
+        set_learning_rate(state.optimizer, config, progress_of(state, config))
+        started = time.perf_counter()
+        loss, batch_psnr = train_step(state, rays, dataset.camera, config)
+        elapsed = time.perf_counter() - started
+        state.seconds += elapsed
+        bar.update(1 if config.steps > 0 else int(state.seconds) - bar.n)
+        bar.set_postfix(loss=f"{loss:.4f}", psnr=f"{batch_psnr:.2f}", res=max(state.field.resolution))
+        if state.seconds - last_eval >= config.eval_every_s:
+            last_eval = state.seconds
+            state.curve.append({"seconds": round(state.seconds, 2), "step": state.step,
+                                "psnr": marched_test_psnr(state.field, dataset, config, config.curve_views)})
+            bar.write(f"step {state.step} at {state.seconds:.0f} s: test PSNR {state.curve[-1]['psnr']:.2f} dB "
+                      f"({config.curve_views} views)")
+        if state.seconds - last_save >= config.checkpoint_every_s:
+            last_save = state.seconds
+            state.save(state_path, config)
+    bar.close()
+    state.save(state_path, config)
+    return finish(state, dataset, config, out_dir)
+
+
+def finish(state: TrainState, dataset: SceneDataset, config: TrainConfig, out_dir: Path) -> TrainSummary:
+    """Final evaluation on all test views; write field.pt, field.json and curve.png."""
+    started = time.perf_counter()
+    field = state.field.eval()
+    views = config.test_views or None
+    test_psnr = {f"marched_{config.step_voxels:g}_voxels": marched_test_psnr(field, dataset, config, views)}
+    for n_pts in config.eval_pts:
+        test_psnr[f"n_pts_{n_pts}"] = renderer_test_psnr(field, dataset, n_pts, views)
+    metadata = {"dataset": dataset.name, "dataset_source": dataset.source, "field_type": field.field_type,
+                "field_config": field.config(), "train_config": dataclasses.asdict(config), "steps": state.step,
+                "train_seconds": round(state.seconds, 2), "eval_seconds": round(time.perf_counter() - started, 2),
+                "test_views": len(dataset.split("test")[0][:views]), "test_psnr": test_psnr, "curve": state.curve}
+    field_path = out_dir / "field.pt"
+    save_field(field, field_path, metadata)
+    plot_curve(state.curve, test_psnr, dataset.name, out_dir / "curve.png")
+    return TrainSummary(out_dir, field_path, metadata)
+
+
+def plot_curve(curve: list, test_psnr: dict, name: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot([c["seconds"] / 60 for c in curve], [c["psnr"] for c in curve], "o-", label="test subset (marched)")
+    ax.set_xlabel("training time (min)")
+    ax.set_ylabel("test PSNR (dB)")
+    ax.set_title(f"{name}: final " + ", ".join(f"{k} {v:.2f}" for k, v in test_psnr.items()), fontsize=8)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def parse_args(argv=None) -> tuple[argparse.Namespace, TrainConfig]:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data-root", default=None, help="data root (else $NERFLOC_DATA_ROOT, else ./data)")
+    parser.add_argument("--dataset", required=True, help="scene name, e.g. lego, fern, procedural")
+    parser.add_argument("--format", default=None, help="blender, llff or procedural (default: from the name)")
+    parser.add_argument("--out", required=True, help="output directory (rerun with it to resume)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
+    for knob in dataclasses.fields(TrainConfig):
+        default = knob.default
+        if isinstance(default, tuple):
+            parser.add_argument(f"--{knob.name.replace('_', '-')}", type=type(default[0]), nargs="+", default=default)
+        else:
+            parser.add_argument(f"--{knob.name.replace('_', '-')}", type=type(default), default=default)
+    args = parser.parse_args(argv)
+    config = TrainConfig(**{knob.name: getattr(args, knob.name) for knob in dataclasses.fields(TrainConfig)})
+    return args, config
+
+
+def main(argv=None) -> None:
+    from nerfloc_core.datasets import load_dataset
+
+    args, config = parse_args(argv)
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+    dataset = load_dataset(args.dataset, args.format, args.data_root)
+    summary = train_field(dataset, config, args.out, progress_bar=not args.quiet)
+    meta = summary.metadata
+    print(f"{meta['dataset']}: {meta['steps']} steps in {meta['train_seconds']:.0f} s; test PSNR over "
+          f"{meta['test_views']} views: " + ", ".join(f"{k} {v:.2f} dB" for k, v in meta["test_psnr"].items()))
+    print(f"wrote {summary.field_path} and {summary.field_path.with_suffix('.json')}")
+
+
+if __name__ == "__main__":
+    main()
