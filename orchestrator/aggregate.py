@@ -121,8 +121,9 @@ def likelihood_figures(results: Results) -> list[ReportFigure]:
         return []
     return [ReportFigure(
         "likelihood", "Likelihood against rotation",
-        "The likelihood (Eq. 3) of the rendered pixels as the query pose is rotated away from the "
-        "test pose, per pixel sampler (the paper's likelihood figure).",
+        "The error (Eq. 2) and likelihood (Eq. 3) of each sampler's pixels as the pose is turned away "
+        "from a test view's (the paper's likelihood figure; `python -m nerfloc_core.likelihood_study "
+        "--out RESULTS/likelihood`).",
         figures.likelihood_curves(results.likelihood),
     )]  # fmt: skip
 

@@ -13,6 +13,7 @@ import pytest
 from scipy import stats
 from synthetic_results import failed_row, trial_rows, write_results
 
+from nerfloc_core import likelihood_study
 from orchestrator.aggregate import build_report, main
 from orchestrator.grid import expand, load_grid
 from orchestrator.report.compare import REFERENCE
@@ -156,11 +157,11 @@ def test_partial_results_aggregate_and_say_what_is_missing(tmp_path):
     rows = [r for r in rows if r["n_poses"] == 5]  # no trial at the TE/RE setting (100, 45)
     failures = [failed_row({**rows[0], "trial_id": f"bad{n}"}, "worker died", n) for n in range(3)]
     write_results(tmp_path / "results", rows, failures)
-    angles = np.arange(-30, 31, 5)
-    study = pd.concat([pd.DataFrame({"sampler": s, "axis": a, "angle_deg": angles, "likelihood": np.exp(-(angles / w) ** 2)})
-                       for s, w in [("ORB", 5), ("MSER", 15)] for a in ("x", "y")])  # fmt: skip
+    study = [{"sampler": s, "axis": a, "angle_deg": float(angle), "error": abs(angle) / w,
+              "likelihood": np.exp(-abs(angle) / w / 2), "n_pixels": 1000}
+             for s, w in [("ORB", 0.5), ("MSER", 2)] for a in ("x", "y") for angle in range(-30, 31, 5)]  # fmt: skip
     (tmp_path / "results" / "likelihood").mkdir()
-    study.to_csv(tmp_path / "results" / "likelihood" / "lego.csv", index=False)
+    likelihood_study.write_csv(study, tmp_path / "results" / "likelihood" / "lego.csv")  # the study's own writer
     main([str(tmp_path / "results"), "--out", str(tmp_path / "out")])
 
     out = tmp_path / "out"

@@ -96,24 +96,21 @@ def convergence(trials: pd.DataFrame, iterations: pd.DataFrame) -> Figure:
 
 
 def likelihood_curves(study: pd.DataFrame) -> Figure:
-    """The likelihood study: likelihood against the angle the query pose is rotated by, a panel per
-    rotation axis, a colour per sampler and a line style per other setting that varies (dataset,
-    n_pixels); repeated rows (seeds) are averaged."""
+    """The likelihood study (`nerfloc_core.likelihood_study`'s CSV: sampler, axis, angle_deg, error,
+    likelihood, n_pixels; `source` = file): the error e_ave (top) and the likelihood (bottom, log
+    scale) against the rotation angle, a column per (file, axis), a line per sampler."""
     study = ordered(study)
-    settings = [c for c in ("dataset", "n_pixels") if c in study and study[c].nunique() > 1]
-    combos = list(dict.fromkeys(zip(*(study[c] for c in settings)))) if settings else [()]
-    linestyle = {combo: ["-", "--", ":", "-."][i % 4] for i, combo in enumerate(combos)}
-    axes_names = sorted(study["axis"].unique()) if "axis" in study else ["x"]
-    figure = Figure(figsize=(4.2 * len(axes_names) + 2.5, 3.8), layout="constrained")
-    panels = figure.subplots(1, len(axes_names), squeeze=False)[0]
-    for panel, axis in zip(panels, axes_names):
-        rows = study[study["axis"] == axis] if "axis" in study else study
-        for key, line in rows.groupby(["sampler", *settings], observed=True):
-            sampler, *combo = key if isinstance(key, tuple) else (key,)
-            curve = line.groupby("angle_deg")["likelihood"].mean()
-            label = " ".join([str(sampler)] + [f"{name}={value}" for name, value in zip(settings, combo)])
-            panel.plot(curve.index, curve.to_numpy(), color=sampler_colour(str(sampler)),
-                       linestyle=linestyle[tuple(combo)], label=label)  # fmt: skip
-        panel.set(title=f"rotation about {axis}", xlabel="rotation (degrees)", ylabel="likelihood")
-    figure.legend(*panels[0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
+    columns = list(study.groupby(["source", "axis"]).groups)
+    figure = Figure(figsize=(4.5 * len(columns) + 2.5, 6.5), layout="constrained")
+    panels = figure.subplots(2, len(columns), squeeze=False)
+    for column, (source, axis) in enumerate(columns):
+        rows = study[(study["source"] == source) & (study["axis"] == axis)]
+        for sampler, line in rows.groupby("sampler", observed=True):
+            curve = line.groupby("angle_deg")[["error", "likelihood"]].mean()
+            style = {"color": sampler_colour(str(sampler)), "label": f"{sampler} ({line['n_pixels'].iloc[0]} px)"}
+            panels[0, column].plot(curve.index, curve["error"].to_numpy(), **style)
+            panels[1, column].plot(curve.index, curve["likelihood"].to_numpy(), **style)
+        panels[0, column].set(title=f"{source}: rotation about {axis}", ylabel="error e_ave (Eq. 2)")
+        panels[1, column].set(xlabel="rotation (degrees)", ylabel="likelihood exp(-e/σ_e) (Eq. 3)", yscale="log")
+    figure.legend(*panels[0, 0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
     return figure
