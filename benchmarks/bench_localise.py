@@ -8,6 +8,9 @@ error under 3%.
     python benchmarks/bench_localise.py --dataset lego --data-root DATA --checkpoint field.pt \\
         --samplers MSERrand ORB --poses 45 --pixels 100 --pts 16 --seeds 10
 
+``--batch K`` instead times the same trials one by one and K at a time in ``run_trials_batched``
+and checks that the results are identical.
+
 Prints one line per trial and a summary per sampler (median and mean final error, TE, RE, forward
 passes, wall time per trial); ``--json`` saves every trial's result.
 """
@@ -21,7 +24,7 @@ import time
 
 import torch
 
-from nerfloc_core.localise import TrialConfig, load_trial_dataset, run_trial
+from nerfloc_core.localise import TrialConfig, load_trial_dataset, run_trial, run_trials_batched
 from nerfloc_core.samplers import SAMPLERS
 
 ORDER = ["ORB", "ORBrand", "randfix", "rand", "MSER", "MSERrand"]  # the paper's table order
@@ -50,6 +53,7 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=20)
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a busy 2-core box)")
+    parser.add_argument("--batch", type=int, default=1, help="compare one-by-one with K trials per batched run")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -60,6 +64,8 @@ def main() -> None:
     print(f"{args.dataset}: {dataset.camera.width}x{dataset.camera.height}, loaded in "
           f"{time.perf_counter() - start:.0f} s; {args.poses} poses x {args.pixels} pixels x {args.pts} pts x "
           f"{args.iterations} iterations, {args.mode} mode, seeds 0..{args.seeds - 1}", flush=True)
+    if args.batch > 1:
+        return compare_batched(args, field, dataset)
     results = {}
     for sampler in args.samplers:
         results[sampler] = []
@@ -80,6 +86,24 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as handle:
             json.dump({s: [t.to_dict() for t in trials] for s, trials in results.items()}, handle)
+
+
+def compare_batched(args, field, dataset) -> None:
+    """Wall time of the trials one by one and ``args.batch`` at a time; results must be identical."""
+    configs = [TrialConfig(dataset=args.dataset, sampler=sampler, mode=args.mode, n_poses=args.poses,
+                           n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, seed=seed)
+               for sampler in args.samplers for seed in range(args.seeds)]
+    start = time.perf_counter()
+    alone = [run_trial(config, field, dataset) for config in configs]
+    one_by_one = time.perf_counter() - start
+    start = time.perf_counter()
+    batched = [r for i in range(0, len(configs), args.batch)
+               for r in run_trials_batched(configs[i:i + args.batch], field, dataset)]
+    together = time.perf_counter() - start
+    strip = lambda r: {k: v for k, v in r.to_dict().items() if k != "wall_seconds"}
+    same = all(strip(a) == strip(b) for a, b in zip(alone, batched))
+    print(f"{len(configs)} trials: one by one {one_by_one:.1f} s, {args.batch} per batch {together:.1f} s "
+          f"(x{one_by_one / together:.2f}); identical results: {same}")
 
 
 if __name__ == "__main__":
