@@ -223,12 +223,15 @@ def coverage_notes(results: Results, n_pixels: int, n_poses: int) -> list[str]:
 
 
 def write_report(report: Report, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
     for table in report.tables:
         table.write(out / "tables")
     for item in report.figures:
         item.write(out / "figures")
     (out / "report.md").write_text(render_markdown(report))
-    (out / "index.html").write_text(render_page(report))
+    partial = out / ".index.html.partial"  # a browser reloading the page never sees half of it
+    partial.write_text(render_page(report))
+    partial.replace(out / "index.html")
 
 
 def render_markdown(report: Report) -> str:

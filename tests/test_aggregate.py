@@ -194,6 +194,11 @@ def test_partial_results_aggregate_and_say_what_is_missing(tmp_path):
 
 
 def test_no_finished_trials_yet(tmp_path):
+    write_results(tmp_path / "results", [])  # a grid that has just started
+    main([str(tmp_path / "results"), "--out", str(tmp_path / "empty")])
+    assert "No trial has finished yet" in (tmp_path / "empty" / "report.md").read_text()
+    assert (tmp_path / "empty" / "index.html").is_file()
+
     row = trial_rows(datasets=("lego",), samplers=["rand"], modes=("pixel",))[0]
     write_results(tmp_path / "results", [], [failed_row(row, "boom", 0)])
     main([str(tmp_path / "results"), "--out", str(tmp_path / "out")])
