@@ -27,7 +27,7 @@ Draw = Callable[[], np.ndarray]
 Sampler = Callable[[np.ndarray, int, np.random.Generator, int], Draw]
 
 SAMPLERS: dict[str, Sampler] = {}
-ORB_POOL_SIZE = 5000  # keypoints asked of ORB for ORBrand's pool
+ORB_POOL_SIZE = 5000  # keypoints asked of ORB (at least n): ORB takes the strongest, ORBrand draws from all
 ORB_SETTINGS = dict(scaleFactor=1.2, nlevels=8, edgeThreshold=8, patchSize=15, fastThreshold=10)
 
 
@@ -70,13 +70,14 @@ def grey(image: np.ndarray) -> np.ndarray:
 
 
 def orb_keypoints(image: np.ndarray, max_count: int, margin: int) -> np.ndarray:
-    """Up to ``max_count`` distinct ORB keypoint pixels (m, 2), strongest response first."""
+    """Distinct pixels (m, 2) of up to ``max_count`` ORB keypoints, strongest response first
+    (keypoints of several pyramid levels can round to one pixel)."""
     keypoints = cv2.ORB_create(nfeatures=max_count, **ORB_SETTINGS).detect(grey(image), None)
     keypoints = sorted(keypoints, key=lambda kp: -kp.response)
     if not keypoints:
         return np.zeros((0, 2), np.int64)
     pixels = np.array([[round(kp.pt[1]), round(kp.pt[0])] for kp in keypoints], np.int64)
-    return unique_in_order(inside(pixels, image.shape, margin))[:max_count]
+    return unique_in_order(inside(pixels, image.shape, margin))
 
 
 def mser_pixels(image: np.ndarray, margin: int) -> np.ndarray:
@@ -123,8 +124,8 @@ def randfix(image, n, rng, margin):
 
 @register("ORB")
 def orb(image, n, rng, margin):
-    """The N strongest ORB keypoints, fixed."""
-    return fixed(checked(orb_keypoints(image, n, margin), "ORB"))
+    """The N strongest distinct ORB keypoint pixels of one detection of up to ORB_POOL_SIZE, fixed."""
+    return fixed(checked(orb_keypoints(image, max(ORB_POOL_SIZE, n), margin), "ORB")[:n])
 
 
 @register("ORBrand")

@@ -2,7 +2,7 @@ import cv2
 import numpy as np
 import pytest
 
-from nerfloc_core.samplers import (SAMPLERS, expand_patches, make_sampler, mser_pixels, orb_keypoints, patch_centres,
+from nerfloc_core.samplers import (ORB_POOL_SIZE, SAMPLERS, expand_patches, make_sampler, mser_pixels, orb_keypoints, patch_centres,
                                    register)
 
 
@@ -54,6 +54,14 @@ def test_orb_finds_corners_and_mser_finds_flat_regions():
     assert on_edges(mser) < 0.5 * on_edges(orb)  # measured 0.13 vs 0.38
     # the disc's interior is one of the MSER regions
     assert any((row, col) == (72, 72) for row, col in mser)
+
+
+def test_orb_takes_the_strongest_distinct_pixels_of_the_pool():
+    image = checker_and_disc()
+    pool = orb_keypoints(image, ORB_POOL_SIZE, 0)
+    assert len(pool) > 40 and distinct(pool)
+    np.testing.assert_array_equal(draws("ORB", image, 40, times=1)[0], pool[:40])
+    assert {tuple(p) for p in draws("ORBrand", image, 40, times=1)[0]} <= {tuple(p) for p in pool}
 
 
 def test_fewer_candidates_than_asked_uses_the_whole_pool_every_time():
