@@ -102,6 +102,8 @@ def test_forward_passes_are_exact_minima(synthetic, report):
         reached = [int(v) for v in group["forward_passes_to_10pct"] if pd.notna(v)]
         if reached:
             assert data.loc[key, "forward_passes"] == min(reached)
+            fastest = group.loc[group["forward_passes_to_10pct"].idxmin()]
+            assert data.loc[key, ["n_poses", "n_pixels", "n_pts"]].tolist() == fastest[["n_poses", "n_pixels", "n_pts"]].tolist()
         else:
             assert pd.isna(data.loc[key, "forward_passes"])
             assert t.display.loc[key[:2], key[2]] == "–"

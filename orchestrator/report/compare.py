@@ -51,6 +51,7 @@ def paired(ours: pd.DataFrame, quantity: Quantity) -> pd.DataFrame:
     merged = paper.merge(ours[KEYS + [quantity.column, "n_trials"]].astype({k: str for k in KEYS}),
                          on=KEYS, how="left", suffixes=("_paper", "_ours"))  # fmt: skip
     merged = merged.rename(columns={f"{quantity.column}_paper": "paper", f"{quantity.column}_ours": "ours"})
+    merged["ours"] = merged["ours"].astype(float)  # counts come as nullable integers
     merged["n_trials"] = merged["n_trials"].fillna(0).astype(int)
     merged["difference"] = merged["ours"] - merged["paper"]
     return ordered(merged[KEYS + ["paper", "ours", "difference", "n_trials"]])

@@ -41,10 +41,15 @@ def te_re_data(trials: pd.DataFrame, n_pixels: int, n_poses: int) -> pd.DataFram
 
 
 def forward_pass_data(trials: pd.DataFrame) -> pd.DataFrame:
-    """Fewest forward passes with which any trial reached <= 10% error (NaN where none did)."""
-    groups = ordered(trials).groupby(KEYS, observed=True)["forward_passes_to_10pct"]
-    data = groups.agg(forward_passes="min", n_trials="size", n_reached="count")
-    return data.reset_index()
+    """Fewest forward passes with which any trial reached <= 10% error (NaN where none did), and
+    the N_poses, N_pixels and N_pts of the trial that did it."""
+    trials = ordered(trials)
+    groups = trials.groupby(KEYS, observed=True)["forward_passes_to_10pct"]
+    data = groups.agg(forward_passes="min", n_trials="size", n_reached="count").reset_index()
+    fastest = trials.dropna(subset="forward_passes_to_10pct").sort_values("forward_passes_to_10pct", kind="stable")
+    fastest = fastest.drop_duplicates(KEYS)[KEYS + ["n_poses", "n_pixels", "n_pts"]]
+    counts = ["forward_passes", "n_poses", "n_pixels", "n_pts"]
+    return data.merge(fastest, on=KEYS, how="left").astype({c: "Int64" for c in counts})
 
 
 def mean_error_table(trials: pd.DataFrame) -> Table:
