@@ -33,6 +33,7 @@ from nerfloc_core.renderer import render_image
 from nerfloc_core.scene import Camera, SceneDataset
 
 STATE_FILE = "train_state.pt"
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
 
 
 @dataclass
@@ -41,6 +42,7 @@ class TrainConfig:
 
     steps: int = 0
     minutes: float = 10.0
+    clock: str = "wall"  # what ``minutes`` counts: "wall" seconds, or this process's "cpu" seconds
     seed: int = 0
     batch_rays: int = 8192
     resolutions: tuple[int, ...] = (64, 96, 128, 160)  # vertices along the box's longest side, per stage
@@ -69,6 +71,8 @@ class TrainConfig:
             raise ValueError("resolutions and stage_starts need the same length, and stage_starts[0] must be 0")
         if self.steps <= 0 and self.minutes <= 0:
             raise ValueError("set steps > 0 or minutes > 0")
+        if self.clock not in CLOCKS:
+            raise ValueError(f"clock must be one of {sorted(CLOCKS)}, got {self.clock!r}")
 
 
 @dataclass
@@ -238,6 +242,10 @@ def stage_at(config: TrainConfig, progress: float) -> int:
     return max(i for i, start in enumerate(config.stage_starts) if progress >= start)
 
 
+def as_json(value):
+    return json.loads(json.dumps(value))
+
+
 @dataclass
 class TrainState:
     """Everything needed to continue a run exactly where it stopped."""
@@ -246,7 +254,8 @@ class TrainState:
     optimizer: torch.optim.Optimizer
     generator: torch.Generator
     step: int = 0
-    seconds: float = 0.0  # training time so far (excludes the PSNR-curve evaluations)
+    seconds: float = 0.0  # training time so far on the config's clock (excludes the PSNR-curve evaluations)
+    wall_seconds: float = 0.0  # the same in wall seconds
     stage: int = 0
     curve: list = field(default_factory=list)  # [{"seconds", "step", "psnr"}]
 
@@ -255,13 +264,13 @@ class TrainState:
         torch.save({"config": dataclasses.asdict(config), "field_config": self.field.config(),
                     "field_state": self.field.state_dict(), "optimizer": self.optimizer.state_dict(),
                     "generator": self.generator.get_state(), "step": self.step, "seconds": self.seconds,
-                    "stage": self.stage, "curve": self.curve}, tmp)
+                    "wall_seconds": self.wall_seconds, "stage": self.stage, "curve": self.curve}, tmp)
         os.replace(tmp, path)
 
     @classmethod
     def load(cls, path: Path, config: TrainConfig) -> "TrainState":
         saved = torch.load(path, weights_only=True)
-        if saved["config"] != json.loads(json.dumps(dataclasses.asdict(config))):
+        if as_json(saved["config"]) != as_json(dataclasses.asdict(config)):
             raise ValueError(f"{path} was written by a run with a different TrainConfig; use another out dir")
         field = GridField(**saved["field_config"])
         field.load_state_dict(saved["field_state"])
@@ -269,7 +278,8 @@ class TrainState:
         optimizer.load_state_dict(saved["optimizer"])
         generator = torch.Generator()
         generator.set_state(saved["generator"])
-        return cls(field, optimizer, generator, saved["step"], saved["seconds"], saved["stage"], saved["curve"])
+        return cls(field, optimizer, generator, saved["step"], saved["seconds"], saved["wall_seconds"], saved["stage"],
+                   saved["curve"])
 
 
 def initial_field(box_min, box_max, config: TrainConfig) -> GridField:
@@ -371,15 +381,16 @@ def train_field(dataset: SceneDataset, config: TrainConfig, out_dir: str | Path,
         if stage != state.stage:
             enter_stage(state, config, stage)
         set_learning_rate(state.optimizer, config, progress_of(state, config))
-        started = time.perf_counter()
+        clock, started, wall_started = CLOCKS[config.clock], CLOCKS[config.clock](), time.perf_counter()
         loss, batch_psnr = train_step(state, rays, dataset.camera, config)
-        elapsed = time.perf_counter() - started
-        state.seconds += elapsed
+        state.seconds += clock() - started
+        state.wall_seconds += time.perf_counter() - wall_started
         bar.update(1 if config.steps > 0 else int(state.seconds) - bar.n)
         bar.set_postfix(loss=f"{loss:.4f}", psnr=f"{batch_psnr:.2f}", res=max(state.field.resolution))
         if state.seconds - last_eval >= config.eval_every_s:
             last_eval = state.seconds
-            state.curve.append({"seconds": round(state.seconds, 2), "step": state.step,
+            state.curve.append({"seconds": round(state.seconds, 2), "wall_seconds": round(state.wall_seconds, 2),
+                                "step": state.step,
                                 "psnr": marched_test_psnr(state.field, dataset, config, config.curve_views)})
             bar.write(f"step {state.step} at {state.seconds:.0f} s: test PSNR {state.curve[-1]['psnr']:.2f} dB "
                       f"({config.curve_views} views)")
@@ -401,7 +412,9 @@ def finish(state: TrainState, dataset: SceneDataset, config: TrainConfig, out_di
         test_psnr[f"n_pts_{n_pts}"] = renderer_test_psnr(field, dataset, n_pts, views)
     metadata = {"dataset": dataset.name, "dataset_source": dataset.source, "field_type": field.field_type,
                 "field_config": field.config(), "train_config": dataclasses.asdict(config), "steps": state.step,
-                "train_seconds": round(state.seconds, 2), "eval_seconds": round(time.perf_counter() - started, 2),
+                "train_seconds": round(state.seconds, 2),
+                "train_clock": config.clock, "train_wall_seconds": round(state.wall_seconds, 2),
+                "eval_seconds": round(time.perf_counter() - started, 2),
                 "test_views": len(dataset.split("test")[0][:views]), "test_psnr": test_psnr, "curve": state.curve}
     field_path = out_dir / "field.pt"
     save_field(field, field_path, metadata)

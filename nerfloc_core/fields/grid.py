@@ -4,8 +4,9 @@ decoded with a tiny view-dependent MLP (DVGO-style), in pure PyTorch.
 Both grids are sampled trilinearly (``grid_sample``, ``channels_last_3d``) over an axis-aligned
 box whose corners are grid vertices. Density is post-activated:
 ``sigma = density_scale * softplus(raw + density_shift)``, set to exactly 0 below ``min_sigma``
-and outside the box. Colour is ``sigmoid(mlp([features, PE(view_dir)]))``, computed only where
-``sigma > 0``; elsewhere ``rgb`` is 0 (it carries no weight in any render).
+and outside the box. Colour is ``sigmoid(features[:3] + mlp([features, PE(view_dir)]))`` (a diffuse colour plus a
+view-dependent residual whose last layer starts at zero), computed only where ``sigma > 0``;
+elsewhere ``rgb`` is 0 (it carries no weight in any render).
 """
 
 from __future__ import annotations
@@ -58,6 +59,8 @@ class GridField(Field):
         in_dim = n_features + 3 * (1 + 2 * view_freqs)
         self.colour_mlp = nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
                                         nn.Linear(hidden, 3))
+        nn.init.zeros_(self.colour_mlp[-1].weight)
+        nn.init.zeros_(self.colour_mlp[-1].bias)
 
     def config(self) -> dict:
         return {"bbox_min": self.bbox_min.tolist(), "bbox_max": self.bbox_max.tolist(),
@@ -89,7 +92,8 @@ class GridField(Field):
     def colour_at(self, coords: torch.Tensor, view_dirs: torch.Tensor) -> torch.Tensor:
         """rgb (n, 3) in [0, 1] at box coords (n, 3) seen along unit view_dirs (n, 3)."""
         features = self.sample(self.features, coords)
-        return torch.sigmoid(self.colour_mlp(torch.cat([features, direction_encoding(view_dirs, self.view_freqs)], -1)))
+        residual = self.colour_mlp(torch.cat([features, direction_encoding(view_dirs, self.view_freqs)], -1))
+        return torch.sigmoid(features[:, :3] + residual)
 
     def forward(self, points: torch.Tensor, view_dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         coords = self.normalise(points)

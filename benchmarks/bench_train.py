@@ -1,0 +1,86 @@
+"""Train a GridField on a dataset for a time budget and print its figures.
+
+Prints the PSNR-vs-time curve, the final test PSNR (marched, and rendered by the renderer at each
+N_pts), and how fast the trained field answers the renderer (points per second of a full test view
+at N_pts 64, and of ``forward`` alone on the same points), with the machine's load before and after.
+
+    python benchmarks/bench_train.py --data-root DIR --dataset lego --minutes 10 --out /tmp/lego10
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import torch
+
+from nerfloc_core.datasets import load_dataset
+from nerfloc_core.rays import image_pixels, pixel_rays
+from nerfloc_core.renderer import render_image, sample_depths
+from nerfloc_core.train import TrainConfig, train_field
+
+
+def load_average() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+@torch.no_grad()
+def field_speed(field, dataset, n_pts: int = 64) -> tuple[float, float]:
+    """(points/s of render_image on test view 0, points/s of field.forward alone on its points)."""
+    camera, pose = dataset.camera, dataset.split("test")[1][0]
+    started = time.perf_counter()
+    render_image(field, camera, pose, n_pts)
+    render_rate = camera.height * camera.width * n_pts / (time.perf_counter() - started)
+    origins, directions = pixel_rays(camera, pose[None], image_pixels(camera))
+    origins, directions = origins.reshape(-1, 3), directions.reshape(-1, 3)
+    view_dirs = directions / directions.norm(dim=-1, keepdim=True)
+    if camera.ndc:
+        from nerfloc_core.rays import ndc_rays
+
+        origins, directions = ndc_rays(camera, origins, directions)
+    depths = sample_depths(camera.near, camera.far, n_pts)
+    points = (origins[:, None] + directions[:, None] * depths[None, :, None]).reshape(-1, 3)
+    dirs = view_dirs[:, None].expand(-1, n_pts, 3).reshape(-1, 3)
+    started, chunk = time.perf_counter(), 65536
+    for i in range(0, points.shape[0], chunk):
+        field(points[i:i + chunk], dirs[i:i + chunk])
+    return render_rate, points.shape[0] / (time.perf_counter() - started)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data-root", default=None)
+    parser.add_argument("--dataset", default="lego")
+    parser.add_argument("--format", default=None)
+    parser.add_argument("--minutes", type=float, default=10.0)
+    parser.add_argument("--clock", default="wall", choices=["wall", "cpu"])
+    parser.add_argument("--threads", type=int, default=0)
+    parser.add_argument("--out", required=True)
+    args = parser.parse_args()
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+    print(f"load average before: {load_average()}; torch threads {torch.get_num_threads()}")
+    dataset = load_dataset(args.dataset, args.format, args.data_root)
+    summary = train_field(dataset, TrainConfig(minutes=args.minutes, clock=args.clock), args.out)
+    meta = summary.metadata
+    print(f"load average after: {load_average()}")
+    print(f"{meta['dataset']}: {meta['steps']} steps, {meta['train_seconds']:.0f} s {meta['train_clock']} "
+          f"({meta['train_wall_seconds']:.0f} s wall) of training; final eval {meta['eval_seconds']:.0f} s")
+    for point in meta["curve"]:
+        print(f"  curve: {point['seconds']:7.1f} s  step {point['step']:5d}  PSNR {point['psnr']:.2f} dB (subset)")
+    for key, value in meta["test_psnr"].items():
+        print(f"  test PSNR {key}: {value:.2f} dB over {meta['test_views']} views")
+    render_rate, forward_rate = field_speed(summary_field(summary), dataset)
+    print(f"field speed at N_pts 64: render_image {render_rate / 1e6:.2f} M points/s, "
+          f"forward alone {forward_rate / 1e6:.2f} M points/s")
+
+
+def summary_field(summary):
+    from nerfloc_core.fields import load_field
+
+    return load_field(summary.field_path)[0]
+
+
+if __name__ == "__main__":
+    main()
