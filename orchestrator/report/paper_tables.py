@@ -100,7 +100,8 @@ def forward_pass_table(trials: pd.DataFrame) -> Table:
         title="Forward passes to achieve ≤ 10% pose error",
         caption=(
             "Fewest network forward passes with which any trial reached ≤ 10% pose error; "
-            f"{NONE_REACHED} where no trial did. Best per dataset and mode in bold."
+            f"{NONE_REACHED} where no trial did (the CSV names that trial's N_poses, N_pixels, N_pts). "
+            "Best per dataset and mode in bold."
         ),
         data=data,
         display=_layout(data.assign(cell=cells), "cell"),
