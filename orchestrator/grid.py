@@ -172,8 +172,9 @@ class TrialSpec:
         return p["n_poses"] * p["n_pixels"] * p["n_pts"] * p["iterations"]
 
 
-def load_grid(path: str | Path) -> Grid:
-    """Read and validate a grid file; any fault raises GridError naming the file and the key."""
+def load_grid(path: str | Path, overrides: list[str] = ()) -> Grid:
+    """Read and validate a grid file, with ``key.sub=value`` overrides (values in YAML syntax,
+    e.g. ``field.train.minutes=0.5``); any fault raises GridError naming the file and the key."""
     path = Path(path)
     try:
         raw = yaml.safe_load(path.read_text())
@@ -183,12 +184,31 @@ def load_grid(path: str | Path) -> Grid:
         raise GridError(f"{path}: not valid YAML: {error}") from error
     if not isinstance(raw, dict):
         raise GridError(f"{path}: a grid file must be a mapping of keys, got {type(raw).__name__}")
+    for override in overrides:
+        apply_override(raw, override, path)
     try:
         grid = Grid.model_validate(raw)
     except ValidationError as error:
         raise GridError(f"{path}: invalid grid:\n{describe(error)}") from error
     check_settings(grid, path)
     return grid
+
+
+def apply_override(raw: dict, override: str, path: Path) -> None:
+    """Set ``a.b.c=value`` in the raw grid mapping (creating mappings on the way)."""
+    key, sep, value = override.partition("=")
+    if not sep or not key:
+        raise GridError(f"{path}: override {override!r} is not of the form key.sub=value")
+    *parents, last = key.split(".")
+    target = raw
+    for part in parents:
+        target = target.setdefault(part, {})
+        if not isinstance(target, dict):
+            raise GridError(f"{path}: override {override!r}: {part} is not a mapping")
+    try:
+        target[last] = yaml.safe_load(value)
+    except yaml.YAMLError as error:
+        raise GridError(f"{path}: override {override!r}: value is not valid YAML: {error}") from error
 
 
 def check_settings(grid: Grid, path: Path) -> None:

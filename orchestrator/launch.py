@@ -16,6 +16,8 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
+import yaml
+
 from orchestrator.grid import Grid, GridError, TrialSpec, expand, load_grid
 
 EXIT_BAD_GRID, EXIT_MISSING_DATA, EXIT_LOCKED = 2, 3, 4
@@ -25,11 +27,13 @@ FLUSH_SECONDS, FLUSH_ROWS = 2.0, 256
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m orchestrator.launch", description=__doc__.split("\n")[0])
     parser.add_argument("grid", help="grid YAML file (experiments/*.yaml)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a grid setting, e.g. --set field.train.minutes=0.5 (repeatable)")
     parser.add_argument("--dry-run", action="store_true", help="report trials, forward passes, missing data, time; start nothing")
     parser.add_argument("--address", help="join the Ray cluster at this address (default: a local Ray on 127.0.0.1)")
     parser.add_argument("--retry-failed", action="store_true", help="rerun trials recorded as failed")
     parser.add_argument("--skip-missing", action="store_true", help="leave out datasets that are not found")
-    parser.add_argument("--data-root", help="folder of the datasets (default: the grid's data_root, $NERFLOC_DATA_ROOT, ./data)")
+    parser.add_argument("--data-root", help="folder of the datasets (default: $NERFLOC_DATA_ROOT, the grid's data_root, ./data)")
     parser.add_argument("--results", help="results location, a path or URI (default: the grid's results.dir)")
     parser.add_argument("--models", help="trained-field cache location (default: the grid's results.models)")
     parser.add_argument("--workers", type=int, help="worker slots (default: as many as the cluster fits)")
@@ -53,13 +57,14 @@ class Plan:
 
 
 def make_plan(args: argparse.Namespace) -> Plan:
-    from nerfloc_core.datasets import resolve_data_root
+    from nerfloc_core.datasets import DATA_ROOT_ENV, resolve_data_root
 
-    grid = load_grid(args.grid)
-    data_root = str(resolve_data_root(args.data_root or grid.data_root).resolve())
+    grid = load_grid(args.grid, args.set)
+    # --data-root, else $NERFLOC_DATA_ROOT, else the grid's data_root, else ./data
+    data_root = str(resolve_data_root(args.data_root or os.environ.get(DATA_ROOT_ENV) or grid.data_root).resolve())
     missing = [d.name for d in grid.datasets if d.folder and not (Path(data_root) / d.folder).is_dir()]
-    return Plan(grid=grid, grid_text=Path(args.grid).read_text(), trials=expand(grid), missing=missing,
-                data_root=data_root, results=args.results or grid.results.dir or f"results/{grid.name}",
+    return Plan(grid=grid, grid_text=yaml.safe_dump(grid.model_dump(), sort_keys=False), trials=expand(grid),
+                missing=missing, data_root=data_root, results=args.results or grid.results.dir or f"results/{grid.name}",
                 models=args.models or grid.results.models)
 
 
@@ -269,14 +274,18 @@ def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: fl
     print("\n".join(lines), flush=True)
 
 
-def aggregate(results: str) -> None:
-    """Run orchestrator.aggregate on the results, where that module exists."""
+def aggregate(results: str, grid_name: str) -> None:
+    """Run orchestrator.aggregate on the results, where that module exists; its output goes to
+    ``<results>/report`` (local results) or ``reports/<grid name>``."""
     import importlib.util
     import subprocess
 
+    from orchestrator.storage import local_path
+
     if importlib.util.find_spec("orchestrator.aggregate") is None:
         return
-    out = f"{results.rstrip('/')}/report"
+    local = local_path(results)
+    out = str(local / "report" if local else Path("reports") / grid_name)
     code = subprocess.call([sys.executable, "-m", "orchestrator.aggregate", results, "--out", out])
     print(f"aggregate: {'tables and figures in ' + out if code == 0 else f'failed (exit {code})'}", flush=True)
 
@@ -297,7 +306,7 @@ def main(argv=None) -> int:
         return EXIT_MISSING_DATA
     code = run(plan, args)
     if code == 0 and not args.no_aggregate:
-        aggregate(plan.results)
+        aggregate(plan.results, plan.grid.name)
     return code
 
 

@@ -120,3 +120,13 @@ def test_launch_with_a_missing_dataset_stops_naming_it(tmp_path):
     assert out.returncode == 3
     assert "lego" in out.stderr and "--skip-missing" in out.stderr
     assert not (tmp_path / "results").exists()
+
+
+def test_overrides_set_nested_keys_and_are_validated(tmp_path):
+    path = write(tmp_path, GOOD)
+    grid = load_grid(path, ["seeds=[7]", "resources.num_gpus=0.5", "trial.n_top=3"])
+    assert grid.seeds == [7] and grid.resources.num_gpus == 0.5 and grid.trial == {"n_top": 3}
+    with pytest.raises(GridError, match="resources.num_gpu: unknown key"):
+        load_grid(path, ["resources.num_gpu=0.5"])
+    with pytest.raises(GridError, match="not of the form key.sub=value"):
+        load_grid(path, ["seeds"])

@@ -1,0 +1,31 @@
+# Real scenes: lego (Blender, 200x200) and fern (LLFF images_8, NDC), each with a grid field
+# trained once by the launch's fields stage (cached under results.models, reused later).
+#   python -m orchestrator.launch experiments/real_data.yaml --data-root ../shared/datasets
+# Data root: --data-root, else $NERFLOC_DATA_ROOT, else data_root below. A small training budget
+# for CI or a first look: --set field.train.minutes=1 (or --set field.train.steps=200).
+name: real_data
+description: All six samplers on lego and fern with trained grid fields
+data_root: ../shared/datasets
+datasets:
+  - {name: lego, format: blender, options: {downscale: 4}}
+  - {name: fern, format: llff, options: {factor: 8}}
+samplers: [rand, randfix, ORB, ORBrand, MSER, MSERrand]
+modes: [pixel, patch]
+n_pixels: [100]
+n_pts: [16, 64]
+n_poses: [10, 50]
+seeds: [0, 1, 2]
+iterations: 20
+field:
+  type: grid
+  train:
+    minutes: 10        # per dataset, on 2 CPU cores
+    test_views: 10     # final PSNR evaluation on this many test views
+resources:
+  num_cpus: 1
+  num_gpus: 0.25
+  train_num_gpus: 1
+  trials_per_call: 4
+results:
+  dir: results/real_data
+  models: models
