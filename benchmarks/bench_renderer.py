@@ -4,7 +4,7 @@ Prints the peak (square fp32 matmul), the renderer's points per second rendering
 with the nerf-pytorch MLP, and their ratio to ``peak / 1.187 MFLOP per point``. Rounds alternate
 the two measurements so that load from other processes affects both alike; medians are reported.
 
-    python benchmarks/bench_renderer.py [--rounds 5] [--seconds 2] [--device cpu]
+    python benchmarks/bench_renderer.py [--rounds 5] [--seconds 2] [--device cpu] [--threads N]
 """
 
 from __future__ import annotations
@@ -55,7 +55,10 @@ def main() -> None:
     parser.add_argument("--pixels", type=int, default=128)
     parser.add_argument("--pts", type=int, default=64)
     parser.add_argument("--chunk-points", type=int, default=None)
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's, one per core)")
     args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     sync = torch.cuda.synchronize if args.device.startswith("cuda") else (lambda: None)
     matmul = matmul_flops(args.device)
     render = render_points(args.device, args.poses, args.pixels, args.pts, args.chunk_points)
