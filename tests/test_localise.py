@@ -77,6 +77,26 @@ def test_same_config_and_seed_give_identical_results(scene, field):
     json.dumps(first.to_dict())  # plain data
 
 
+def random_grid_field():
+    from nerfloc_core.fields.grid import GridField
+
+    torch.manual_seed(0)
+    grid = GridField([-1.5, -1.5, -0.2], [1.5, 1.5, 1.6], (32, 32, 24))
+    with torch.no_grad():
+        for parameter in grid.parameters():
+            parameter.add_(0.5 * torch.randn_like(parameter))
+    return grid
+
+
+def test_batched_equals_unbatched_with_a_grid_field(scene):
+    grid = random_grid_field()
+    configs = [TrialConfig(dataset="procedural", sampler=sampler, n_poses=8, n_pixels=60, n_pts=8, iterations=3,
+                           seed=seed) for seed, sampler in enumerate(["rand", "MSERrand", "ORB", "randfix"])]
+    alone = [run_trial(config, grid, scene) for config in configs]
+    batched = run_trials_batched(configs, grid, scene, max_points_per_call=2 * 8 * 60 * 8)
+    assert [comparable(b) for b in batched] == [comparable(a) for a in alone]
+
+
 def test_batched_equals_unbatched_per_trial(scene, field):
     configs = [TrialConfig(dataset="procedural", sampler=sampler, mode=mode, n_poses=8, n_pixels=45, n_pts=n_pts,
                            iterations=3, seed=seed)
