@@ -152,3 +152,44 @@ def test_llff_count_mismatch_and_corrupt_files_are_named(fern_copy):
     (fern_copy / "poses_bounds.npy").write_bytes(b"garbage")
     with pytest.raises(DatasetError, match=r"corrupt poses file .*poses_bounds\.npy"):
         load_llff(fern_copy)
+
+
+def _ref_normalize(x):
+    return x / np.linalg.norm(x)
+
+
+def _ref_viewmatrix(z, up, pos):
+    vec2 = _ref_normalize(z)
+    vec0 = _ref_normalize(np.cross(up, vec2))
+    vec1 = _ref_normalize(np.cross(vec2, vec0))
+    return np.stack([vec0, vec1, vec2, pos], 1)
+
+
+def _ref_poses_avg(poses):
+    hwf = poses[0, :3, -1:]
+    center = poses[:, :3, 3].mean(0)
+    return np.concatenate([_ref_viewmatrix(poses[:, :3, 2].sum(0), poses[:, :3, 1].sum(0), center), hwf], 1)
+
+
+def test_fern_poses_match_nerf_pytorch_load_llff_data(fern, data_root):
+    """nerf-pytorch's ``_load_data`` + ``load_llff_data(recenter=True, bd_factor=.75)``, transcribed."""
+    poses_arr = np.load(data_root / "nerf_llff_data/fern/poses_bounds.npy")
+    poses = poses_arr[:, :-2].reshape([-1, 3, 5]).transpose([1, 2, 0])
+    bds = poses_arr[:, -2:].transpose([1, 0])
+    poses[2, 4, :] = poses[2, 4, :] * 1.0 / 8
+    poses = np.concatenate([poses[:, 1:2, :], -poses[:, 0:1, :], poses[:, 2:, :]], 1)
+    poses = np.moveaxis(poses, -1, 0).astype(np.float32)
+    bds = np.moveaxis(bds, -1, 0).astype(np.float32)
+    sc = 1.0 / (bds.min() * 0.75)
+    poses[:, :3, 3] *= sc
+    poses_ = poses + 0
+    bottom = np.reshape([0, 0, 0, 1.0], [1, 4])
+    c2w = np.concatenate([_ref_poses_avg(poses)[:3, :4], bottom], -2)
+    bottom = np.tile(np.reshape(bottom, [1, 1, 4]), [poses.shape[0], 1, 1])
+    poses = np.linalg.inv(c2w) @ np.concatenate([poses[:, :3, :4], bottom], -2)
+    poses_[:, :3, :4] = poses[:, :3, :4]
+    expected = poses_[:, :3, :4]
+    assert poses_[0, 2, 4] == pytest.approx(FERN_FOCAL_8, rel=1e-6)
+    ours = torch.cat([fern.poses["test"][:1], fern.poses["train"][:7], fern.poses["test"][1:2]])  # images 0..8
+    np.testing.assert_allclose(ours[:, :3, :4].numpy(), expected[:9], atol=1e-5)
+    np.testing.assert_allclose(fern.poses["test"][:, :3, :4].numpy(), expected[::8], atol=1e-5)
