@@ -24,7 +24,7 @@ KNOWN_FORMATS = {
     "procedural": "procedural", "procedural_forward": "procedural",
 }
 
-__all__ = ["DatasetError", "load_dataset", "resolve_data_root", "load_blender", "load_llff"]
+__all__ = ["DatasetError", "dataset_format", "load_dataset", "resolve_data_root", "load_blender", "load_llff"]
 
 
 def resolve_data_root(cli_value: str | Path | None = None) -> Path:
