@@ -1,15 +1,15 @@
-"""Train a GridField on a dataset for a time budget and print its figures.
+"""Train a GridField on a dataset for a time budget and print its figures (same arguments as
+``python -m nerfloc_core.train``).
 
 Prints the PSNR-vs-time curve, the final test PSNR (marched, and rendered by the renderer at each
 N_pts), and how fast the trained field answers the renderer (points per second of a full test view
 at N_pts 64, and of ``forward`` alone on the same points), with the machine's load before and after.
 
-    python benchmarks/bench_train.py --data-root DIR --dataset lego --minutes 10 --out /tmp/lego10
+    python benchmarks/bench_train.py --data-root DIR --dataset lego --minutes 10 --clock cpu --out /tmp/lego10
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
 
@@ -18,7 +18,7 @@ import torch
 from nerfloc_core.datasets import load_dataset
 from nerfloc_core.rays import image_pixels, pixel_rays
 from nerfloc_core.renderer import render_image, sample_depths
-from nerfloc_core.train import TrainConfig, train_field
+from nerfloc_core.train import parse_args, train_field
 
 
 def load_average() -> str:
@@ -49,20 +49,12 @@ def field_speed(field, dataset, n_pts: int = 64) -> tuple[float, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--data-root", default=None)
-    parser.add_argument("--dataset", default="lego")
-    parser.add_argument("--format", default=None)
-    parser.add_argument("--minutes", type=float, default=10.0)
-    parser.add_argument("--clock", default="wall", choices=["wall", "cpu"])
-    parser.add_argument("--threads", type=int, default=0)
-    parser.add_argument("--out", required=True)
-    args = parser.parse_args()
+    args, config = parse_args()
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     print(f"load average before: {load_average()}; torch threads {torch.get_num_threads()}")
     dataset = load_dataset(args.dataset, args.format, args.data_root)
-    summary = train_field(dataset, TrainConfig(minutes=args.minutes, clock=args.clock), args.out)
+    summary = train_field(dataset, config, args.out, progress_bar=not args.quiet)
     meta = summary.metadata
     print(f"load average after: {load_average()}")
     print(f"{meta['dataset']}: {meta['steps']} steps, {meta['train_seconds']:.0f} s {meta['train_clock']} "

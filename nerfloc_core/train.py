@@ -49,7 +49,7 @@ class TrainConfig:
     stage_starts: tuple[float, ...] = (0.0, 0.1, 0.25, 0.45)  # progress at which each stage begins
     n_features: int = 12
     hidden: int = 64
-    object_bound: float = 1.5  # initial box of object scenes: [-b, b]^3 (NDC scenes: [-1, 1]^3)
+    object_bound: float = 1.5  # initial box of object scenes: [-b, b]^3 (NDC scenes: around the train rays)
     shrink_margin: float = 0.05  # margin added around the occupied box, as a fraction of its size
     occupied_alpha: float = 1e-3  # a voxel is occupied when its density gives this alpha over one voxel
     carve_background: bool = True  # white-background scenes: start empty wherever a train view sees background
@@ -195,9 +195,13 @@ def renderer_test_psnr(field: GridField, dataset: SceneDataset, n_pts: int, view
     return sum(psnr(render_image(field, dataset.camera, pose, n_pts), image) for image, pose in pairs) / len(pairs)
 
 
-def initial_box(dataset: SceneDataset, config: TrainConfig) -> tuple[list[float], list[float]]:
-    bound = 1.0 if dataset.camera.ndc else config.object_bound
-    return [-bound] * 3, [bound] * 3
+def initial_box(dataset: SceneDataset, rays: Rays, config: TrainConfig) -> tuple[list[float], list[float]]:
+    """Object scenes: the cube [-object_bound, object_bound]^3. NDC scenes: the box around the train
+    rays between near and far."""
+    if not dataset.camera.ndc:
+        return [-config.object_bound] * 3, [config.object_bound] * 3
+    ends = torch.cat([rays.origins + t * rays.directions for t in (dataset.camera.near, dataset.camera.far)])
+    return ends.amin(0).tolist(), ends.amax(0).tolist()
 
 
 def stage_resolution(box_min, box_max, longest: int) -> list[int]:
@@ -290,10 +294,10 @@ def initial_field(box_min, box_max, config: TrainConfig) -> GridField:
                      density_scale=1.0 / voxel, sigma_init=-math.log(0.99) / voxel)
 
 
-def new_state(dataset: SceneDataset, config: TrainConfig) -> TrainState:
+def new_state(dataset: SceneDataset, rays: Rays, config: TrainConfig) -> TrainState:
     """A fresh run: with carving, the box is first shrunk to what no train view sees as background."""
     torch.manual_seed(config.seed)
-    field = initial_field(*initial_box(dataset, config), config)
+    field = initial_field(*initial_box(dataset, rays, config), config)
     if config.carve_background and dataset.camera.white_background:
         carve(field, dataset)
         field = initial_field(*occupied_box(field, config), config)
@@ -368,9 +372,9 @@ def train_field(dataset: SceneDataset, config: TrainConfig, out_dir: str | Path,
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     state_path = out_dir / STATE_FILE
-    state = TrainState.load(state_path, config) if state_path.exists() else new_state(dataset, config)
     images, poses = dataset.split("train")
     rays = camera_rays(dataset.camera, poses, images)
+    state = TrainState.load(state_path, config) if state_path.exists() else new_state(dataset, rays, config)
     total = config.steps if config.steps > 0 else int(60 * config.minutes)
     bar = tqdm(total=total, initial=state.step if config.steps > 0 else int(state.seconds), disable=not progress_bar,
                unit="step" if config.steps > 0 else "s", desc=f"train {dataset.name}")

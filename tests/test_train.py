@@ -1,0 +1,89 @@
+"""Training: determinism for a seed, resume after a kill, and a short run on lego with a PSNR floor."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+import nerfloc_core.train as train
+from nerfloc_core.datasets import load_dataset
+from nerfloc_core.datasets.procedural import load_procedural
+from nerfloc_core.fields import load_field
+from nerfloc_core.train import TrainConfig, train_field
+
+QUICK = dict(batch_rays=512, resolutions=(24, 32), stage_starts=(0.0, 0.5), eval_every_s=1e9, eval_pts=(16,),
+             checkpoint_every_s=1e9)
+# The short lego run below measured 19.97 dB (marched) and 19.93 dB (renderer, N_pts 64) on 3 test views.
+FLOOR_MARCHED, FLOOR_64 = 18.0, 18.0
+
+
+@pytest.fixture(scope="module")
+def small_scene():
+    return load_procedural(resolution=32, n_train=12, n_test=2)
+
+
+def trained_state(out_dir) -> dict:
+    field, metadata = load_field(out_dir / "field.pt")
+    return {"state": field.state_dict(), "config": field.config(), "steps": metadata["steps"]}
+
+
+def assert_same_state(a: dict, b: dict) -> None:
+    assert a["config"] == b["config"] and a["steps"] == b["steps"]
+    for name in a["state"]:
+        assert torch.equal(a["state"][name], b["state"][name]), name
+
+
+def test_same_seed_gives_the_same_checkpoint(small_scene, tmp_path):
+    config = TrainConfig(steps=8, seed=3, **QUICK)
+    runs = [trained_state(train_field(small_scene, config, tmp_path / f"run{i}", False).out_dir) for i in range(2)]
+    assert_same_state(*runs)
+    other = trained_state(train_field(small_scene, TrainConfig(steps=8, seed=4, **QUICK), tmp_path / "other",
+                                      False).out_dir)
+    assert not torch.equal(other["state"]["features"], runs[0]["state"]["features"])
+
+
+def test_a_killed_run_resumes_where_it_stopped(small_scene, tmp_path, monkeypatch):
+    config = TrainConfig(steps=8, seed=0, **(QUICK | {"checkpoint_every_s": 0.0}))
+    reference = trained_state(train_field(small_scene, config, tmp_path / "whole", False).out_dir)
+
+    real_step, calls = train.train_step, []
+
+    def dying_step(state, *args):
+        if len(calls) == 5:
+            raise KeyboardInterrupt
+        calls.append(state.step)
+        return real_step(state, *args)
+
+    monkeypatch.setattr(train, "train_step", dying_step)
+    with pytest.raises(KeyboardInterrupt):
+        train_field(small_scene, config, tmp_path / "killed", False)
+    assert not (tmp_path / "killed" / "field.pt").exists()
+    monkeypatch.setattr(train, "train_step", real_step)
+    resumed_steps = []
+    monkeypatch.setattr(train, "train_step", lambda state, *args: resumed_steps.append(state.step) or
+                        real_step(state, *args))
+    train_field(small_scene, config, tmp_path / "killed", False)
+    assert resumed_steps == [5, 6, 7]  # continued after the 5 saved steps
+    assert_same_state(trained_state(tmp_path / "killed"), reference)
+
+
+def test_a_changed_config_does_not_resume_silently(small_scene, tmp_path):
+    train_field(small_scene, TrainConfig(steps=2, **QUICK), tmp_path, False)
+    with pytest.raises(ValueError, match="different TrainConfig"):
+        train_field(small_scene, TrainConfig(steps=3, **QUICK), tmp_path, False)
+
+
+def test_a_short_lego_run_beats_its_psnr_floor(data_root, tmp_path):
+    lego = load_dataset("lego", "blender", data_root)
+    config = TrainConfig(steps=60, batch_rays=4096, resolutions=(64,), stage_starts=(0.0,), lr_final_factor=1.0,
+                         eval_every_s=1e9, eval_pts=(64,), test_views=3)
+    summary = train_field(lego, config, tmp_path, False)
+    metadata = json.loads((tmp_path / "field.json").read_text())
+    assert metadata["steps"] == 60 and metadata["dataset"] == "lego" and metadata["test_views"] == 3
+    assert metadata["field_config"] == summary.metadata["field_config"]
+    psnr = metadata["test_psnr"]
+    assert psnr["marched_0.5_voxels"] > FLOOR_MARCHED and psnr["n_pts_64"] > FLOOR_64
+    assert (tmp_path / "curve.png").stat().st_size > 1000
+
