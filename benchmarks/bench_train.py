@@ -16,7 +16,8 @@ import time
 import torch
 
 from nerfloc_core.datasets import load_dataset
-from nerfloc_core.rays import image_pixels, pixel_rays
+from nerfloc_core.fields import load_field
+from nerfloc_core.rays import image_pixels, ndc_rays, pixel_rays
 from nerfloc_core.renderer import render_image, sample_depths
 from nerfloc_core.train import parse_args, train_field
 
@@ -25,27 +26,40 @@ def load_average() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+def timed(function) -> tuple[float, float]:
+    """(wall seconds, this process's CPU seconds) of ``function()``: on a shared machine the CPU
+    seconds say what an unshared core would take."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    function()
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
 @torch.no_grad()
-def field_speed(field, dataset, n_pts: int = 64) -> tuple[float, float]:
-    """(points/s of render_image on test view 0, points/s of field.forward alone on its points)."""
+def field_speed(field, dataset, n_pts: int = 64) -> dict:
+    """Points per wall and per CPU second of render_image on test view 0, and of field.forward alone
+    on the same points."""
     camera, pose = dataset.camera, dataset.split("test")[1][0]
-    started = time.perf_counter()
-    render_image(field, camera, pose, n_pts)
-    render_rate = camera.height * camera.width * n_pts / (time.perf_counter() - started)
     origins, directions = pixel_rays(camera, pose[None], image_pixels(camera))
     origins, directions = origins.reshape(-1, 3), directions.reshape(-1, 3)
     view_dirs = directions / directions.norm(dim=-1, keepdim=True)
     if camera.ndc:
-        from nerfloc_core.rays import ndc_rays
-
         origins, directions = ndc_rays(camera, origins, directions)
-    depths = sample_depths(camera.near, camera.far, n_pts)
-    points = (origins[:, None] + directions[:, None] * depths[None, :, None]).reshape(-1, 3)
+    n_rays = origins.shape[0]
+    depths = sample_depths(origins.new_full((n_rays,), camera.near), origins.new_full((n_rays,), camera.far), n_pts)
+    points = (origins[:, None] + directions[:, None] * depths[..., None]).reshape(-1, 3)
     dirs = view_dirs[:, None].expand(-1, n_pts, 3).reshape(-1, 3)
-    started, chunk = time.perf_counter(), 65536
-    for i in range(0, points.shape[0], chunk):
-        field(points[i:i + chunk], dirs[i:i + chunk])
-    return render_rate, points.shape[0] / (time.perf_counter() - started)
+    chunk = field.chunk_points
+
+    def forward_only():
+        for i in range(0, points.shape[0], chunk):
+            field(points[i:i + chunk], dirs[i:i + chunk])
+
+    rates = {}
+    for name, function in (("render_image", lambda: render_image(field, camera, pose, n_pts)),
+                           ("forward", forward_only)):
+        wall, cpu = timed(function)
+        rates[name] = (points.shape[0] / wall, points.shape[0] / cpu)
+    return rates
 
 
 def main() -> None:
@@ -63,15 +77,11 @@ def main() -> None:
         print(f"  curve: {point['seconds']:7.1f} s  step {point['step']:5d}  PSNR {point['psnr']:.2f} dB (subset)")
     for key, value in meta["test_psnr"].items():
         print(f"  test PSNR {key}: {value:.2f} dB over {meta['test_views']} views")
-    render_rate, forward_rate = field_speed(summary_field(summary), dataset)
-    print(f"field speed at N_pts 64: render_image {render_rate / 1e6:.2f} M points/s, "
-          f"forward alone {forward_rate / 1e6:.2f} M points/s")
-
-
-def summary_field(summary):
-    from nerfloc_core.fields import load_field
-
-    return load_field(summary.field_path)[0]
+    field = load_field(summary.field_path)[0]
+    for n_pts in config.eval_pts:
+        for name, (per_wall, per_cpu) in field_speed(field, dataset, n_pts).items():
+            print(f"field speed, {name} at N_pts {n_pts}: {per_wall / 1e6:.2f} M points per wall s, "
+                  f"{per_cpu / 1e6:.2f} M points per CPU s")
 
 
 if __name__ == "__main__":
