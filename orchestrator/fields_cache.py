@@ -71,6 +71,12 @@ def train_scene(scene: dict) -> dict:
 
 @ray.remote(max_retries=1)
 def cache_dataset(scene: dict) -> None:
+    """Render a procedural dataset into its cache, on all the node's cores (no trial runs yet)."""
+    import os
+
+    import torch
+
+    torch.set_num_threads(os.cpu_count() or 1)
     load_scene_dataset(scene)
 
 

@@ -68,3 +68,23 @@ def test_sigkill_mid_grid_then_relaunch_gives_every_trial_once_and_a_second_laun
     assert f"{written} already done or skipped, {n_trials - written} to run" in out.stdout
     ids = ResultStore(results).read("trials").to_pandas()["trial_id"]
     assert len(ids) == n_trials and ids.is_unique
+
+
+def test_real_data_grid_trains_each_field_once_and_a_later_launch_reuses_it(tmp_path, data_root):
+    small = ["field.train.steps=10", "field.train.batch_rays=1024", "field.train.resolutions=[32]",
+             "field.train.stage_starts=[0.0]", "field.train.test_views=1", "field.train.eval_pts=[16]", "samplers=[MSERrand]", "modes=[pixel]", "n_pts=[16]", "n_poses=[10]",
+             "seeds=[0]", "iterations=3", f"results.models={tmp_path / 'models'}"]
+    args = ["orchestrator.launch", "experiments/real_data.yaml", "--data-root", str(data_root), "--no-aggregate",
+            "--no-progress", "--no-mlflow", *(f"--set={s}" for s in small)]
+    first = run(*args, "--results", str(tmp_path / "first"), timeout=600)
+    assert first.returncode == 0, first.stdout + first.stderr
+    assert "fields stage: trained 2 field(s)" in first.stdout
+    assert sorted(p.parent.name.split("-")[0] for p in (tmp_path / "models").glob("*/field.pt")) == ["fern", "lego"]
+    trials = ResultStore(tmp_path / "first").trials()
+    assert sorted(trials["dataset"]) == ["fern", "lego"] and (trials["status"] == "ok").all()
+
+    second = run(*args, "--results", str(tmp_path / "second"), timeout=600)
+    assert second.returncode == 0 and "fields stage" not in second.stdout
+    again = ResultStore(tmp_path / "second").trials()
+    assert sorted(again["trial_id"]) == sorted(trials["trial_id"])
+    assert sorted(again["error_pct"]) == sorted(trials["error_pct"])  # same fields, same seeds, same errors
