@@ -4,11 +4,13 @@ Trained fields live under the models location (a local path or a URI) at
 ``<models>/<dataset>-<field key>/field.pt``; a later launch with the same dataset and field
 settings finds and reuses them. Missing ones are trained as Ray tasks, all datasets at once,
 before any trial runs. The procedural scene with ``field: exact`` needs no training; its
-rendered images are cached in the same place (``dataset.pt``) so workers need not render them.
+rendered images are cached in the same place (``dataset-<code hash>.pt``) so workers need not
+render them.
 """
 
 from __future__ import annotations
 
+import hashlib
 import tempfile
 from pathlib import Path
 
@@ -34,8 +36,16 @@ def scene_for(grid: Grid, dataset: DatasetSpec, data_root: str, models: str) -> 
         field = {"type": "checkpoint", "location": grid.field.checkpoint.format(dataset=dataset.name)}
     else:
         field = {"type": "checkpoint", "location": join(folder, "field.pt"), "train": grid.field.train}
+    cache = join(folder, f"dataset-{procedural_version()}.pt") if dataset.format == "procedural" else None
     return {"key": key, "dataset": dataset.model_dump(), "data_root": data_root, "field": field,
-            "dataset_cache": join(folder, "dataset.pt") if dataset.format == "procedural" else None}
+            "dataset_cache": cache}
+
+
+def procedural_version() -> str:
+    """A hash of the procedural scene's code: a cached rendering is reused only by the same code."""
+    from importlib.util import find_spec
+
+    return hashlib.sha256(Path(find_spec("nerfloc_core.datasets.procedural").origin).read_bytes()).hexdigest()[:12]
 
 
 def needs_training(scene: dict) -> bool:

@@ -110,15 +110,23 @@ def points_per_second(grid: Grid) -> float | None:
 
 
 def dry_run(plan: Plan) -> str:
+    from orchestrator.fields_cache import needs_training, scene_for
+    from orchestrator.storage import ResultStore
+
     grid, trials = plan.grid, plan.trials
     total_fp = sum(t.forward_passes for t in trials)
     slots = max(1, int((os.cpu_count() or 1) / grid.resources.num_cpus))
+    done = ResultStore(plan.results).finished_ids() & {t.trial_id for t in trials}
+    to_train = [d.name for d in grid.datasets if d.name not in plan.missing
+                and needs_training(scene_for(grid, d, plan.data_root, plan.models))]
+    fields = "no training (exact)" if grid.field.type == "exact" else \
+        f"to train: {', '.join(to_train) or 'none'} (cache: {plan.models})"
     lines = [f"grid {grid.name}: {len(trials):,} trials",
-             f"  datasets: {', '.join(d.name for d in grid.datasets)}; field: {grid.field.type}",
+             f"  datasets: {', '.join(d.name for d in grid.datasets)}; field: {grid.field.type}, {fields}",
              f"  forward passes: {total_fp:.3e} in total",
              f"  data root: {plan.data_root}",
              f"  missing datasets: {', '.join(plan.missing) if plan.missing else 'none'}",
-             f"  results: {plan.results}"]
+             f"  results: {plan.results} ({len(done):,} trials already done)"]
     rate = points_per_second(grid)
     if rate:
         hours = total_fp / (rate * slots) / 3600

@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -13,10 +14,12 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 # A small rendering of the procedural scene, so that tests spend their time on orchestration.
+# One trained-field and rendered-scene cache for all the orchestrator tests of a session.
+MODELS = tempfile.mkdtemp(prefix="nerfloc-test-models-")
 SMALL_SCENE = {"name": "procedural", "format": "procedural", "options": {"resolution": 40, "n_train": 10, "n_test": 4}}
 
 
-def small_grid(tmp_path: Path, results: str, models: str, **changes) -> Path:
+def small_grid(tmp_path: Path, results: str, models: str = MODELS, **changes) -> Path:
     """The quickstart grid's axes (all samplers, both modes, its pose counts and seeds) on a
     small procedural scene with few iterations; written to tmp_path/grid.yaml."""
     grid = yaml.safe_load((REPO / "experiments" / "quickstart.yaml").read_text())

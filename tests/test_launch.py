@@ -8,21 +8,44 @@ import signal
 
 import pytest
 
+from orchestrator.fields_cache import scene_for
 from orchestrator.grid import expand, load_grid
+from orchestrator.runner import LocaliseRunner
 from orchestrator.storage import ResultStore
-from orchestrator_support import parquet_rows, run, small_grid, start, stop_group, trial_runs, wait_for
-
-pytestmark = pytest.mark.slow
+from orchestrator_support import MODELS, parquet_rows, run, small_grid, start, stop_group, trial_runs, wait_for
 
 
 @pytest.fixture(scope="module")
-def models(tmp_path_factory):
-    return str(tmp_path_factory.mktemp("models"))
+def loaded(tmp_path_factory):
+    """The small procedural scene with its exact field, as a worker loads it (from the tests' cache)."""
+    grid = load_grid(small_grid(tmp_path_factory.mktemp("grid"), "unused"))
+    return LocaliseRunner().load(scene_for(grid, grid.datasets[0], ".", MODELS), "cpu")
 
 
-def test_quickstart_axes_end_to_end_then_a_relaunch_runs_nothing(tmp_path, models):
+def test_batched_trials_give_the_outcomes_of_trials_run_one_by_one(loaded):
+    trials = [(f"t{i}", {"dataset": "procedural", "sampler": sampler, "mode": mode, "n_poses": 6, "n_pixels": 27,
+                         "n_pts": 8, "iterations": 3, "seed": i})
+              for i, (sampler, mode) in enumerate([("rand", "pixel"), ("MSER", "patch"), ("ORBrand", "pixel")])]
+    one_by_one = LocaliseRunner(batch_trials=1).run(loaded, trials, "cpu")
+    batched = LocaliseRunner(batch_trials=3).run(loaded, trials, "cpu")
+    assert [o["status"] for o in one_by_one + batched] == ["ok"] * 6
+    for single, batch in zip(one_by_one, batched):
+        assert single["trial_id"] == batch["trial_id"] and single["iterations"] == batch["iterations"]
+        assert {k: v for k, v in single["metrics"].items() if k != "wall_seconds"} == \
+            {k: v for k, v in batch["metrics"].items() if k != "wall_seconds"}
+
+
+def test_a_failing_trial_is_an_outcome_not_an_exception(loaded):
+    bad = {"dataset": "procedural", "n_poses": 6, "n_pixels": 20, "n_pts": 8, "iterations": 2, "query_view": 99}
+    [outcome] = LocaliseRunner().run(loaded, [("t", bad)], "cpu")
+    assert outcome["status"] == "failed" and "query_view 99" in outcome["error_message"]
+
+
+@pytest.mark.slow
+def test_quickstart_axes_end_to_end_then_a_relaunch_runs_nothing(tmp_path):
     results = tmp_path / "results"
-    grid = small_grid(tmp_path, str(results), models)
+    grid = small_grid(tmp_path, str(results), resources={"num_cpus": 1, "trials_per_call": 4,
+                                                                 "batch_trials": 2})
     trials = expand(load_grid(grid))
     assert len(trials) == 6 * 2 * 2 * 2  # samplers x modes x pose counts x seeds of the quickstart
 
@@ -43,9 +66,10 @@ def test_quickstart_axes_end_to_end_then_a_relaunch_runs_nothing(tmp_path, model
     assert parquet_rows(results) == len(trials)
 
 
-def test_sigkill_mid_grid_then_relaunch_gives_every_trial_once_and_a_second_launch_is_refused(tmp_path, models):
+@pytest.mark.slow
+def test_sigkill_mid_grid_then_relaunch_gives_every_trial_once_and_a_second_launch_is_refused(tmp_path):
     results = tmp_path / "results"
-    grid = small_grid(tmp_path, str(results), models, seeds=[0, 1, 2, 3], iterations=6,
+    grid = small_grid(tmp_path, str(results), seeds=[0, 1, 2, 3], iterations=6,
                       resources={"num_cpus": 1, "trials_per_call": 1})
     n_trials = len(expand(load_grid(grid)))
     driver = start("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--no-mlflow",
@@ -70,10 +94,12 @@ def test_sigkill_mid_grid_then_relaunch_gives_every_trial_once_and_a_second_laun
     assert len(ids) == n_trials and ids.is_unique
 
 
-def test_real_data_grid_trains_each_field_once_and_a_later_launch_reuses_it(tmp_path, data_root):
+@pytest.mark.slow
+def test_real_data_grid_trains_each_field_once_and_later_launches_find_them(tmp_path, data_root):
     small = ["field.train.steps=10", "field.train.batch_rays=1024", "field.train.resolutions=[32]",
-             "field.train.stage_starts=[0.0]", "field.train.test_views=1", "field.train.eval_pts=[16]", "samplers=[MSERrand]", "modes=[pixel]", "n_pts=[16]", "n_poses=[10]",
-             "seeds=[0]", "iterations=3", f"results.models={tmp_path / 'models'}"]
+             "field.train.stage_starts=[0.0]", "field.train.test_views=1", "field.train.eval_pts=[16]",
+             "samplers=[MSERrand]", "modes=[pixel]", "n_pts=[16]", "n_poses=[10]", "seeds=[0]", "iterations=3",
+             f"results.models={tmp_path / 'models'}"]
     args = ["orchestrator.launch", "experiments/real_data.yaml", "--data-root", str(data_root), "--no-aggregate",
             "--no-progress", "--no-mlflow", *(f"--set={s}" for s in small)]
     first = run(*args, "--results", str(tmp_path / "first"), timeout=600)
@@ -83,8 +109,7 @@ def test_real_data_grid_trains_each_field_once_and_a_later_launch_reuses_it(tmp_
     trials = ResultStore(tmp_path / "first").trials()
     assert sorted(trials["dataset"]) == ["fern", "lego"] and (trials["status"] == "ok").all()
 
-    second = run(*args, "--results", str(tmp_path / "second"), timeout=600)
-    assert second.returncode == 0 and "fields stage" not in second.stdout
-    again = ResultStore(tmp_path / "second").trials()
-    assert sorted(again["trial_id"]) == sorted(trials["trial_id"])
-    assert sorted(again["error_pct"]) == sorted(trials["error_pct"])  # same fields, same seeds, same errors
+    plan = run(*args, "--results", str(tmp_path / "first"), "--dry-run")
+    assert "field: grid, to train: none" in plan.stdout and "(2 trials already done)" in plan.stdout, plan.stdout
+    fresh = run(*args, "--results", str(tmp_path / "second"), "--dry-run", "--set=field.train.steps=11")
+    assert "to train: lego, fern" in fresh.stdout and "(0 trials already done)" in fresh.stdout

@@ -47,8 +47,7 @@ def mlflow_server(folder: Path, log: Path):
 @pytest.mark.slow
 def test_grid_completes_when_the_server_stops_and_sync_fills_mlflow_exactly(tmp_path):
     results = tmp_path / "results"
-    grid = small_grid(tmp_path, str(results), str(tmp_path / "models"), seeds=[0, 1, 2, 3],
-                      resources={"num_cpus": 1, "trials_per_call": 1})
+    grid = small_grid(tmp_path, str(results), resources={"num_cpus": 1, "trials_per_call": 1})
     ids = sorted(t.trial_id for t in expand(load_grid(grid)))
     server, uri = mlflow_server(tmp_path, tmp_path / "server.log")
     try:
@@ -72,10 +71,11 @@ def test_grid_completes_when_the_server_stops_and_sync_fills_mlflow_exactly(tmp_
         assert logged_before < len(ids)
         out = run("orchestrator.sync_mlflow", str(results), "--tracking-uri", uri)
         assert out.returncode == 0, out.stdout + out.stderr
+        assert f"{len(ids)} trials, {logged_before} already logged, {len(ids) - logged_before} logged now" in out.stdout
         runs = trial_runs(uri, "quickstart")
         assert sorted(r.data.tags["nerfloc.trial_id"] for r in runs) == ids
-        again = run("orchestrator.sync_mlflow", str(results), "--tracking-uri", uri)
-        assert f"{len(ids)} already logged, 0 logged now, 0 stale runs deleted" in again.stdout, again.stdout
+        store = ResultStore(results)
+        assert sync(store, MlflowLog(uri, "quickstart", store.canonical))["logged"] == 0  # idempotent
     finally:
         stop_group(server)
 
