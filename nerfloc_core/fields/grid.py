@@ -71,7 +71,7 @@ class GridField(Field):
     @property
     def voxel_size(self) -> torch.Tensor:
         """(3,) spacing of the grid vertices along x, y, z."""
-        return (self.bbox_max - self.bbox_min) / (torch.tensor(self.resolution, dtype=torch.float32) - 1)
+        return (self.bbox_max - self.bbox_min) / (self.bbox_min.new_tensor(self.resolution) - 1)
 
     def normalise(self, points: torch.Tensor) -> torch.Tensor:
         """(n, 3) -> (n, 3) box coordinates in [-1, 1] (grid_sample's ``align_corners=True`` frame)."""
