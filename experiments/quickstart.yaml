@@ -2,8 +2,8 @@
 #   python -m orchestrator.launch experiments/quickstart.yaml
 name: quickstart
 description: All six samplers, both modes, on the procedural scene with its exact field
-datasets:
-  - {name: procedural, format: procedural}
+datasets:   # with the exact field only the test views' images are needed (all poses are kept)
+  - {name: procedural, format: procedural, options: {splits: [test]}}
 samplers: [rand, randfix, ORB, ORBrand, MSER, MSERrand]
 modes: [pixel, patch]
 n_pixels: [100]

@@ -95,6 +95,9 @@ def prepare(scenes: list[dict], num_cpus: float, num_gpus: float) -> tuple[int, 
     trial runs. Returns (fields trained, datasets cached)."""
     train = [s for s in scenes if needs_training(s)]
     render = [s for s in scenes if s not in train and s["dataset_cache"] and not exists(s["dataset_cache"])]
+    if train or render:
+        print(f"fields stage: training {', '.join(s['dataset']['name'] for s in train) or 'nothing'}; "
+              f"rendering {', '.join(s['dataset']['name'] for s in render) or 'nothing'} into the cache", flush=True)
     has_gpus = ray.cluster_resources().get("GPU", 0) > 0
     options = {"num_cpus": num_cpus, "num_gpus": num_gpus if has_gpus else 0}
     ray.get([train_scene.options(**options).remote(s) for s in train] + [cache_dataset.remote(s) for s in render])

@@ -242,7 +242,7 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
             trained, rendered = fields_cache.prepare(list(scenes.values()), grid.resources.num_cpus,
                                                      grid.resources.train_num_gpus)
             if trained or rendered:
-                print(f"fields stage: trained {trained} field(s), rendered {rendered} dataset(s)", flush=True)
+                print(f"fields stage done: trained {trained} field(s), rendered {rendered} dataset(s)", flush=True)
             by_key = {s["key"]: s for s in scenes.values()}
             specs = {t.trial_id: t for t in todo}
             recorder = Recorder(store, tracker, launch_id, grid.field.type, len(todo), not args.no_progress)

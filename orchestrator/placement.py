@@ -105,6 +105,7 @@ class Scheduler:
         ``on_tick()`` is called at least once a second."""
         for trial in trials:
             self.queues.setdefault(trial.key, deque()).append(trial)
+        self.n_workers = min(self.n_workers, -(-len(trials) // self.trials_per_call))  # no idle workers
         for _ in range(self.n_workers):
             self.start_worker()
         try:

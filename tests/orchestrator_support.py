@@ -16,7 +16,8 @@ REPO = Path(__file__).resolve().parents[1]
 # A small rendering of the procedural scene, so that tests spend their time on orchestration.
 # One trained-field and rendered-scene cache for all the orchestrator tests of a session.
 MODELS = tempfile.mkdtemp(prefix="nerfloc-test-models-")
-SMALL_SCENE = {"name": "procedural", "format": "procedural", "options": {"resolution": 40, "n_train": 10, "n_test": 4}}
+SMALL_SCENE = {"name": "procedural", "format": "procedural", "options": {"resolution": 40, "n_train": 10, "n_test": 4,
+                                                                "splits": ["test"]}}
 
 
 def small_grid(tmp_path: Path, results: str, models: str = MODELS, **changes) -> Path:
