@@ -41,7 +41,7 @@ def test_outputs_are_valid_and_empty_outside_the_box():
 
 def test_density_at_a_vertex_is_that_vertex_value():
     field = random_field()
-    raw = field.density[0, 0, 2, 3, 4]  # (z, y, x) index
+    raw = field.density[0, 0, 2, 3, 4].detach()  # (z, y, x) index
     vertex = field.bbox_min + torch.tensor([4.0, 3.0, 2.0]) * field.voxel_size
     expected = field.density_scale * torch.nn.functional.softplus(raw + field.density_shift)
     with torch.no_grad():
