@@ -73,7 +73,7 @@ class TrialConfig:
     cem_elite_fraction: float = 0.2
     # Forward-facing scenes: initial particles are training poses perturbed by these (degrees of
     # rotation about the camera's axes, world translation; standard deviations per component) ...
-    init_rotation_deg: float = 10.0
+    init_rotation_deg: float = 5.0
     init_translation: float = 0.1
     # ... and pick-and-perturb keeps the best fraction and perturbs kept poses by these.
     keep_fraction: float = 1.0 / 3.0
