@@ -29,6 +29,11 @@ Sampler = Callable[[np.ndarray, int, np.random.Generator, int], Draw]
 SAMPLERS: dict[str, Sampler] = {}
 ORB_POOL_SIZE = 5000  # keypoints asked of ORB (at least n): ORB takes the strongest, ORBrand draws from all
 ORB_SETTINGS = dict(scaleFactor=1.2, nlevels=8, edgeThreshold=8, patchSize=15, fastThreshold=10)
+# OpenCV's MSER region-area limits in pixels, meant for images of at least 200x200 (the staged
+# nerf_synthetic size). On smaller images they are scaled down with the image area: left as they
+# are, a 100x100 view's whole frame (background included) is one "stable" region, and MSER
+# degenerates into uniform random sampling.
+MSER_MIN_AREA, MSER_MAX_AREA, MSER_REFERENCE_AREA = 60, 14400, 200 * 200
 
 
 def register(name: str):
@@ -81,8 +86,13 @@ def orb_keypoints(image: np.ndarray, max_count: int, margin: int) -> np.ndarray:
 
 
 def mser_pixels(image: np.ndarray, margin: int) -> np.ndarray:
-    """Every distinct pixel inside any MSER region (OpenCV defaults), row-major: (m, 2)."""
-    regions, _ = cv2.MSER_create().detectRegions(grey(image))
+    """Every distinct pixel inside any MSER region, row-major: (m, 2).
+
+    OpenCV's default settings, with the area limits scaled down on images under 200x200.
+    """
+    scale = min(1.0, image.shape[0] * image.shape[1] / MSER_REFERENCE_AREA)
+    mser = cv2.MSER_create(min_area=max(1, round(MSER_MIN_AREA * scale)), max_area=round(MSER_MAX_AREA * scale))
+    regions, _ = mser.detectRegions(grey(image))
     if not regions:
         return np.zeros((0, 2), np.int64)
     pixels = np.unique(np.concatenate(regions)[:, ::-1].astype(np.int64), axis=0)  # (x, y) -> (row, col)

@@ -6,10 +6,10 @@ from nerfloc_core.samplers import (ORB_POOL_SIZE, SAMPLERS, expand_patches, make
                                    register)
 
 
-def checker_and_disc(size: int = 96) -> np.ndarray:
+def checker_and_disc(size: int = 96, cell: int = 8) -> np.ndarray:
     """A checkerboard in the top-left quarter (corners) and a flat dark disc (a stable region) on grey."""
     image = np.full((size, size, 3), 170, np.uint8)
-    cells = (np.add.outer(np.arange(size // 2) // 8, np.arange(size // 2) // 8) % 2).astype(bool)
+    cells = (np.add.outer(np.arange(size // 2) // cell, np.arange(size // 2) // cell) % 2).astype(bool)
     image[:size // 2, :size // 2][cells] = 20
     image[:size // 2, :size // 2][~cells] = 240
     cv2.circle(image, (3 * size // 4, 3 * size // 4), size // 6, (40, 60, 120), -1)
@@ -43,17 +43,29 @@ def test_fixed_and_redrawn_samplers(name, redrawn):
 
 
 def test_orb_finds_corners_and_mser_finds_flat_regions():
-    image = checker_and_disc()
+    size = 200  # the size OpenCV's MSER area limits are used unscaled at
+    image = checker_and_disc(size, cell=6)  # cells under MSER's 60-pixel minimum region
     gradient = np.hypot(*np.gradient(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(float)))
     orb = orb_keypoints(image, 50, 0)
     mser = mser_pixels(image, 0)
     near_edges = cv2.dilate((gradient > 0).astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
     assert len(orb) > 10 and near_edges[orb[:, 0], orb[:, 1]].all()
-    assert (orb.max(axis=1) < 48).sum() > len(orb) / 2  # most on the checkerboard's corners
+    assert (orb.max(axis=1) < size // 2).sum() > len(orb) / 2  # most on the checkerboard's corners
     on_edges = lambda pixels: (gradient[pixels[:, 0], pixels[:, 1]] > 0).mean()
-    assert on_edges(mser) < 0.5 * on_edges(orb)  # measured 0.13 vs 0.38
+    assert on_edges(mser) < 0.5 * on_edges(orb)
     # the disc's interior is one of the MSER regions
-    assert any((row, col) == (72, 72) for row, col in mser)
+    assert any((row, col) == (3 * size // 4, 3 * size // 4) for row, col in mser)
+
+
+@pytest.mark.parametrize("size", [96, 200])
+def test_mser_area_limits_keep_a_large_flat_background_out_at_any_size(size):
+    """The grey background covers ~70% of the frame: too large to be a region at either size."""
+    image = checker_and_disc(size)
+    background = np.zeros(image.shape[:2], bool)
+    background[(image == 170).all(-1)] = True
+    pool = mser_pixels(image, 0)
+    assert background[pool[:, 0], pool[:, 1]].mean() < 0.05
+    assert len(pool) < 0.5 * size * size
 
 
 def test_orb_takes_the_strongest_distinct_pixels_of_the_pool():
@@ -79,8 +91,11 @@ def test_empty_pool_raises():
     for name in ("ORB", "ORBrand"):
         with pytest.raises(ValueError, match="no candidate pixels"):
             make_sampler(name, flat, 10, np.random.default_rng(0))
-    # a flat image is one stable region for MSER; random samplers need no features
-    for name in ("MSER", "MSERrand", "rand", "randfix"):
+    # a flat image is one region larger than MSER's area limit: no MSER candidates either
+    for name in ("MSER", "MSERrand"):
+        with pytest.raises(ValueError, match="no candidate pixels"):
+            make_sampler(name, flat, 10, np.random.default_rng(0))
+    for name in ("rand", "randfix"):
         assert len(make_sampler(name, flat, 10, np.random.default_rng(0))()) == 10
 
 
