@@ -67,11 +67,13 @@ def test_grid_completes_when_the_server_stops_and_sync_fills_mlflow_exactly(tmp_
 
     server, uri = mlflow_server(tmp_path, tmp_path / "server2.log")  # the same store, back up
     try:
-        logged_before = len(trial_runs(uri, "quickstart"))
+        before = trial_runs(uri, "quickstart")  # complete ones, and maybe one the stop cut short
+        logged_before = sum(r.data.tags.get("nerfloc.complete") == "true" for r in before)
         assert logged_before < len(ids)
         out = run("orchestrator.sync_mlflow", str(results), "--tracking-uri", uri)
         assert out.returncode == 0, out.stdout + out.stderr
-        assert f"{len(ids)} trials, {logged_before} already logged, {len(ids) - logged_before} logged now" in out.stdout
+        assert f"{len(ids)} trials, {logged_before} already logged, {len(ids) - logged_before} logged now, " \
+               f"{len(before) - logged_before} stale runs deleted" in out.stdout, out.stdout
         runs = trial_runs(uri, "quickstart")
         assert sorted(r.data.tags["nerfloc.trial_id"] for r in runs) == ids
         store = ResultStore(results)
