@@ -69,7 +69,7 @@ def test_quickstart_axes_end_to_end_then_a_relaunch_runs_nothing(tmp_path):
 @pytest.mark.slow
 def test_sigkill_mid_grid_then_relaunch_gives_every_trial_once_and_a_second_launch_is_refused(tmp_path):
     results = tmp_path / "results"
-    grid = small_grid(tmp_path, str(results), seeds=[0, 1, 2, 3], iterations=6,
+    grid = small_grid(tmp_path, str(results), seeds=[0, 1, 2, 3], iterations=12,
                       resources={"num_cpus": 1, "trials_per_call": 1})
     n_trials = len(expand(load_grid(grid)))
     driver = start("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--no-mlflow",
