@@ -44,6 +44,14 @@ def node_ids(results: str) -> set[str]:
 
 @pytest.fixture(scope="module")
 def head(tmp_path_factory):
+    # Ray 2.61 starts clusters with token authentication on; a fresh machine has no token yet, so
+    # the nodes and the driver (which inherit the environment) share one made for this cluster.
+    with pytest.MonkeyPatch.context() as env:
+        env.setenv("RAY_AUTH_TOKEN", uuid.uuid4().hex + uuid.uuid4().hex)
+        yield from start_head(tmp_path_factory)
+
+
+def start_head(tmp_path_factory):
     folder = tmp_path_factory.mktemp("cluster")
     temp_dir = Path(f"/tmp/nerfloc-ray-{uuid.uuid4().hex[:6]}")  # short: Ray's socket paths have a length limit
     port = free_port()
