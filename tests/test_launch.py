@@ -13,6 +13,7 @@ from orchestrator.grid import expand, load_grid
 from orchestrator.runner import LocaliseRunner
 from orchestrator.storage import ResultStore
 from orchestrator_support import MODELS, parquet_rows, run, small_grid, start, stop_group, trial_runs, wait_for
+from test_dashboard import check_dashboard
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +50,10 @@ def test_quickstart_axes_end_to_end_then_a_relaunch_runs_nothing(tmp_path):
     trials = expand(load_grid(grid))
     assert len(trials) == 6 * 2 * 2 * 2  # samplers x modes x pose counts x seeds of the quickstart
 
-    out = run("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress")
+    out = run("orchestrator.launch", str(grid), "--no-progress")
     assert out.returncode == 0, out.stdout + out.stderr
+    assert (results / "report" / "index.html").is_file()  # the launch's own aggregation stage
+    check_dashboard(results, tmp_path / "report")  # the full report from these results, in Chromium
     store = ResultStore(results)
     table = store.read("trials").to_pandas()
     assert len(table) == len(trials) and set(table["trial_id"]) == {t.trial_id for t in trials}
