@@ -1,8 +1,8 @@
 """The dashboard page in real headless Chromium: it loads without console messages, its tables
 hold the expected numbers, and its screenshot is not blank.
 
-`check_dashboard(results, out)` runs on any results location: the synthetic one here, and real
-results when NERFLOC_DASHBOARD_RESULTS names a results directory (e.g. results/quickstart).
+`check_dashboard(results, out)` runs on any results location: the synthetic one here, and the
+real results of a quickstart-axes launch in tests/test_launch.py.
 """
 
 from __future__ import annotations
@@ -168,9 +168,3 @@ def test_console_check_catches_errors(tmp_path):
     page.write_text('<!doctype html><link rel="icon" href="data:,"><script>console.error("broken"); notDefined();</script>')
     _, console = chromium(page, "--dump-dom")
     assert '"broken"' in console and "notDefined is not defined" in console
-
-
-@pytest.mark.skipif("NERFLOC_DASHBOARD_RESULTS" not in os.environ, reason="set NERFLOC_DASHBOARD_RESULTS=results/<grid>")
-def test_dashboard_on_real_results(tmp_path):
-    tables = check_dashboard(Path(os.environ["NERFLOC_DASHBOARD_RESULTS"]), tmp_path / "out")
-    assert len(tables["T_mean_error"]) > 1, "no mean-error rows"
