@@ -247,3 +247,26 @@ def test_inference_path_equals_training_path_and_gradients_reach_every_layer(che
     assert torch.allclose(rgb, fused_rgb, atol=1e-5) and torch.allclose(sigma, fused_sigma, atol=1e-4)
     (rgb.sum() + sigma.sum()).backward()
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in field.parameters())
+
+
+def test_packed_weights_follow_parameter_changes_and_survive_pickling(checkpoint):
+    import copy
+    import pickle
+
+    field = load_nerf_pytorch(checkpoint[0])
+    points, dirs = torch.randn(5000, 3), F.normalize(torch.randn(5000, 3), dim=-1)  # more than one chunk's rows
+    with torch.inference_mode():
+        packed_rgb, packed_sigma = field(points, dirs)
+    reference_rgb, reference_sigma = field(points, dirs)  # autograd path: plain weights, F.linear
+    assert torch.allclose(packed_rgb, reference_rgb, atol=1e-5)
+    assert torch.allclose(packed_sigma, reference_sigma, atol=1e-4)
+    clone = pickle.loads(pickle.dumps(field))  # the cache of opaque oneDNN tensors is left out
+    with torch.inference_mode():
+        assert torch.equal(clone(points, dirs)[0], packed_rgb)
+        assert torch.equal(copy.deepcopy(field)(points, dirs)[0], packed_rgb)
+    with torch.no_grad():
+        field.pts_linears[0].weight.mul_(2.0)
+    with torch.inference_mode():
+        changed_rgb, _ = field(points, dirs)
+    assert torch.allclose(changed_rgb, field(points, dirs)[0], atol=1e-5)
+    assert not torch.allclose(changed_rgb, packed_rgb, atol=1e-3)

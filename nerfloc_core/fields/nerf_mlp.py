@@ -22,19 +22,35 @@ from torch.nn import functional as F
 from nerfloc_core.fields.base import Field
 
 NETWORK_KEYS = {"coarse": "network_fn_state_dict", "fine": "network_fine_state_dict"}
-FUSED_CPU = torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+FUSED_CPU = (torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+             and hasattr(torch.ops.mkldnn, "_reorder_linear_weight"))
+
+
+def uses_onednn(x: torch.Tensor) -> bool:
+    """Whether ``dense`` runs oneDNN's fused linear for ``x``: fp32 CPU inference."""
+    return FUSED_CPU and x.device.type == "cpu" and x.dtype == torch.float32 and not torch.is_grad_enabled()
 
 
 def dense(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu: bool = False) -> torch.Tensor:
     """``x @ weight.T + bias`` (then ReLU): (n, in) -> (n, out).
 
     CPU inference uses oneDNN's linear with the bias and ReLU fused into the matrix product (no
-    extra passes over the activations); otherwise ``F.linear``.
+    extra passes over the activations); ``weight`` may then be one packed by ``pack_weight``.
+    Otherwise ``F.linear``.
     """
-    if FUSED_CPU and x.device.type == "cpu" and x.dtype == torch.float32 and not torch.is_grad_enabled():
+    if uses_onednn(x):
         return torch.ops.mkldnn._linear_pointwise(x, weight, bias, "relu" if relu else "none", [], "")
     y = F.linear(x, weight, bias)
     return F.relu(y) if relu else y
+
+
+def pack_weight(weight: torch.Tensor, rows: int) -> torch.Tensor:
+    """``weight`` (out, in) reordered into oneDNN's blocked layout for products with about ``rows`` rows.
+
+    Packing once, instead of letting every call reorder the plain weight, ran the 256-wide layers
+    at 1.1-1.2x the speed of the plain ones on 4096-row chunks (one thread, benchmarks/bench_renderer.py).
+    """
+    return torch.ops.mkldnn._reorder_linear_weight(weight.detach(), rows)
 
 
 def positional_encoding(x: torch.Tensor, n_freqs: int) -> torch.Tensor:
@@ -49,7 +65,7 @@ class NeRFMLP(Field):
     """nerf-pytorch's NeRF network: forward(points (n, 3), view_dirs (n, 3)) -> (rgb (n, 3), sigma (n,))."""
 
     field_type = "nerf_mlp"
-    chunk_points = 16384  # measured best on CPU among 2k-16k (benchmarks/bench_renderer.py)
+    chunk_points = 4096  # measured best on CPU with packed weights among 2k-16k (benchmarks/bench_renderer.py)
 
     def __init__(self, depth: int = 8, width: int = 256, skip: int = 4, xyz_freqs: int = 10, dir_freqs: int = 4,
                  use_viewdirs: bool = True, output_ch: int = 4):
@@ -79,22 +95,55 @@ class NeRFMLP(Field):
         ``alpha_linear``) plus one of ``d``: the same function with 1.056 instead of 1.187 MFLOP per
         point.
         """
+        weights = self.inference_weights() if uses_onednn(points) else self.layer_weights()
         encoded = positional_encoding(points, self.xyz_freqs)
         h = encoded
-        for i, layer in enumerate(self.pts_linears):
+        for i, (weight, bias) in enumerate(weights[:self.depth]):
             if i == self.skip + 1:
                 h = torch.cat([encoded, h], dim=-1)
-            h = dense(h, layer.weight, layer.bias, relu=True)
+            h = dense(h, weight, bias, relu=True)
+        head_weight, head_bias = weights[self.depth]
         if not self.use_viewdirs:
-            return dense(h, self.output_linear.weight, self.output_linear.bias)[:, :4]
-        views = self.views_linears[0]
-        w_feature, w_dirs = views.weight[:, :self.width], views.weight[:, self.width:]
-        weight = torch.cat([w_feature @ self.feature_linear.weight, self.alpha_linear.weight])  # (width/2 + 1, width)
-        bias = torch.cat([w_feature @ self.feature_linear.bias + views.bias, self.alpha_linear.bias])
-        folded = dense(h, weight, bias)  # (n, width/2 + 1)
+            return dense(h, head_weight, head_bias)[:, :4]
+        folded = dense(h, head_weight, head_bias)  # (n, width/2 + 1)
         half = self.width // 2
+        w_dirs = self.views_linears[0].weight[:, self.width:]
         hidden = F.relu(torch.addmm(folded[:, :half], positional_encoding(view_dirs, self.dir_freqs), w_dirs.T))
         return torch.cat([dense(hidden, self.rgb_linear.weight, self.rgb_linear.bias), folded[:, half:]], dim=-1)
+
+    def layer_weights(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """(weight (out, in), bias (out,)) of the ``depth`` point layers, then of the head.
+
+        The head is ``output_linear``, or with view directions the folded product of ``feature_linear``
+        into ``views_linears`` stacked with ``alpha_linear``: (width/2 + 1, width).
+        """
+        layers = [(layer.weight, layer.bias) for layer in self.pts_linears]
+        if not self.use_viewdirs:
+            return layers + [(self.output_linear.weight, self.output_linear.bias)]
+        views = self.views_linears[0]
+        w_feature = views.weight[:, :self.width]
+        weight = torch.cat([w_feature @ self.feature_linear.weight, self.alpha_linear.weight])
+        bias = torch.cat([w_feature @ self.feature_linear.bias + views.bias, self.alpha_linear.bias])
+        return layers + [(weight, bias)]
+
+    def inference_weights(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """``layer_weights`` packed for oneDNN, cached until a parameter changes (version or storage).
+
+        Parameters created under ``torch.inference_mode`` keep no version counter; for them only a
+        new storage is seen.
+        """
+        key = tuple((p.data_ptr(), None if p.is_inference() else p._version) for p in self.parameters())
+        if getattr(self, "_packed_key", None) != key:
+            self._packed = [(pack_weight(w, self.chunk_points), b.detach()) for w, b in self.layer_weights()]
+            self._packed_key = key
+        return self._packed
+
+    def __getstate__(self) -> dict:
+        """Pickle and deepcopy without the packed-weight cache (oneDNN's opaque tensors have no storage)."""
+        state = self.__dict__.copy()
+        state.pop("_packed", None)
+        state.pop("_packed_key", None)
+        return state
 
     def forward(self, points: torch.Tensor, view_dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         raw = self.raw(points, view_dirs)
