@@ -7,20 +7,23 @@
 # `ray-head:6379` (the compose service); compose and docs/cluster.md give the head's arguments
 # and a worker's on other machines. No credentials are baked in: give them at run time (Ray's
 # cluster token as RAY_AUTH_TOKEN, or a mounted file named by RAY_AUTH_TOKEN_PATH).
-FROM nvidia/cuda:12.8.1-runtime-ubuntu22.04
+FROM nvidia/cuda:13.0.1-runtime-ubuntu24.04
 
-# torch from the PyTorch CUDA index; keep TORCH_VERSION equal to the pin in docker/constraints.txt.
+# torch from PyPI, whose Linux x86_64 wheel of 2.13.0 is the CUDA 13.0 build (it needs an NVIDIA
+# driver >= 580). For an older driver, build with TORCH_INDEX=https://download.pytorch.org/whl/cu128
+# (or another CUDA index). Keep TORCH_VERSION equal to the pin in docker/constraints.txt.
 ARG TORCH_VERSION=2.13.0
-ARG TORCH_CUDA=cu128
+ARG TORCH_INDEX=https://pypi.org/simple
 ARG PIP_VERSION=26.3
 
 SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 
-# Ubuntu 22.04's own Python 3.11. The base image's tag fixes the Ubuntu release; apt package
+# Ubuntu 24.04's own Python 3.12 (22.04's apt python3.11 is the 3.11.0 release candidate, which
+# torch's compiler stack does not import). The base image's tag fixes the Ubuntu release; apt package
 # versions within a release change only by security updates, so they are not pinned here.
 # hadolint ignore=DL3008
 RUN apt-get update \
-    && apt-get install -y --no-install-recommends python3.11 python3.11-venv \
+    && apt-get install -y --no-install-recommends python3.12 python3.12-venv \
     && rm -rf /var/lib/apt/lists/*
 
 ENV VIRTUAL_ENV=/opt/venv \
@@ -28,9 +31,9 @@ ENV VIRTUAL_ENV=/opt/venv \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
-RUN python3.11 -m venv "$VIRTUAL_ENV" \
+RUN python3.12 -m venv "$VIRTUAL_ENV" \
     && pip install --no-cache-dir "pip==${PIP_VERSION}" \
-    && pip install --no-cache-dir --index-url "https://download.pytorch.org/whl/${TORCH_CUDA}" "torch==${TORCH_VERSION}"
+    && pip install --no-cache-dir --index-url "${TORCH_INDEX}" "torch==${TORCH_VERSION}"
 
 WORKDIR /opt/nerfloc
 COPY docker/constraints.txt docker/constraints.txt
@@ -48,7 +51,9 @@ COPY tests tests
 
 # Unprivileged user. Compose mounts volumes on /shared (data, fields, results) and /mlflow (the
 # tracking store and artifacts); a new named volume takes its mount point's owner from here.
-RUN groupadd --gid 1000 nerfloc \
+# (Ubuntu 24.04 images ship a user "ubuntu" with uid 1000: it makes way for ours.)
+RUN if id ubuntu > /dev/null 2>&1; then userdel --remove ubuntu; fi \
+    && groupadd --gid 1000 nerfloc \
     && useradd --create-home --uid 1000 --gid 1000 --shell /bin/bash nerfloc \
     && mkdir -p /shared /mlflow/store /mlflow/artifacts \
     && chown -R 1000:1000 /shared /mlflow

@@ -141,9 +141,10 @@ def test_dockerfile_base_user_and_entrypoint():
 def test_dockerfile_installs_the_pinned_cuda_torch_and_the_project():
     args = build_args()
     assert args["TORCH_VERSION"] == constraints()["torch"]
-    assert re.fullmatch(r"cu\d{3}", args["TORCH_CUDA"])
+    # PyPI's Linux x86_64 torch 2.13.0 is the CUDA 13.0 build (docker/check_pins.sh shows what it pulls in)
+    assert args["TORCH_INDEX"] == "https://pypi.org/simple"
     runs = " ".join(instruction_args("RUN"))
-    assert '--index-url "https://download.pytorch.org/whl/${TORCH_CUDA}" "torch==${TORCH_VERSION}"' in runs
+    assert '--index-url "${TORCH_INDEX}" "torch==${TORCH_VERSION}"' in runs
     assert 'pip install --no-cache-dir -c docker/constraints.txt ".[dev]"' in runs
 
 
