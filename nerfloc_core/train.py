@@ -163,9 +163,38 @@ def render_marched(field: GridField, camera: Camera, rays: Rays, step_voxels: fl
     weight = -torch.expm1(-sigma * step_len) * transmittance(sigma * step_len, ray_idx, sample_idx, len(rays),
                                                              n_samples)
     colour = torch.zeros(len(rays), 3).index_add(0, ray_idx, weight[:, None] * rgb)
+    far_weight = last_sample_weight(field, camera, rays, torch.zeros(len(rays)).index_add(0, ray_idx, sigma * step_len))
+    colour = colour + far_weight[:, None] * far_colour(field, camera, rays, far_weight)
     if camera.white_background:
-        colour = colour + (1.0 - torch.zeros(len(rays)).index_add(0, ray_idx, weight))[:, None]
+        total = torch.zeros(len(rays)).index_add(0, ray_idx, weight) + far_weight
+        colour = colour + (1.0 - total)[:, None]
     return colour
+
+
+def far_points(camera: Camera, rays: Rays) -> torch.Tensor:
+    """(n, 3) the rays' points at the camera's far depth, where the renderer puts its last sample."""
+    return rays.origins + camera.far * rays.directions
+
+
+def last_sample_weight(field: GridField, camera: Camera, rays: Rays, optical_depth: torch.Tensor) -> torch.Tensor:
+    """(n,) weight of the renderer's last sample, at ``far``: its spacing is 1e10, so it takes all the
+    transmittance left (``exp(-optical_depth)``, optical_depth (n,)) wherever the field has density
+    there. Outside the field's box (object scenes) it is 0; in NDC the box reaches the far plane,
+    so what a forward-facing ray sees beyond every sample is the colour there, in training as in
+    :mod:`nerfloc_core.renderer`."""
+    with torch.no_grad():
+        opaque = (field.density_at(field.normalise(far_points(camera, rays))) > 0).float()
+    return opaque * torch.exp(-optical_depth)
+
+
+def far_colour(field: GridField, camera: Camera, rays: Rays, far_weight: torch.Tensor) -> torch.Tensor:
+    """(n, 3) colour at the far points, evaluated only for rays whose ``far_weight`` (n,) is non-zero."""
+    hit = (far_weight.detach() > 0).nonzero()[:, 0]
+    rgb = torch.zeros(len(rays), 3)
+    if hit.numel():
+        coords = field.normalise(far_points(camera, rays[hit]))
+        rgb = rgb.index_copy(0, hit, field.colour_at(coords, rays.view_dirs[hit]))
+    return rgb
 
 
 def psnr(rendered: torch.Tensor, target: torch.Tensor) -> float:
@@ -201,7 +230,9 @@ def initial_box(dataset: SceneDataset, rays: Rays, config: TrainConfig) -> tuple
     if not dataset.camera.ndc:
         return [-config.object_bound] * 3, [config.object_bound] * 3
     ends = torch.cat([rays.origins + t * rays.directions for t in (dataset.camera.near, dataset.camera.far)])
-    return ends.amin(0).tolist(), ends.amax(0).tolist()
+    low, high = ends.amin(0), ends.amax(0)
+    pad = 1e-3 * (high - low)  # so that samples at exactly near and far fall inside the box
+    return (low - pad).tolist(), (high + pad).tolist()
 
 
 def stage_resolution(box_min, box_max, longest: int) -> list[int]:

@@ -87,3 +87,33 @@ def test_a_short_lego_run_beats_its_psnr_floor(data_root, tmp_path):
     assert psnr["marched_0.5_voxels"] > FLOOR_MARCHED and psnr["n_pts_64"] > FLOOR_64
     assert (tmp_path / "curve.png").stat().st_size > 1000
 
+
+
+@pytest.mark.parametrize("forward", [False, True], ids=["object-white-background", "forward-ndc"])
+def test_marched_render_converges_to_the_renderers(forward):
+    """Training's marcher and the renderer are one quadrature: with fine steps they agree, including
+    what a ray sees past every sample (white in object scenes, the field at the far plane in NDC)."""
+    from nerfloc_core.fields.grid import GridField
+    from nerfloc_core.renderer import render_rays
+
+    dataset = load_procedural(resolution=24, n_train=4, n_test=1, forward=forward)
+    rays = train.camera_rays(dataset.camera, dataset.split("test")[1][:1])
+    config = TrainConfig(steps=1)
+    box_min, box_max = train.initial_box(dataset, rays, config)
+    torch.manual_seed(0)
+    field = GridField(box_min, box_max, [12, 11, 10], n_features=4, hidden=8, density_scale=1.0)
+    with torch.no_grad():
+        field.density.normal_(-1.0, 1.0)  # patchy, thin: much light is left after the last sample
+        field.features.normal_()
+    with torch.no_grad():
+        marched = train.render_marched(field, dataset.camera, rays, step_voxels=0.02, weight_threshold=0.0)
+        origins, directions = train.pixel_rays(dataset.camera, dataset.split("test")[1][:1],
+                                               train.image_pixels(dataset.camera))
+        uniform = render_rays(field, dataset.camera, origins.reshape(-1, 3), directions.reshape(-1, 3), 4096).rgb
+        uniform_depths = torch.linspace(dataset.camera.near, dataset.camera.far, 4096)
+        points = rays.origins[:, None] + uniform_depths[None, :, None] * rays.directions[:, None]
+        _, sigma = field(points.reshape(-1, 3), rays.view_dirs.repeat_interleave(4096, 0))
+        spacing = (uniform_depths[1] - uniform_depths[0]) * rays.directions.norm(dim=-1)
+        left_after_samples = torch.exp(-(sigma.reshape(-1, 4096)[:, :-1].sum(-1) * spacing))
+    assert left_after_samples.mean() > 0.2  # so the last sample matters
+    assert train.psnr(marched, uniform) > 35.0
