@@ -16,7 +16,7 @@ from pathlib import Path
 
 import ray
 
-from orchestrator.grid import DatasetSpec, Grid, field_key
+from orchestrator.grid import DatasetSpec, Grid, field_key, train_settings
 from orchestrator.runner import exists, load_scene_dataset, write_bytes
 
 
@@ -35,7 +35,7 @@ def scene_for(grid: Grid, dataset: DatasetSpec, data_root: str, models: str) -> 
     elif grid.field.type == "checkpoint":
         field = {"type": "checkpoint", "location": grid.field.checkpoint.format(dataset=dataset.name)}
     else:
-        field = {"type": "checkpoint", "location": join(folder, "field.pt"), "train": grid.field.train}
+        field = {"type": "checkpoint", "location": join(folder, "field.pt"), "train": train_settings(grid, dataset)}
     cache = join(folder, f"dataset-{procedural_version()}.pt") if dataset.format == "procedural" else None
     return {"key": key, "dataset": dataset.model_dump(), "data_root": data_root, "field": field,
             "dataset_cache": cache}

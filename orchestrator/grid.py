@@ -46,6 +46,7 @@ class DatasetSpec(Strict):
     format: Literal["blender", "llff", "procedural"]
     path: str | None = None
     options: dict[str, Any] = {}  # passed to the format's loader (downscale, factor, resolution...)
+    train: dict[str, Any] = {}  # TrainConfig settings for this dataset's grid field, over field.train
 
     @model_validator(mode="after")
     def _path_is_relative(self):
@@ -218,8 +219,13 @@ def check_settings(grid: Grid, path: Path) -> None:
     from nerfloc_core.train import TrainConfig
 
     known_keys = {"trial": dataclass_keys(TrialConfig), "field.train": dataclass_keys(TrainConfig)}
-    for where, keys in (("trial", grid.trial), ("field.train", grid.field.train)):
-        known = known_keys[where]
+    sections = [("trial", grid.trial, "trial"), ("field.train", grid.field.train, "field.train")]
+    sections += [("field.train", d.train, f"datasets[{i}].train") for i, d in enumerate(grid.datasets)]
+    for kind, keys, where in sections:
+        if kind == "field.train" and keys and grid.field.type != "grid":
+            raise GridError(f"{path}: invalid grid:\n  {where}: training settings need field type 'grid', "
+                            f"not {grid.field.type!r}")
+        known = known_keys[kind]
         unknown = sorted(set(keys) - known)
         if unknown:
             raise GridError(f"{path}: invalid grid:\n  {where}.{unknown[0]}: unknown key (known: {sorted(known)})")
@@ -250,9 +256,16 @@ def canonical_hash(value: Any, length: int = 16) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:length]
 
 
+def train_settings(grid: Grid, dataset: DatasetSpec) -> dict[str, Any]:
+    """The TrainConfig settings of a dataset's grid field: ``field.train``, then the dataset's own ``train``."""
+    return {**grid.field.train, **dataset.train}
+
+
 def field_key(grid: Grid, dataset: DatasetSpec) -> str:
     """The identity of the field a dataset's trials run in: the dataset and the field settings."""
-    return canonical_hash({"dataset": dataset.model_dump(), "field": grid.field.model_dump()})
+    described = dataset.model_dump(exclude={"train"})  # the same keys as before datasets had settings
+    field = grid.field.model_dump() | {"train": train_settings(grid, dataset)}
+    return canonical_hash({"dataset": described, "field": field})
 
 
 def expand(grid: Grid) -> list[TrialSpec]:

@@ -55,6 +55,13 @@ MALFORMED = {
     "axis set under trial": (changed(trial={"seed": 3}), "trial: Value error"),
     "unknown training setting": (changed(field={"type": "grid", "train": {"stepz": 5}}),
                                  "field.train.stepz: unknown key"),
+    "unknown training setting of a dataset": (
+        changed(field={"type": "grid"}, datasets=[{"name": "procedural", "format": "procedural",
+                                                   "train": {"batch_ray": 5}}]),
+        "datasets[0].train.batch_ray: unknown key"),
+    "training settings of a dataset without training": (
+        changed(datasets=[{"name": "procedural", "format": "procedural", "train": {"minutes": 1}}]),
+        "datasets[0].train: training settings need field type 'grid', not 'exact'"),
     "value TrialConfig rejects": (changed(n_poses=[3]), "n_poses (3) must be at least n_top"),
     "not a mapping": ("- just\n- a list\n", "must be a mapping"),
     "not YAML": ("name: [unclosed\n", "not valid YAML"),
@@ -130,3 +137,21 @@ def test_overrides_set_nested_keys_and_are_validated(tmp_path):
         load_grid(path, ["resources.num_gpu=0.5"])
     with pytest.raises(GridError, match="not of the form key.sub=value"):
         load_grid(path, ["seeds"])
+
+
+def test_a_datasets_own_training_settings_override_the_shared_ones_for_that_dataset_only(tmp_path):
+    from orchestrator.grid import canonical_hash, field_key, train_settings
+
+    shared = {**GOOD, "field": {"type": "grid", "train": {"minutes": 2, "batch_rays": 1024}},
+              "datasets": [{"name": "procedural", "format": "procedural"},
+                           {"name": "procedural_forward", "format": "procedural"}]}
+    tuned = {**shared, "datasets": [shared["datasets"][0], {**shared["datasets"][1], "train": {"batch_rays": 4096}}]}
+    plain, special = load_grid(write(tmp_path, shared)), load_grid(write(tmp_path, tuned))
+    assert train_settings(special, special.datasets[1]) == {"minutes": 2, "batch_rays": 4096}
+    assert train_settings(special, special.datasets[0]) == {"minutes": 2, "batch_rays": 1024}
+    assert field_key(special, special.datasets[0]) == field_key(plain, plain.datasets[0])
+    assert field_key(special, special.datasets[1]) != field_key(plain, plain.datasets[1])
+    # a dataset without settings keeps the key it had before datasets could have them
+    dataset = plain.datasets[0]
+    assert field_key(plain, dataset) == canonical_hash({"dataset": dataset.model_dump(exclude={"train"}),
+                                                        "field": plain.field.model_dump()})
