@@ -9,8 +9,8 @@ datasets:
   - {name: lego, format: blender}
   - {name: drums, format: blender}
   - {name: chair, format: blender}
-  - {name: fern, format: llff}
-  - {name: flower, format: llff}
+  - {name: fern, format: llff, train: &forward_facing {batch_rays: 4096, step_voxels: 1.0, resolutions: [64, 96, 128], stage_starts: [0.0, 0.2, 0.5]}}
+  - {name: flower, format: llff, train: *forward_facing}
 samplers: [rand, randfix, ORB, ORBrand, MSER, MSERrand]
 modes: [pixel, patch]
 n_pixels: [100, 500, 1000]

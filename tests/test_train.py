@@ -15,7 +15,8 @@ from nerfloc_core.train import TrainConfig, train_field
 
 QUICK = dict(batch_rays=512, resolutions=(24, 32), stage_starts=(0.0, 0.5), eval_every_s=1e9, eval_pts=(16,),
              checkpoint_every_s=1e9)
-# The short lego run below measured 19.97 dB (marched) and 19.93 dB (renderer, N_pts 64) on 3 test views.
+# The short lego run below measured 20.08 dB (marched) and 20.04 dB (renderer, N_pts 64) on 3 test views
+# (colour MLP width 32; 19.97 and 19.93 dB with width 64).
 FLOOR_MARCHED, FLOOR_64 = 18.0, 18.0
 
 

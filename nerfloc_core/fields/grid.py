@@ -40,7 +40,7 @@ class GridField(Field):
 
     field_type = "grid"
 
-    def __init__(self, bbox_min, bbox_max, resolution, n_features: int = 12, hidden: int = 64,
+    def __init__(self, bbox_min, bbox_max, resolution, n_features: int = 12, hidden: int = 32,
                  view_freqs: int = 4, density_scale: float = 50.0, density_shift: float | None = None,
                  sigma_init: float = 0.5, min_sigma: float = 0.01):
         super().__init__()
