@@ -163,7 +163,8 @@ def render_marched(field: GridField, camera: Camera, rays: Rays, step_voxels: fl
     weight = -torch.expm1(-sigma * step_len) * transmittance(sigma * step_len, ray_idx, sample_idx, len(rays),
                                                              n_samples)
     colour = torch.zeros(len(rays), 3).index_add(0, ray_idx, weight[:, None] * rgb)
-    far_weight = last_sample_weight(field, camera, rays, torch.zeros(len(rays)).index_add(0, ray_idx, sigma * step_len))
+    optical_depth = torch.zeros(len(rays)).index_add(0, ray_idx, sigma * step_len)
+    far_weight = last_sample_weight(field, camera, rays, optical_depth)
     colour = colour + far_weight[:, None] * far_colour(field, camera, rays, far_weight)
     if camera.white_background:
         total = torch.zeros(len(rays)).index_add(0, ray_idx, weight) + far_weight
