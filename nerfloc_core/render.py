@@ -18,6 +18,7 @@ import torch
 from nerfloc_core.datasets.images import write_image
 from nerfloc_core.fields.io import load_field
 from nerfloc_core.renderer import render_image
+from nerfloc_core.train import psnr
 
 
 def parse_pose(values: list[str]) -> torch.Tensor:
@@ -34,10 +35,6 @@ def parse_pose(values: list[str]) -> torch.Tensor:
             raise SystemExit(f"pose file {path} does not hold a 4x4 matrix")
         return matrix
     raise SystemExit(f"--pose takes 16 numbers or one JSON file, got {len(values)} values")
-
-
-def psnr(rendered: torch.Tensor, target: torch.Tensor) -> float:
-    return float(-10.0 * torch.log10(torch.mean((rendered.clamp(0, 1) - target) ** 2)))
 
 
 def main(argv=None) -> None:

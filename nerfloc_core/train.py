@@ -121,7 +121,7 @@ def march(field: GridField, camera: Camera, rays: Rays, step_len: float, jitter:
     """Samples every ``step_len`` (render-space length) along rays inside the field's box.
 
     jitter: (n,) offsets in [0, 1) of the first sample (None: 0.5). Returns ray index and sample
-    index (m,) of each sample, and its points (m, 3).
+    index (m,) of each sample, its points (m, 3), and the samples per ray before clipping to the box.
     """
     norms = rays.directions.norm(dim=-1)
     t0, t1 = ray_box(rays.origins, rays.directions, field.bbox_min, field.bbox_max, camera.near, camera.far)
@@ -164,37 +164,33 @@ def render_marched(field: GridField, camera: Camera, rays: Rays, step_voxels: fl
                                                              n_samples)
     colour = torch.zeros(len(rays), 3).index_add(0, ray_idx, weight[:, None] * rgb)
     optical_depth = torch.zeros(len(rays)).index_add(0, ray_idx, sigma * step_len)
-    far_weight = last_sample_weight(field, camera, rays, optical_depth)
-    colour = colour + far_weight[:, None] * far_colour(field, camera, rays, far_weight)
+    far_coords = field.normalise(rays.origins + camera.far * rays.directions)  # the renderer's last sample
+    far_weight = last_sample_weight(field, far_coords, optical_depth)
+    colour = colour + far_weight[:, None] * far_colour(field, far_coords, rays.view_dirs, far_weight)
     if camera.white_background:
         total = torch.zeros(len(rays)).index_add(0, ray_idx, weight) + far_weight
         colour = colour + (1.0 - total)[:, None]
     return colour
 
 
-def far_points(camera: Camera, rays: Rays) -> torch.Tensor:
-    """(n, 3) the rays' points at the camera's far depth, where the renderer puts its last sample."""
-    return rays.origins + camera.far * rays.directions
-
-
-def last_sample_weight(field: GridField, camera: Camera, rays: Rays, optical_depth: torch.Tensor) -> torch.Tensor:
-    """(n,) weight of the renderer's last sample, at ``far``: its spacing is 1e10, so it takes all the
-    transmittance left (``exp(-optical_depth)``, optical_depth (n,)) wherever the field has density
-    there. Outside the field's box (object scenes) it is 0; in NDC the box reaches the far plane,
-    so what a forward-facing ray sees beyond every sample is the colour there, in training as in
-    :mod:`nerfloc_core.renderer`."""
+def last_sample_weight(field: GridField, far_coords: torch.Tensor, optical_depth: torch.Tensor) -> torch.Tensor:
+    """(n,) weight of the renderer's last sample, at ``far`` (box coords (n, 3)): its spacing is 1e10,
+    so it takes all the transmittance left (``exp(-optical_depth)``, optical_depth (n,)) wherever
+    the field has density there. Outside the field's box (object scenes) it is 0; in NDC the box
+    reaches the far plane, so what a forward-facing ray sees beyond every sample is the colour
+    there, in training as in :mod:`nerfloc_core.renderer`."""
     with torch.no_grad():
-        opaque = (field.density_at(field.normalise(far_points(camera, rays))) > 0).float()
+        opaque = (field.density_at(far_coords) > 0).float()
     return opaque * torch.exp(-optical_depth)
 
 
-def far_colour(field: GridField, camera: Camera, rays: Rays, far_weight: torch.Tensor) -> torch.Tensor:
-    """(n, 3) colour at the far points, evaluated only for rays whose ``far_weight`` (n,) is non-zero."""
+def far_colour(field: GridField, far_coords: torch.Tensor, view_dirs: torch.Tensor, far_weight: torch.Tensor
+               ) -> torch.Tensor:
+    """(n, 3) colour at box coords (n, 3), evaluated only where ``far_weight`` (n,) is non-zero."""
     hit = (far_weight.detach() > 0).nonzero()[:, 0]
-    rgb = torch.zeros(len(rays), 3)
+    rgb = torch.zeros(far_coords.shape[0], 3)
     if hit.numel():
-        coords = field.normalise(far_points(camera, rays[hit]))
-        rgb = rgb.index_copy(0, hit, field.colour_at(coords, rays.view_dirs[hit]))
+        rgb = rgb.index_copy(0, hit, field.colour_at(far_coords[hit], view_dirs[hit]))
     return rgb
 
 

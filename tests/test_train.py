@@ -89,12 +89,12 @@ def test_a_short_lego_run_beats_its_psnr_floor(data_root, tmp_path):
     assert (tmp_path / "curve.png").stat().st_size > 1000
 
 
-
 @pytest.mark.parametrize("forward", [False, True], ids=["object-white-background", "forward-ndc"])
 def test_marched_render_converges_to_the_renderers(forward):
     """Training's marcher and the renderer are one quadrature: with fine steps they agree, including
     what a ray sees past every sample (white in object scenes, the field at the far plane in NDC)."""
     from nerfloc_core.fields.grid import GridField
+    from nerfloc_core.rays import image_pixels, pixel_rays
     from nerfloc_core.renderer import render_rays
 
     dataset = load_procedural(resolution=24, n_train=4, n_test=1, forward=forward)
@@ -108,8 +108,7 @@ def test_marched_render_converges_to_the_renderers(forward):
         field.features.normal_()
     with torch.no_grad():
         marched = train.render_marched(field, dataset.camera, rays, step_voxels=0.02, weight_threshold=0.0)
-        origins, directions = train.pixel_rays(dataset.camera, dataset.split("test")[1][:1],
-                                               train.image_pixels(dataset.camera))
+        origins, directions = pixel_rays(dataset.camera, dataset.split("test")[1][:1], image_pixels(dataset.camera))
         uniform = render_rays(field, dataset.camera, origins.reshape(-1, 3), directions.reshape(-1, 3), 4096).rgb
         uniform_depths = torch.linspace(dataset.camera.near, dataset.camera.far, 4096)
         points = rays.origins[:, None] + uniform_depths[None, :, None] * rays.directions[:, None]

@@ -47,8 +47,9 @@ def dense(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu: bool 
 def pack_weight(weight: torch.Tensor, rows: int) -> torch.Tensor:
     """``weight`` (out, in) reordered into oneDNN's blocked layout for products with about ``rows`` rows.
 
-    Packing once, instead of letting every call reorder the plain weight, ran the 256-wide layers
-    at 1.1-1.2x the speed of the plain ones on 4096-row chunks (one thread, benchmarks/bench_renderer.py).
+    Packing once, instead of letting every call reorder the plain weight, ran a 256-wide layer on
+    4096 rows at 1.16-1.2x the speed of the plain one (one thread, a per-layer timing; the renderer
+    gain is in BENCHMARKS.md).
     """
     return torch.ops.mkldnn._reorder_linear_weight(weight.detach(), rows)
 
