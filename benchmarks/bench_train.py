@@ -17,9 +17,8 @@ import torch
 
 from nerfloc_core.datasets import load_dataset
 from nerfloc_core.fields import load_field
-from nerfloc_core.rays import image_pixels, ndc_rays, pixel_rays
 from nerfloc_core.renderer import render_image, sample_depths
-from nerfloc_core.train import parse_args, train_field
+from nerfloc_core.train import camera_rays, parse_args, train_field
 
 
 def load_average() -> str:
@@ -39,11 +38,8 @@ def field_speed(field, dataset, n_pts: int = 64) -> dict:
     """Points per wall and per CPU second of render_image on test view 0, and of field.forward alone
     on the same points."""
     camera, pose = dataset.camera, dataset.split("test")[1][0]
-    origins, directions = pixel_rays(camera, pose[None], image_pixels(camera))
-    origins, directions = origins.reshape(-1, 3), directions.reshape(-1, 3)
-    view_dirs = directions / directions.norm(dim=-1, keepdim=True)
-    if camera.ndc:
-        origins, directions = ndc_rays(camera, origins, directions)
+    rays = camera_rays(camera, pose[None])  # in render space, as the renderer samples them
+    origins, directions, view_dirs = rays.origins, rays.directions, rays.view_dirs
     n_rays = origins.shape[0]
     depths = sample_depths(origins.new_full((n_rays,), camera.near), origins.new_full((n_rays,), camera.far), n_pts)
     points = (origins[:, None] + directions[:, None] * depths[..., None]).reshape(-1, 3)
