@@ -42,6 +42,18 @@ def ndc_rays(camera: Camera, origins: torch.Tensor, directions: torch.Tensor, ne
     return o, d
 
 
+def render_space(camera: Camera, origins: torch.Tensor, directions: torch.Tensor):
+    """World rays (..., 3) as the renderer samples them: (origins, directions, view_dirs).
+
+    View directions are the normalised world directions; forward-facing cameras then map the rays
+    to NDC (nerf-pytorch's order), where depths run from the camera's near to far.
+    """
+    view_dirs = directions / directions.norm(dim=-1, keepdim=True)
+    if camera.ndc:
+        origins, directions = ndc_rays(camera, origins, directions)
+    return origins, directions, view_dirs
+
+
 def image_pixels(camera: Camera, device=None) -> torch.Tensor:
     """Every pixel of the image in row-major order: (height * width, 2) long (row, col)."""
     rows, cols = torch.meshgrid(

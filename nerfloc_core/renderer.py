@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import torch
 
 from nerfloc_core.fields.base import Field
-from nerfloc_core.rays import image_pixels, ndc_rays, pixel_rays
+from nerfloc_core.rays import image_pixels, pixel_rays, render_space
 from nerfloc_core.scene import Camera
 
 CUDA_CHUNK_POINTS = 1 << 20  # points per field call on a GPU; on CPU each field says (``Field.chunk_points``)
@@ -58,15 +58,13 @@ def render_rays(field: Field, camera: Camera, origins: torch.Tensor, directions:
                 far: torch.Tensor | None = None) -> Rendered:
     """Render world-space rays; origins, directions: (n_rays, 3). Returns rgb (n_rays, 3).
 
-    View directions are the normalised world directions; forward-facing cameras then map the
-    rays to NDC and sample there (nerf-pytorch's order). Depths run from the camera's near to far
+    The rays are sampled in render space (:func:`nerfloc_core.rays.render_space`: NDC for
+    forward-facing cameras). Depths run from the camera's near to far
     unless per-ray ``near``, ``far`` (n_rays,) are given (in the space that is sampled). Rays go to
     the field in fixed chunks of ``chunk_points // n_pts`` rays (default: ``field.chunk_points``
     on CPU, ``CUDA_CHUNK_POINTS`` on a GPU).
     """
-    view_dirs = directions / directions.norm(dim=-1, keepdim=True)
-    if camera.ndc:
-        origins, directions = ndc_rays(camera, origins, directions)
+    origins, directions, view_dirs = render_space(camera, origins, directions)
     n_rays = origins.shape[0]
     near = origins.new_full((n_rays,), camera.near) if near is None else near
     far = origins.new_full((n_rays,), camera.far) if far is None else far

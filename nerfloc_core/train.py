@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from nerfloc_core.fields.grid import GridField
 from nerfloc_core.fields.io import save_field
-from nerfloc_core.rays import image_pixels, ndc_rays, pixel_rays
+from nerfloc_core.rays import image_pixels, pixel_rays, render_space
 from nerfloc_core.renderer import render_image
 from nerfloc_core.scene import Camera, SceneDataset
 
@@ -100,9 +100,7 @@ def camera_rays(camera: Camera, poses: torch.Tensor, images: torch.Tensor | None
     """All pixels' rays of poses (P, 4, 4), in render space; colours from images (P, H, W, 3)."""
     origins, directions = pixel_rays(camera, poses, image_pixels(camera))
     origins, directions = origins.reshape(-1, 3), directions.reshape(-1, 3)
-    view_dirs = directions / directions.norm(dim=-1, keepdim=True)
-    if camera.ndc:
-        origins, directions = ndc_rays(camera, origins, directions)
+    origins, directions, view_dirs = render_space(camera, origins, directions)
     colours = None if images is None else images.reshape(-1, 3)
     return Rays(origins, directions, view_dirs, colours)
 
