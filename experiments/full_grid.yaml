@@ -6,11 +6,11 @@
 name: full_grid
 description: Rendering stable features, full grid of the paper
 datasets:
-  - {name: lego, format: blender}
+  - {name: lego, format: blender, image_size: [200, 200]}   # the staged lego is 200x200 already
   - {name: drums, format: blender}
   - {name: chair, format: blender}
-  - {name: fern, format: llff, train: &forward_facing {batch_rays: 4096, step_voxels: 1.0, resolutions: [64, 96, 128], stage_starts: [0.0, 0.2, 0.5]}}
-  - {name: flower, format: llff, train: *forward_facing}
+  - {name: fern, format: llff, image_size: [504, 378], train: &forward_facing {batch_rays: 4096, step_voxels: 1.0, resolutions: [64, 96, 128], stage_starts: [0.0, 0.2, 0.5]}}
+  - {name: flower, format: llff, image_size: [504, 378], train: *forward_facing}
 samplers: [rand, randfix, ORB, ORBrand, MSER, MSERrand]
 modes: [pixel, patch]
 n_pixels: [100, 500, 1000]

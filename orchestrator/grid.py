@@ -31,6 +31,14 @@ TRIAL_KEYS_FROM_GRID = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_
 PositiveInt = Annotated[int, Field(gt=0)]
 
 
+def trial_keys_are_not_axes(values: dict) -> dict:
+    """A ``trial:`` mapping may not set what the grid's own axes and settings set."""
+    clash = sorted(set(values) & set(TRIAL_KEYS_FROM_GRID))
+    if clash:
+        raise ValueError(f"{clash} are set by the grid's own keys, not under 'trial'")
+    return values
+
+
 class GridError(ValueError):
     """A grid file that cannot be used; the message names the file and the faulty key."""
 
@@ -47,6 +55,13 @@ class DatasetSpec(Strict):
     path: str | None = None
     options: dict[str, Any] = {}  # passed to the format's loader (downscale, factor, resolution...)
     train: dict[str, Any] = {}  # TrainConfig settings for this dataset's grid field, over field.train
+    trial: dict[str, Any] = {}  # TrialConfig settings for this dataset's trials, over the grid's trial
+    image_size: tuple[PositiveInt, PositiveInt] | None = None  # (width, height) the loaded images must have
+
+    @field_validator("trial")
+    @classmethod
+    def _trial_keys_are_not_axes(cls, values):
+        return trial_keys_are_not_axes(values)
 
     @model_validator(mode="after")
     def _path_is_relative(self):
@@ -143,10 +158,7 @@ class Grid(Strict):
     @field_validator("trial")
     @classmethod
     def _trial_keys_are_not_axes(cls, values):
-        clash = sorted(set(values) & set(TRIAL_KEYS_FROM_GRID))
-        if clash:
-            raise ValueError(f"{clash} are set by the grid's own keys, not under 'trial'")
-        return values
+        return trial_keys_are_not_axes(values)
 
     @model_validator(mode="after")
     def _exact_field_needs_procedural(self):
@@ -221,6 +233,7 @@ def check_settings(grid: Grid, path: Path) -> None:
     known_keys = {"trial": dataclass_keys(TrialConfig), "field.train": dataclass_keys(TrainConfig)}
     sections = [("trial", grid.trial, "trial"), ("field.train", grid.field.train, "field.train")]
     sections += [("field.train", d.train, f"datasets[{i}].train") for i, d in enumerate(grid.datasets)]
+    sections += [("trial", d.trial, f"datasets[{i}].trial") for i, d in enumerate(grid.datasets)]
     for kind, keys, where in sections:
         if kind == "field.train" and keys and grid.field.type != "grid":
             raise GridError(f"{path}: invalid grid:\n  {where}: training settings need field type 'grid', "
@@ -263,7 +276,7 @@ def train_settings(grid: Grid, dataset: DatasetSpec) -> dict[str, Any]:
 
 def field_key(grid: Grid, dataset: DatasetSpec) -> str:
     """The identity of the field a dataset's trials run in: the dataset and the field settings."""
-    described = dataset.model_dump(exclude={"train"})  # the same keys as before datasets had settings
+    described = dataset.model_dump(exclude={"train", "trial", "image_size"})  # the same keys as before datasets had settings
     field = grid.field.model_dump() | {"train": train_settings(grid, dataset)}
     return canonical_hash({"dataset": described, "field": field})
 
@@ -277,7 +290,7 @@ def expand(grid: Grid) -> list[TrialSpec]:
             params = {
                 "dataset": dataset.name, "sampler": sampler, "mode": mode, "n_poses": n_poses,
                 "n_pixels": n_pixels, "n_pts": n_pts, "seed": seed, "iterations": grid.iterations,
-                "sigma_e": grid.sigma_e, **grid.trial,
+                "sigma_e": grid.sigma_e, **grid.trial, **dataset.trial,
             }
             trial_id = canonical_hash({"params": params, "field": key})
             trials.append(TrialSpec(trial_id, dataset, key, params))

@@ -63,7 +63,19 @@ def load_dataset_spec(spec: DatasetSpec, data_root: str):
     if not folder.is_dir():
         raise datasets.DatasetError(f"dataset {spec.name!r} not found at {folder} (data root {data_root})")
     loader = datasets.load_blender if spec.format == "blender" else datasets.load_llff
-    return loader(folder, **spec.options)
+    return check_image_size(spec, loader(folder, **spec.options))
+
+
+def check_image_size(spec: DatasetSpec, dataset):
+    """The dataset, if its images are the grid entry's documented ``image_size`` (width, height)."""
+    from nerfloc_core import datasets
+
+    size = [dataset.camera.width, dataset.camera.height]
+    if spec.image_size is not None and size != list(spec.image_size):
+        raise datasets.DatasetError(
+            f"dataset {spec.name!r} loads at {size[0]}x{size[1]} with options {spec.options}, but the grid says "
+            f"image_size {spec.image_size[0]}x{spec.image_size[1]}: change its options (downscale, factor) or image_size")
+    return dataset
 
 
 def dataset_to_bytes(dataset) -> bytes:

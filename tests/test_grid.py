@@ -153,5 +153,25 @@ def test_a_datasets_own_training_settings_override_the_shared_ones_for_that_data
     assert field_key(special, special.datasets[1]) != field_key(plain, plain.datasets[1])
     # a dataset without settings keeps the key it had before datasets could have them
     dataset = plain.datasets[0]
-    assert field_key(plain, dataset) == canonical_hash({"dataset": dataset.model_dump(exclude={"train"}),
+    assert field_key(plain, dataset) == canonical_hash({"dataset": dataset.model_dump(exclude={"train", "trial", "image_size"}),
                                                         "field": plain.field.model_dump()})
+
+
+def test_a_datasets_own_trial_settings_apply_to_its_trials_only_and_are_checked(tmp_path):
+    datasets = [{"name": "procedural", "format": "procedural"},
+                {"name": "procedural_forward", "format": "procedural", "trial": {"init_rotation_deg": 15.0}}]
+    grid = load_grid(write(tmp_path, {**GOOD, "trial": {"init_translation": 0.3}, "datasets": datasets}))
+    plain = load_grid(write(tmp_path, {**GOOD, "trial": {"init_translation": 0.3}, "datasets": datasets[:1]}))
+    by_dataset = {}
+    for trial in expand(grid):
+        by_dataset.setdefault(trial.params["dataset"], []).append(trial)
+    assert all(t.params["init_rotation_deg"] == 15.0 and t.params["init_translation"] == 0.3
+               for t in by_dataset["procedural_forward"])
+    assert all("init_rotation_deg" not in t.params for t in by_dataset["procedural"])
+    # the other dataset's trials keep their ids
+    assert [t.trial_id for t in by_dataset["procedural"]] == [t.trial_id for t in expand(plain)]
+    bad = [datasets[0], {**datasets[1], "trial": {"init_rotaton_deg": 15.0}}]
+    with pytest.raises(GridError, match=r"datasets\[1\]\.trial\.init_rotaton_deg: unknown key"):
+        load_grid(write(tmp_path, {**GOOD, "datasets": bad}))
+    with pytest.raises(GridError, match="set by the grid's own keys"):
+        load_grid(write(tmp_path, {**GOOD, "datasets": [{**datasets[0], "trial": {"n_poses": 3}}]}))
