@@ -118,6 +118,7 @@ class IterationRecord:
     rotation_error_deg: float
     best_weight: float
     cumulative_forward_passes: int
+    cumulative_points_evaluated: int  # of those, the points the field computed (empty space skipped)
 
 
 @dataclass
@@ -129,6 +130,7 @@ class TrialResult:
     rotation_error_pct: float
     rotation_error_deg: float
     forward_passes: int
+    points_evaluated: int  # field evaluations actually made (forward_passes less the empty space skipped)
     forward_passes_to_10pct: int | None
     n_pixels_rendered: int  # pixels rendered per pose per iteration (patch: centres * 9)
     iterations: list[IterationRecord]
@@ -221,10 +223,11 @@ def pixel_plan(config: TrialConfig, image: torch.Tensor, rng: np.random.Generato
 
 
 def iteration_record(iteration: int, poses: np.ndarray, weights: np.ndarray, top: np.ndarray, truth: np.ndarray,
-                     max_distance: float, forward_passes: int) -> IterationRecord:
+                     max_distance: float, forward_passes: int, points_evaluated: int) -> IterationRecord:
     errors = pose_errors(truth, poses[top], max_distance)
     return IterationRecord(iteration=iteration, best_weight=float(weights[top[0]]),
-                           cumulative_forward_passes=forward_passes, **asdict(errors))
+                           cumulative_forward_passes=forward_passes,
+                           cumulative_points_evaluated=points_evaluated, **asdict(errors))
 
 
 # ---- Algorithm 1 ------------------------------------------------------------------------------
@@ -240,7 +243,7 @@ def localisation_steps(config: TrialConfig, dataset: SceneDataset, query_image: 
     search = particle_search(config, dataset)
     draw_pixels = pixel_plan(config, query_image, pixel_rng)
     truth = query_pose.double().numpy()
-    trace, forward_passes = Trace(), 0
+    trace, forward_passes, points_evaluated = Trace(), 0, 0
     particles = search.initial(particle_rng)
     for iteration in range(1, config.iterations + 1):
         if iteration > 1:
@@ -252,9 +255,10 @@ def localisation_steps(config: TrialConfig, dataset: SceneDataset, query_image: 
         errors = average_error(rendered.rgb, observed, config.colour_scale)
         weights = likelihood_weights(errors.double(), config.sigma_e).numpy()  # float64: no ties from underflow
         forward_passes += rendered.points_queried
+        points_evaluated += rendered.points_evaluated
         top = top_indices(weights, config.n_top)
         trace.iterations.append(iteration_record(iteration, poses, weights, top, truth, dataset.max_distance,
-                                                 forward_passes))
+                                                 forward_passes, points_evaluated))
     trace.top_poses, trace.top_weights, trace.pixels = poses[top], weights[top], pixels
     return trace
 
@@ -272,6 +276,7 @@ def trial_result(config: TrialConfig, query_view: int, trace: Trace, wall_second
     return TrialResult(config=config, query_view=query_view, error_pct=last.error_pct,
                        translation_error_pct=last.translation_error_pct, rotation_error_pct=last.rotation_error_pct,
                        rotation_error_deg=last.rotation_error_deg, forward_passes=last.cumulative_forward_passes,
+                       points_evaluated=last.cumulative_points_evaluated,
                        forward_passes_to_10pct=to_10pct, n_pixels_rendered=len(trace.pixels),
                        iterations=trace.iterations, top_poses=trace.top_poses.tolist(),
                        top_weights=trace.top_weights.tolist(), pixels=trace.pixels.tolist(),
@@ -297,7 +302,8 @@ def run_trial(config: TrialConfig, field: Field, dataset: SceneDataset, device=N
     while True:
         out = render_pixels(field, dataset.camera, request.poses.to(device), request.pixels.to(device), request.n_pts)
         try:
-            request = steps.send(Rendered(rgb=out.rgb.cpu(), points_queried=out.points_queried))
+            request = steps.send(Rendered(rgb=out.rgb.cpu(), points_queried=out.points_queried,
+                                          points_evaluated=out.points_evaluated))
         except StopIteration as stop:
             return trial_result(config, query_view, stop.value, time.perf_counter() - start)
 
@@ -308,10 +314,12 @@ def render_requests(field: Field, dataset: SceneDataset, requests: list[RenderRe
     rays = [pixel_rays(dataset.camera, r.poses.to(device), r.pixels.to(device)) for r in requests]
     origins = torch.cat([o.reshape(-1, 3) for o, _ in rays])
     directions = torch.cat([d.reshape(-1, 3) for _, d in rays])
-    rgb = render_rays(field, dataset.camera, origins, directions, requests[0].n_pts, chunk_points).rgb.cpu()
+    out = render_rays(field, dataset.camera, origins, directions, requests[0].n_pts, chunk_points)
     sizes = [r.poses.shape[0] * r.pixels.shape[0] for r in requests]
-    return [Rendered(rgb=part.reshape(r.poses.shape[0], r.pixels.shape[0], 3), points_queried=size * r.n_pts)
-            for r, part, size in zip(requests, rgb.split(sizes), sizes)]
+    return [Rendered(rgb=part.reshape(r.poses.shape[0], r.pixels.shape[0], 3), points_queried=size * r.n_pts,
+                     points_evaluated=int(evaluated.sum()))
+            for r, part, evaluated, size in zip(requests, out.rgb.cpu().split(sizes), out.evaluated_per_ray.split(sizes),
+                                                 sizes)]
 
 
 def batches(requests: dict[int, RenderRequest], max_points: int) -> list[list[int]]:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import torch
 
 from nerfloc_core.fields.base import Field
+from nerfloc_core.occupancy import OccupancyGrid
 from nerfloc_core.rays import image_pixels, pixel_rays, render_space
 from nerfloc_core.scene import Camera
 
@@ -22,10 +23,18 @@ CUDA_CHUNK_POINTS = 1 << 20  # points per field call on a GPU; on CPU each field
 
 @dataclass
 class Rendered:
-    """rgb: (..., 3) in [0, 1]; points_queried: field forward passes (n_rays * n_pts)."""
+    """rgb: (..., 3) in [0, 1]; points_queried: the forward passes the paper counts (n_rays * n_pts);
+    points_evaluated: those the field actually computed (fewer where empty space was skipped);
+    evaluated_per_ray: (n_rays,) the same per ray, where known."""
 
     rgb: torch.Tensor
     points_queried: int
+    points_evaluated: int | None = None
+    evaluated_per_ray: torch.Tensor | None = None
+
+    def __post_init__(self):
+        if self.points_evaluated is None:
+            self.points_evaluated = self.points_queried
 
 
 def sample_depths(near: torch.Tensor, far: torch.Tensor, n_pts: int) -> torch.Tensor:
@@ -70,26 +79,45 @@ def render_rays(field: Field, camera: Camera, origins: torch.Tensor, directions:
     far = origins.new_full((n_rays,), camera.far) if far is None else far
     if chunk_points is None:
         chunk_points = CUDA_CHUNK_POINTS if origins.is_cuda else field.chunk_points
+    occupancy = field.occupancy_grid()
     rays_per_chunk = max(1, chunk_points // n_pts)
-    colours = [
+    chunks = [
         render_chunk(field, origins[s:s + rays_per_chunk], directions[s:s + rays_per_chunk],
                      view_dirs[s:s + rays_per_chunk], sample_depths(near[s:s + rays_per_chunk],
                                                                     far[s:s + rays_per_chunk], n_pts),
-                     camera.white_background)
+                     camera.white_background, occupancy)
         for s in range(0, n_rays, rays_per_chunk)
     ]
-    rgb = torch.cat(colours) if colours else origins.new_zeros((0, 3))
-    return Rendered(rgb=rgb, points_queried=n_rays * n_pts)
+    rgb = torch.cat([colour for colour, _ in chunks]) if chunks else origins.new_zeros((0, 3))
+    evaluated = torch.cat([count for _, count in chunks]) if chunks else torch.zeros(0, dtype=torch.long)
+    return Rendered(rgb=rgb, points_queried=n_rays * n_pts, points_evaluated=int(evaluated.sum()),
+                    evaluated_per_ray=evaluated)
 
 
 def render_chunk(field: Field, origins: torch.Tensor, directions: torch.Tensor, view_dirs: torch.Tensor,
-                 depths: torch.Tensor, white_background: bool) -> torch.Tensor:
-    """One field call for rays (n_rays, 3) at depths (n_rays, n_pts); returns colours (n_rays, 3)."""
-    points = origins[:, None, :] + directions[:, None, :] * depths[..., None]  # (n_rays, n_pts, 3)
-    dirs = view_dirs[:, None, :].expand_as(points)
-    rgb, sigma = field(points.reshape(-1, 3), dirs.reshape(-1, 3))
-    return composite(rgb.reshape(points.shape), sigma.reshape(depths.shape), depths, directions.norm(dim=-1),
-                     white_background)
+                 depths: torch.Tensor, white_background: bool, occupancy: OccupancyGrid | None = None
+                 ) -> tuple[torch.Tensor, int]:
+    """Colours (n_rays, 3) of rays (n_rays, 3) at depths (n_rays, n_pts), and the points evaluated
+    per ray (n_rays,) long.
+
+    With an ``occupancy`` grid only the samples in its occupied cells go to the field; the others
+    have sigma 0 and no colour, as the field would return there.
+    """
+    if occupancy is None:
+        points = origins[:, None, :] + directions[:, None, :] * depths[..., None]  # (n_rays, n_pts, 3)
+        dirs = view_dirs[:, None, :].expand_as(points)
+        rgb, sigma = field(points.reshape(-1, 3), dirs.reshape(-1, 3))
+        rgb, sigma = rgb.reshape(points.shape), sigma.reshape(depths.shape)
+    else:
+        rays, samples = occupancy.samples(origins, directions, depths)
+        points = origins[rays] + directions[rays] * depths[rays, samples, None]  # (m, 3)
+        rgb_kept, sigma_kept = field(points, view_dirs[rays])
+        sigma = depths.new_zeros(depths.shape).index_put_((rays, samples), sigma_kept)
+        rgb = depths.new_zeros(*depths.shape, 3).index_put_((rays, samples), rgb_kept)
+    colour = composite(rgb, sigma, depths, directions.norm(dim=-1), white_background)
+    if occupancy is None:
+        return colour, torch.full((depths.shape[0],), depths.shape[1], dtype=torch.long)
+    return colour, torch.bincount(rays, minlength=depths.shape[0]).cpu()
 
 
 def render_pixels(field: Field, camera: Camera, poses: torch.Tensor, pixels: torch.Tensor, n_pts: int,
@@ -101,7 +129,8 @@ def render_pixels(field: Field, camera: Camera, poses: torch.Tensor, pixels: tor
     """
     origins, directions = pixel_rays(camera, poses, pixels)
     out = render_rays(field, camera, origins.reshape(-1, 3), directions.reshape(-1, 3), n_pts, chunk_points)
-    return Rendered(rgb=out.rgb.reshape(poses.shape[0], pixels.shape[0], 3), points_queried=out.points_queried)
+    return Rendered(rgb=out.rgb.reshape(poses.shape[0], pixels.shape[0], 3), points_queried=out.points_queried,
+                    points_evaluated=out.points_evaluated)
 
 
 @torch.no_grad()

@@ -18,6 +18,9 @@ the caller records ``k``. An empty pool raises ``ValueError`` before any renderi
 
 from __future__ import annotations
 
+import functools
+import hashlib
+from collections import OrderedDict
 from typing import Callable
 
 import cv2
@@ -51,6 +54,33 @@ def make_sampler(name: str, image: np.ndarray, n: int, rng: np.random.Generator,
 
 # ---- candidate pools --------------------------------------------------------------------------
 
+POOL_CACHE_SIZE = 64  # detections kept per process: trials of one scene share their query views
+
+
+def cached_pool(detect):
+    """Memoise a pool detector ``detect(image, *args)`` on the image's content and the arguments.
+
+    Detection is deterministic, and a worker runs many trials on the same few query views (a
+    view is drawn from the seed), so each view is detected once per process. Callers get a
+    read-only array.
+    """
+    cache: OrderedDict = OrderedDict()
+
+    @functools.wraps(detect)
+    def pool(image: np.ndarray, *args):
+        key = (hashlib.blake2b(np.ascontiguousarray(image).data, digest_size=16).digest(), image.shape, args)
+        if key in cache:
+            cache.move_to_end(key)
+            return cache[key]
+        found = detect(image, *args)
+        found.setflags(write=False)
+        cache[key] = found
+        if len(cache) > POOL_CACHE_SIZE:
+            cache.popitem(last=False)
+        return found
+
+    return pool
+
 def inside(pixels: np.ndarray, shape: tuple[int, ...], margin: int) -> np.ndarray:
     """The rows of ``pixels`` (m, 2) at least ``margin`` away from the border of an image of ``shape``."""
     rows, cols = pixels[:, 0], pixels[:, 1]
@@ -74,6 +104,7 @@ def grey(image: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
 
 
+@cached_pool
 def orb_keypoints(image: np.ndarray, max_count: int, margin: int) -> np.ndarray:
     """Distinct pixels (m, 2) of up to ``max_count`` ORB keypoints, strongest response first
     (keypoints of several pyramid levels can round to one pixel)."""
@@ -85,6 +116,7 @@ def orb_keypoints(image: np.ndarray, max_count: int, margin: int) -> np.ndarray:
     return unique_in_order(inside(pixels, image.shape, margin))
 
 
+@cached_pool
 def mser_pixels(image: np.ndarray, margin: int) -> np.ndarray:
     """Every distinct pixel inside any MSER region, row-major: (m, 2).
 
@@ -135,7 +167,7 @@ def randfix(image, n, rng, margin):
 @register("ORB")
 def orb(image, n, rng, margin):
     """The N strongest distinct ORB keypoint pixels of one detection of up to ORB_POOL_SIZE, fixed."""
-    return fixed(checked(orb_keypoints(image, max(ORB_POOL_SIZE, n), margin), "ORB")[:n])
+    return fixed(checked(orb_keypoints(image, max(ORB_POOL_SIZE, n), margin), "ORB")[:n].copy())
 
 
 @register("ORBrand")

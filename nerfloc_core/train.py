@@ -353,7 +353,8 @@ def carve(field: GridField, dataset: SceneDataset, background: float = 0.999, di
         empty |= seen & background_pixels[pixel]
     solid = (~empty).reshape(1, 1, nz, ny, nx).float()
     solid = torch.nn.functional.max_pool3d(solid, 2 * dilate + 1, stride=1, padding=dilate)[0, 0] > 0
-    field.density.data[0, 0][~solid] = -30.0
+    with torch.no_grad():  # in place on the parameter, so its version (and GridField's caches) follow
+        field.density[0, 0][~solid] = -30.0
 
 
 def enter_stage(state: TrainState, config: TrainConfig, stage: int) -> None:

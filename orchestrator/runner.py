@@ -24,9 +24,9 @@ from orchestrator.grid import DatasetSpec
 from orchestrator.storage import is_local, open_location
 
 METRICS = ("query_view", "error_pct", "translation_error_pct", "rotation_error_pct", "rotation_error_deg",
-           "forward_passes", "forward_passes_to_10pct", "n_pixels_rendered", "wall_seconds")
+           "forward_passes", "points_evaluated", "forward_passes_to_10pct", "n_pixels_rendered", "wall_seconds")
 ITERATION_FIELDS = ("iteration", "error_pct", "translation_error_pct", "rotation_error_pct",
-                    "rotation_error_deg", "best_weight", "cumulative_forward_passes")
+                    "rotation_error_deg", "best_weight", "cumulative_forward_passes", "cumulative_points_evaluated")
 
 
 def read_bytes(location: str) -> bytes:

@@ -39,7 +39,7 @@ TRIALS_SCHEMA = pa.schema([
     ("query_view", pa.int64()), ("iterations", pa.int64()), ("sigma_e", pa.float64()),
     ("error_pct", pa.float64()), ("translation_error_pct", pa.float64()),
     ("rotation_error_pct", pa.float64()), ("rotation_error_deg", pa.float64()),
-    ("forward_passes", pa.int64()), ("forward_passes_to_10pct", pa.int64()),
+    ("forward_passes", pa.int64()), ("points_evaluated", pa.int64()), ("forward_passes_to_10pct", pa.int64()),
     ("n_pixels_rendered", pa.int64()), ("wall_seconds", pa.float64()), ("field", pa.string()),
     ("status", pa.string()), ("error_message", pa.string()), ("attempts", pa.int64()),
     ("params_json", pa.string()), ("launch_id", pa.string()), ("attempt_id", pa.string()),
@@ -49,7 +49,8 @@ ITERATIONS_SCHEMA = pa.schema([
     ("trial_id", pa.string()), ("iteration", pa.int64()), ("error_pct", pa.float64()),
     ("translation_error_pct", pa.float64()), ("rotation_error_pct", pa.float64()),
     ("rotation_error_deg", pa.float64()), ("best_weight", pa.float64()),
-    ("cumulative_forward_passes", pa.int64()), ("attempt_id", pa.string()),
+    ("cumulative_forward_passes", pa.int64()), ("cumulative_points_evaluated", pa.int64()),
+    ("attempt_id", pa.string()),
 ])
 TABLES = {"trials": TRIALS_SCHEMA, "iterations": ITERATIONS_SCHEMA}
 

@@ -35,7 +35,7 @@ from mlflow.tracking import MlflowClient  # noqa: E402
 from orchestrator.storage import ResultStore, local_path  # noqa: E402
 
 FINAL_METRICS = ("error_pct", "translation_error_pct", "rotation_error_pct", "rotation_error_deg",
-                 "forward_passes", "forward_passes_to_10pct", "n_pixels_rendered", "wall_seconds")
+                 "forward_passes", "points_evaluated", "forward_passes_to_10pct", "n_pixels_rendered", "wall_seconds")
 STEP_METRICS = ("error_pct", "translation_error_pct", "rotation_error_pct", "rotation_error_deg",
                 "best_weight", "cumulative_forward_passes")
 TAG = "nerfloc."  # prefix of this project's tags

@@ -123,3 +123,19 @@ def test_adding_a_sampler_is_one_function():
         assert make_sampler("centre", checker_and_disc(), 5, np.random.default_rng(0))().tolist() == [[48, 48]]
     finally:
         del SAMPLERS["centre"]
+
+
+def test_a_views_detections_are_made_once_per_process_and_follow_its_content(monkeypatch):
+    from nerfloc_core import samplers
+
+    image = np.random.default_rng(3).integers(0, 255, (64, 80, 3), dtype=np.uint8)
+    first = samplers.mser_pixels(image, 0)
+    assert samplers.mser_pixels(image.copy(), 0) is first  # same content: the cached pool
+    assert not first.flags.writeable
+    changed = image.copy()
+    changed[10:30, 10:30] = 0
+    assert samplers.mser_pixels(changed, 0) is not first
+    assert samplers.mser_pixels(image, 1) is not first  # another margin, another pool
+    draws = [make_sampler("ORB", image, 20, np.random.default_rng(0))() for _ in range(2)]
+    draws[0][0, 0] = -1  # the caller's pixels are its own: the cached pool is untouched
+    assert make_sampler("ORB", image, 20, np.random.default_rng(0))()[0, 0] != -1

@@ -23,3 +23,8 @@ class Field(nn.Module):
 
     def config(self) -> dict:
         return {}
+
+    def occupancy_grid(self):
+        """An :class:`~nerfloc_core.occupancy.OccupancyGrid` outside whose occupied cells sigma is
+        exactly 0 (the renderer then skips those samples), or None where the field does not know."""
+        return None

@@ -18,6 +18,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from nerfloc_core.fields.base import Field
+from nerfloc_core.occupancy import OccupancyGrid
 
 
 def direction_encoding(dirs: torch.Tensor, n_freqs: int) -> torch.Tensor:
@@ -84,24 +85,67 @@ class GridField(Field):
 
     def density_at(self, coords: torch.Tensor) -> torch.Tensor:
         """sigma (n,) at box coords (n, 3): 0 outside the box and below ``min_sigma``."""
-        raw = self.sample(self.density, coords)[:, 0]
+        return self.activate(self.sample(self.density, coords)[:, 0], coords)
+
+    def activate(self, raw: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
+        """sigma (n,) from raw densities (n,) at box coords (n, 3): 0 outside the box and below ``min_sigma``."""
         sigma = self.density_scale * F.softplus(raw + self.density_shift)
         inside = (coords.abs() <= 1.0).all(dim=-1)
         return torch.where(inside & (sigma >= self.min_sigma), sigma, torch.zeros_like(sigma))
 
     def colour_at(self, coords: torch.Tensor, view_dirs: torch.Tensor) -> torch.Tensor:
         """rgb (n, 3) in [0, 1] at box coords (n, 3) seen along unit view_dirs (n, 3)."""
-        features = self.sample(self.features, coords)
+        return self.colour(self.sample(self.features, coords), view_dirs)
+
+    def forward(self, points: torch.Tensor, view_dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Without grad, density and features are read in one lookup (:meth:`inference_grids`)."""
+        coords = self.normalise(points)
+        if torch.is_grad_enabled():
+            sigma = self.density_at(coords)
+            occupied = (sigma > 0).nonzero()[:, 0]
+            rgb = points.new_zeros(points.shape[0], 3)
+            return rgb.index_copy(0, occupied, self.colour_at(coords[occupied], view_dirs[occupied])), sigma
+        values = self.sample(self.inference_grids()[1], coords)  # (n, 1 + C)
+        sigma = self.activate(values[:, 0], coords)
+        dense = (sigma > 0).nonzero()[:, 0]
+        rgb = points.new_zeros(points.shape[0], 3)
+        return rgb.index_copy_(0, dense, self.colour(values[dense, 1:], view_dirs[dense])), sigma
+
+    def occupancy_grid(self) -> OccupancyGrid:
+        """The cells (between grid vertices) where sigma can be non-zero, grown by one cell."""
+        return self.inference_grids()[0]
+
+    def inference_grids(self) -> tuple[OccupancyGrid, torch.Tensor]:
+        """(occupancy, table), cached until the density or feature grid changes (version or storage).
+
+        occupancy: the cells where trilinear interpolation of the density can reach ``min_sigma``
+        (its largest corner, plus a margin for rounding), grown by one cell so that a sample
+        rounded into a neighbouring cell is still evaluated; everywhere else sigma is exactly 0.
+        table: (1, 1 + n_features, nz, ny, nx) density then features, ``channels_last_3d``.
+        """
+        key = tuple((p.data_ptr(), None if p.is_inference() else p._version) for p in (self.density, self.features))
+        if getattr(self, "_inference_key", None) != key:
+            with torch.no_grad():
+                raw = self.density.detach()
+                largest = F.max_pool3d(raw, kernel_size=2, stride=1)
+                margin = 1e-5 * F.max_pool3d(raw.abs(), kernel_size=2, stride=1) + 1e-6
+                reachable = (self.density_scale * F.softplus(largest + margin + self.density_shift)
+                             >= self.min_sigma).float()
+                occupied = F.max_pool3d(reachable, kernel_size=3, stride=1, padding=1)[0, 0] > 0
+                table = torch.cat([raw, self.features.detach()], dim=1)
+                self._inference = (OccupancyGrid(self.bbox_min.clone(), self.bbox_max.clone(), occupied),
+                                   table.contiguous(memory_format=torch.channels_last_3d))
+            self._inference_key = key
+        return self._inference
+
+    def colour(self, features: torch.Tensor, view_dirs: torch.Tensor) -> torch.Tensor:
+        """rgb (n, 3) from features (n, C) seen along unit view_dirs (n, 3)."""
         residual = self.colour_mlp(torch.cat([features, direction_encoding(view_dirs, self.view_freqs)], -1))
         return torch.sigmoid(features[:, :3] + residual)
 
-    def forward(self, points: torch.Tensor, view_dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        coords = self.normalise(points)
-        sigma = self.density_at(coords)
-        occupied = (sigma > 0).nonzero()[:, 0]
-        rgb = points.new_zeros(points.shape[0], 3)
-        rgb = rgb.index_copy(0, occupied, self.colour_at(coords[occupied], view_dirs[occupied]))
-        return rgb, sigma
+    def __getstate__(self) -> dict:
+        state = super().__getstate__()  # the inference cache is rebuilt on first use
+        return {k: v for k, v in state.items() if k not in ("_inference", "_inference_key")}
 
     @torch.no_grad()
     def resampled(self, bbox_min, bbox_max, resolution) -> "GridField":
@@ -116,5 +160,5 @@ class GridField(Field):
         for name in ("density", "features"):
             values = self.sample(getattr(self, name), coords)  # (n_vertices, C), zero outside the old box
             grid = values.t().reshape(1, -1, *zz.shape).contiguous(memory_format=torch.channels_last_3d)
-            getattr(new, name).data.copy_(grid)
+            getattr(new, name).copy_(grid)
         return new
