@@ -8,9 +8,11 @@ of the same dataset with one concatenated call, with identical results.
 
 Likelihood: ``e_ave`` (Eq. 2) on colours scaled by ``colour_scale`` (default 255, 8-bit values)
 and ``w = exp(-e_ave / sigma_e)``. In patch mode the error compares each rendered 3x3 patch with the
-observed patch pixel by pixel, i.e. Eq. 2 over every pixel of every patch. CEM and pick-and-perturb
-use only the ranking of the weights, so ``sigma_e`` and ``colour_scale`` change the reported
-``best_weight`` but not the particles.
+observed patch pixel by pixel, i.e. Eq. 2 over every pixel of every patch. By default
+(``resampling="elite"``) CEM and pick-and-perturb use only the ranking of the weights, so
+``sigma_e`` and ``colour_scale`` change the reported ``best_weight`` but not the particles; with
+``resampling="weighted"`` they use the values. ``error_metric`` and ``orb_detector`` select the
+readings of the paper's other ambiguities (REPRODUCTION.md).
 
 Randomness: a trial's query view, pixels and particles come from three ``numpy`` generators
 spawned from ``SeedSequence([seed, crc32(dataset)])`` (see :func:`trial_generators`). The same
@@ -38,16 +40,17 @@ import numpy as np
 import torch
 
 from nerfloc_core.fields.base import Field
-from nerfloc_core.likelihood import average_error, weights as likelihood_weights
+from nerfloc_core.likelihood import ERROR_METRICS, average_error, weights as likelihood_weights
 from nerfloc_core.metrics import pose_errors, top_indices
 from nerfloc_core.poses import perturb_poses, pose_spherical, spherical_range
 from nerfloc_core.rays import pixel_rays
 from nerfloc_core.renderer import Rendered, render_pixels, render_rays
 from nerfloc_core.resamplers import cem, pick_and_perturb
-from nerfloc_core.samplers import SAMPLERS, expand_patches, make_sampler, patch_centres
+from nerfloc_core.samplers import ORB_SETTINGS, SAMPLERS, expand_patches, make_sampler, patch_centres
 from nerfloc_core.scene import SceneDataset
 
 MODES = ("pixel", "patch")
+RESAMPLING = ("elite", "weighted")
 QUERY_SPLIT = "test"
 TEN_PERCENT = 10.0
 DEFAULT_MAX_POINTS_PER_CALL = 1 << 22  # points per batched render call in run_trials_batched
@@ -69,8 +72,15 @@ class TrialConfig:
     seed: int = 0
     query_view: int | None = None  # index into the test split; chosen from the seed when None
     n_top: int = 5  # particles averaged by the metrics
-    # CEM (object-centric scenes): the elite is the best ceil(fraction * n_poses), at least 2.
+    # The paper's ambiguities, as switches (REPRODUCTION.md measures each):
+    error_metric: str = "mae"  # Eq. 2 as written ("mae", mean absolute difference) or the text's "mse"
+    resampling: str = "elite"  # "elite": the resamplers use the weights' ranking only; "weighted": their values too
+    orb_detector: str = "strongest"  # "strongest" of a large low-threshold detection, or "opencv" defaults
+    # CEM (object-centric scenes): the elite is the best ceil(fraction * n_poses), at least 2; its
+    # deviations are floored at cem_min_std_deg (theta, phi) and cem_min_std_radius (r).
     cem_elite_fraction: float = 0.2
+    cem_min_std_deg: float = 0.0
+    cem_min_std_radius: float = 0.0
     # Forward-facing scenes: initial particles are training poses perturbed by these (degrees of
     # rotation about the camera's axes, world translation; standard deviations per component) ...
     init_rotation_deg: float = 5.0
@@ -85,8 +95,13 @@ class TrialConfig:
         if self.sampler not in SAMPLERS:
             near = difflib.get_close_matches(self.sampler, SAMPLERS, n=1, cutoff=0.0)
             raise ValueError(f"unknown sampler {self.sampler!r}; did you mean {near[0]!r}? known: {sorted(SAMPLERS)}")
-        if self.mode not in MODES:
-            raise ValueError(f"unknown mode {self.mode!r}; known: {list(MODES)}")
+        for name, value, known in [("mode", self.mode, MODES), ("error_metric", self.error_metric, ERROR_METRICS),
+                                   ("resampling", self.resampling, RESAMPLING), ("orb_detector", self.orb_detector,
+                                                                                 tuple(ORB_SETTINGS))]:
+            if value not in known:
+                raise ValueError(f"unknown {name} {value!r}; known: {list(known)}")
+        if self.cem_min_std_deg < 0 or self.cem_min_std_radius < 0:
+            raise ValueError("cem_min_std_deg and cem_min_std_radius must be at least 0")
         positive = dict(n_pixels=self.n_pixels, n_top=self.n_top, iterations=self.iterations, sigma_e=self.sigma_e,
                         colour_scale=self.colour_scale)
         for name, value in positive.items():
@@ -193,10 +208,12 @@ def particle_search(config: TrialConfig, dataset: SceneDataset) -> ParticleSearc
     """Object scenes: spherical particles in the training poses' range, CEM. Forward-facing
     scenes: perturbed training poses, pick-and-perturb."""
     train = dataset.poses["train"].double().numpy()
+    weighted = config.resampling == "weighted"
     if dataset.kind == "object":
         region = spherical_range(train)
+        min_std = (config.cem_min_std_deg, config.cem_min_std_deg, config.cem_min_std_radius)
         return ParticleSearch(initial=lambda rng: region.sample(config.n_poses, rng),
-                              resample=lambda p, w, rng: cem(p, w, config.cem_elite_fraction, rng),
+                              resample=lambda p, w, rng: cem(p, w, config.cem_elite_fraction, rng, weighted, min_std),
                               to_poses=lambda p: pose_spherical(p[:, 0], p[:, 1], p[:, 2]))
 
     def initial(rng):
@@ -205,7 +222,8 @@ def particle_search(config: TrialConfig, dataset: SceneDataset) -> ParticleSearc
 
     return ParticleSearch(initial=initial,
                           resample=lambda p, w, rng: pick_and_perturb(
-                              p, w, config.keep_fraction, config.perturb_rotation_deg, config.perturb_translation, rng),
+                              p, w, config.keep_fraction, config.perturb_rotation_deg, config.perturb_translation, rng,
+                              weighted),
                           to_poses=lambda p: p)
 
 
@@ -216,9 +234,10 @@ def pixel_plan(config: TrialConfig, image: torch.Tensor, rng: np.random.Generato
     pixel from the border, each expanded to its 3x3 patch. Returns () -> (k, 2) int64.
     """
     image_u8 = (image.clamp(0, 1) * 255.0).round().to(torch.uint8).numpy()
+    settings = {"orb_detector": config.orb_detector}
     if config.mode == "pixel":
-        return make_sampler(config.sampler, image_u8, config.n_pixels, rng)
-    draw_centres = make_sampler(config.sampler, image_u8, patch_centres(config.n_pixels), rng, margin=1)
+        return make_sampler(config.sampler, image_u8, config.n_pixels, rng, **settings)
+    draw_centres = make_sampler(config.sampler, image_u8, patch_centres(config.n_pixels), rng, margin=1, **settings)
     return lambda: expand_patches(draw_centres())
 
 
@@ -252,7 +271,7 @@ def localisation_steps(config: TrialConfig, dataset: SceneDataset, query_image: 
         rendered = yield RenderRequest(torch.as_tensor(poses, dtype=torch.float32), torch.as_tensor(pixels),
                                        config.n_pts)
         observed = query_image[pixels[:, 0], pixels[:, 1]]
-        errors = average_error(rendered.rgb, observed, config.colour_scale)
+        errors = average_error(rendered.rgb, observed, config.colour_scale, config.error_metric)
         weights = likelihood_weights(errors.double(), config.sigma_e).numpy()  # float64: no ties from underflow
         forward_passes += rendered.points_queried
         points_evaluated += rendered.points_evaluated

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import inspect
 from collections import OrderedDict
 from typing import Callable
 
@@ -31,7 +32,11 @@ Sampler = Callable[[np.ndarray, int, np.random.Generator, int], Draw]
 
 SAMPLERS: dict[str, Sampler] = {}
 ORB_POOL_SIZE = 5000  # keypoints asked of ORB (at least n): ORB takes the strongest, ORBrand draws from all
-ORB_SETTINGS = dict(scaleFactor=1.2, nlevels=8, edgeThreshold=8, patchSize=15, fastThreshold=10)
+# ORB detectors (a trial's ``orb_detector``): "strongest" asks for ORB_POOL_SIZE keypoints with
+# lower thresholds than OpenCV's (more keypoints near the border and on weak corners) and keeps
+# the strongest; "opencv" is ``cv2.ORB_create(nfeatures=...)`` with OpenCV's own defaults.
+ORB_SETTINGS = {"strongest": dict(scaleFactor=1.2, nlevels=8, edgeThreshold=8, patchSize=15, fastThreshold=10),
+                "opencv": {}}
 # OpenCV's MSER region-area limits in pixels, meant for images of at least 200x200 (the staged
 # nerf_synthetic size). On smaller images they are scaled down with the image area: left as they
 # are, a 100x100 view's whole frame (background included) is one "stable" region, and MSER
@@ -47,9 +52,16 @@ def register(name: str):
     return add
 
 
-def make_sampler(name: str, image: np.ndarray, n: int, rng: np.random.Generator, margin: int = 0) -> Draw:
-    """The draw function of sampler ``name`` on ``image`` (H, W, 3) uint8; raises if its pool is empty."""
-    return SAMPLERS[name](image, n, rng, margin)
+def make_sampler(name: str, image: np.ndarray, n: int, rng: np.random.Generator, margin: int = 0,
+                 **settings) -> Draw:
+    """The draw function of sampler ``name`` on ``image`` (H, W, 3) uint8; raises if its pool is empty.
+
+    ``settings`` are the trial's sampler settings (e.g. ``orb_detector``); each sampler receives
+    those its function names as keyword arguments.
+    """
+    sampler = SAMPLERS[name]
+    accepted = inspect.signature(sampler).parameters
+    return sampler(image, n, rng, margin, **{k: v for k, v in settings.items() if k in accepted})
 
 
 # ---- candidate pools --------------------------------------------------------------------------
@@ -105,10 +117,11 @@ def grey(image: np.ndarray) -> np.ndarray:
 
 
 @cached_pool
-def orb_keypoints(image: np.ndarray, max_count: int, margin: int) -> np.ndarray:
+def orb_keypoints(image: np.ndarray, max_count: int, margin: int, detector: str = "strongest") -> np.ndarray:
     """Distinct pixels (m, 2) of up to ``max_count`` ORB keypoints, strongest response first
-    (keypoints of several pyramid levels can round to one pixel)."""
-    keypoints = cv2.ORB_create(nfeatures=max_count, **ORB_SETTINGS).detect(grey(image), None)
+    (keypoints of several pyramid levels can round to one pixel), found with the settings of
+    ``detector`` (a key of ORB_SETTINGS)."""
+    keypoints = cv2.ORB_create(nfeatures=max_count, **ORB_SETTINGS[detector]).detect(grey(image), None)
     keypoints = sorted(keypoints, key=lambda kp: -kp.response)
     if not keypoints:
         return np.zeros((0, 2), np.int64)
@@ -165,15 +178,17 @@ def randfix(image, n, rng, margin):
 
 
 @register("ORB")
-def orb(image, n, rng, margin):
-    """The N strongest distinct ORB keypoint pixels of one detection of up to ORB_POOL_SIZE, fixed."""
-    return fixed(checked(orb_keypoints(image, max(ORB_POOL_SIZE, n), margin), "ORB")[:n].copy())
+def orb(image, n, rng, margin, orb_detector="strongest"):
+    """The N strongest distinct ORB keypoint pixels, fixed: of one detection of up to ORB_POOL_SIZE
+    ("strongest"), or of OpenCV's ``ORB_create(nfeatures=N)`` ("opencv")."""
+    count = max(ORB_POOL_SIZE, n) if orb_detector == "strongest" else n
+    return fixed(checked(orb_keypoints(image, count, margin, orb_detector), "ORB")[:n].copy())
 
 
 @register("ORBrand")
-def orb_rand(image, n, rng, margin):
+def orb_rand(image, n, rng, margin, orb_detector="strongest"):
     """N drawn each iteration from a pool of up to ORB_POOL_SIZE ORB keypoints detected once."""
-    return redrawn(checked(orb_keypoints(image, max(ORB_POOL_SIZE, n), margin), "ORBrand"), n, rng)
+    return redrawn(checked(orb_keypoints(image, max(ORB_POOL_SIZE, n), margin, orb_detector), "ORBrand"), n, rng)
 
 
 @register("MSER")

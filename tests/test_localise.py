@@ -170,3 +170,22 @@ def test_command_line_writes_json_and_figure(scene, tmp_path, monkeypatch, capsy
     assert (tmp_path / "trial.png").stat().st_size > 10_000
     with pytest.raises(SystemExit, match="did you mean 'ORBrand'"):
         localise.main(["--dataset", "procedural", "--field", "exact", "--sampler", "ORBrnd"])
+
+
+@pytest.mark.parametrize("switch", [{"resampling": "weighted"}, {"error_metric": "mse"},
+                                    {"orb_detector": "opencv", "sampler": "ORB"}, {"cem_min_std_deg": 30.0}])
+def test_each_ambiguity_switch_reaches_algorithm_1(scene, field, switch):
+    if "orb_detector" in switch:  # OpenCV's defaults find no ORB keypoint 31 pixels or less from the border
+        scene = small_procedural(128, 2)
+    base = TrialConfig(dataset="procedural", sampler=switch.get("sampler", "rand"), n_poses=10, n_pixels=64, n_pts=8,
+                       iterations=4, seed=1)
+    default, switched = run_trial(base, field, scene), run_trial(replace(base, **switch), field, scene)
+    assert default.top_poses != switched.top_poses or default.pixels != switched.pixels
+    assert switched.config.__dict__ | switch == switched.config.__dict__
+
+
+@pytest.mark.parametrize(("setting", "value"), [("resampling", "proportional"), ("error_metric", "l2"),
+                                                ("orb_detector", "fast"), ("cem_min_std_deg", -1.0)])
+def test_bad_switch_values_are_refused_naming_the_setting(setting, value):
+    with pytest.raises(ValueError, match=setting):
+        TrialConfig(dataset="procedural", **{setting: value}).validate()

@@ -44,3 +44,11 @@ def test_eq2_error_and_eq3_weights():
     torch.testing.assert_close(errors, torch.tensor([0.0, 255.0 * 0.5 / 6.0]))
     torch.testing.assert_close(weights(errors, sigma_e=2.0), torch.exp(-errors / 2.0))
     assert top_indices(np.array([0.2, 0.9, 0.9, 0.1]), 3).tolist() == [1, 2, 0]
+
+
+def test_eq2_as_written_is_the_mean_absolute_difference_and_mse_the_texts_reading():
+    rendered = torch.tensor([[[0.5, 0.5, 0.5], [1.0, 1.0, 1.0]]])
+    observed = torch.tensor([[0.4, 0.5, 0.6], [1.0, 0.8, 1.0]])
+    assert torch.allclose(average_error(rendered, observed), torch.tensor([255.0 * 0.4 / 6]))
+    assert torch.allclose(average_error(rendered, observed, metric="mse"),
+                          torch.tensor([255.0 ** 2 * (0.01 + 0.01 + 0.04) / 6]))

@@ -37,3 +37,32 @@ def test_pick_and_perturb_keeps_best_third():
     np.testing.assert_array_equal(new[:3, 0, 3], [1, 3, 5])  # kept, best first
     np.testing.assert_allclose(new[3:, 0, 3], [1, 3, 5, 1, 3, 5], atol=0.05)  # perturbed kept poses in turn
     assert not np.allclose(new[3:], new[[0, 1, 2, 0, 1, 2]])
+
+
+def test_weighted_cem_fits_the_weight_averaged_elite_and_a_floor_keeps_it_open():
+    particles = np.array([[10.0, -20.0, 4.0], [20.0, -30.0, 5.0], [90.0, 0.0, 9.0], [-90.0, 10.0, 1.0]])
+    weights = np.array([0.75, 0.25, 0.01, 0.0])
+    rng = lambda: np.random.default_rng(1)  # noqa: E731
+    plain = cem(particles, weights, elite_fraction=0.5, rng=rng())
+    weighted = cem(particles, weights, elite_fraction=0.5, rng=rng(), weighted=True)
+    # elite = the first two; equal weights put the mean half way, 3:1 weights a quarter of the way
+    draws = np.random.default_rng(1).standard_normal((4, 3))
+    np.testing.assert_allclose(plain[:, 1], -25.0 + 5.0 * draws[:, 1])
+    np.testing.assert_allclose(weighted[:, 1], -22.5 + np.sqrt(0.75 * 2.5 ** 2 + 0.25 * 7.5 ** 2) * draws[:, 1])
+    floored = cem(particles, weights, 0.5, rng(), min_std=(0.0, 40.0, 0.0))
+    np.testing.assert_allclose(floored[:, 1], np.clip(-25.0 + 40.0 * draws[:, 1], -90, 90))
+    # weights that all underflow to 0 count equally
+    np.testing.assert_allclose(cem(particles, np.array([1e-300, 1e-301, 0.0, 0.0]) * 0, 0.5, rng(), weighted=True)[:, 2],
+                               cem(particles, np.zeros(4), 0.5, rng())[:, 2])
+
+
+def test_weighted_pick_and_perturb_draws_parents_in_proportion_to_their_weights():
+    poses = np.repeat(np.eye(4)[None], 300, axis=0)
+    poses[:, 0, 3] = np.arange(300)
+    weights = np.zeros(300)
+    weights[[0, 1]] = [0.9, 0.1]
+    weights[2:100] = 1e-12  # kept (the best third) but with almost no weight
+    new = pick_and_perturb(poses, weights, 1 / 3, 0.0, 0.0, np.random.default_rng(0), weighted=True)
+    children = new[100:, 0, 3]
+    assert set(np.unique(children)) <= {0.0, 1.0}
+    assert 0.8 < np.mean(children == 0.0) < 0.97

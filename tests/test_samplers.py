@@ -139,3 +139,16 @@ def test_a_views_detections_are_made_once_per_process_and_follow_its_content(mon
     draws = [make_sampler("ORB", image, 20, np.random.default_rng(0))() for _ in range(2)]
     draws[0][0, 0] = -1  # the caller's pixels are its own: the cached pool is untouched
     assert make_sampler("ORB", image, 20, np.random.default_rng(0))()[0, 0] != -1
+
+
+def test_the_orb_detector_setting_chooses_opencvs_defaults_or_the_strongest_of_a_large_detection():
+    image = np.random.default_rng(4).integers(0, 255, (120, 160, 3), dtype=np.uint8)
+    strongest = make_sampler("ORB", image, 50, np.random.default_rng(0))()
+    opencv = make_sampler("ORB", image, 50, np.random.default_rng(0), orb_detector="opencv")()
+    keypoints = cv2.ORB_create(nfeatures=50).detect(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), None)
+    expected = {(round(k.pt[1]), round(k.pt[0])) for k in keypoints}
+    assert {tuple(p) for p in opencv} == expected
+    assert {tuple(p) for p in strongest} != expected
+    # OpenCV's defaults keep 31 pixels from the border; the low-threshold detection comes closer
+    assert opencv.min() >= 15 and strongest.min() < 15
+    assert make_sampler("rand", image, 5, np.random.default_rng(0), orb_detector="opencv")().shape == (5, 2)
