@@ -105,13 +105,13 @@ def render_chunk(field: Field, origins: torch.Tensor, directions: torch.Tensor, 
     """
     if occupancy is None:
         points = origins[:, None, :] + directions[:, None, :] * depths[..., None]  # (n_rays, n_pts, 3)
-        dirs = view_dirs[:, None, :].expand_as(points)
-        rgb, sigma = field(points.reshape(-1, 3), dirs.reshape(-1, 3))
+        rays = torch.arange(depths.shape[0], device=depths.device).repeat_interleave(depths.shape[1])
+        rgb, sigma = field.along_rays(points.reshape(-1, 3), rays, view_dirs)
         rgb, sigma = rgb.reshape(points.shape), sigma.reshape(depths.shape)
     else:
         rays, samples = occupancy.samples(origins, directions, depths)
         points = origins[rays] + directions[rays] * depths[rays, samples, None]  # (m, 3)
-        rgb_kept, sigma_kept = field(points, view_dirs[rays])
+        rgb_kept, sigma_kept = field.along_rays(points, rays, view_dirs)
         sigma = depths.new_zeros(depths.shape).index_put_((rays, samples), sigma_kept)
         rgb = depths.new_zeros(*depths.shape, 3).index_put_((rays, samples), rgb_kept)
     colour = composite(rgb, sigma, depths, directions.norm(dim=-1), white_background)

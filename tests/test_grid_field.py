@@ -121,3 +121,25 @@ def test_bad_checkpoint_files_raise_errors_naming_the_file(tmp_path):
     torch.save(saved, wrong)
     with pytest.raises(CheckpointError, match="wrong.pt.*do not fit"):
         load_field(wrong)
+
+
+def test_the_inference_path_matches_the_differentiable_one():
+    """Without grad, GridField reads density and features in one table lookup and the colour MLP's
+    direction term once per ray; with grad, grid_sample and the MLP on every point. They agree to
+    float rounding (1e-5 on colours in [0, 1], 1e-5 relative on densities)."""
+    field = random_field(resolution=(9, 7, 5))
+    with torch.no_grad():
+        for parameter in field.colour_mlp.parameters():
+            parameter.normal_(0.0, 0.5)
+    points, dirs = points_in_and_around(n=3000)
+    rays = torch.arange(3000) // 10  # 10 points a ray, each ray with one direction
+    ray_dirs = dirs[::10]
+    with torch.enable_grad():
+        rgb, sigma = field(points, ray_dirs[rays])
+    with torch.no_grad():
+        fast_rgb, fast_sigma = field.along_rays(points, rays, ray_dirs)
+        plain_rgb, plain_sigma = field(points, ray_dirs[rays])
+    assert torch.equal(fast_sigma > 0, sigma > 0) and (sigma > 0).sum() > 150
+    assert torch.allclose(fast_sigma, sigma.detach(), rtol=1e-5, atol=1e-6)
+    assert (fast_rgb - rgb.detach()).abs().max() < 1e-5
+    assert (plain_rgb - rgb.detach()).abs().max() < 1e-5 and torch.allclose(plain_sigma, fast_sigma)

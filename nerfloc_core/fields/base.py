@@ -24,6 +24,12 @@ class Field(nn.Module):
     def config(self) -> dict:
         return {}
 
+    def along_rays(self, points: torch.Tensor, rays: torch.Tensor, ray_dirs: torch.Tensor
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+        """forward() at points (m, 3) lying on rays ``rays`` (m,) whose unit view directions are
+        ray_dirs (n_rays, 3): what the renderer calls. Fields may use the shared directions."""
+        return self(points, ray_dirs[rays])
+
     def occupancy_grid(self):
         """An :class:`~nerfloc_core.occupancy.OccupancyGrid` outside whose occupied cells sigma is
         exactly 0 (the renderer then skips those samples), or None where the field does not know."""

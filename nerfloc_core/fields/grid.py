@@ -18,7 +18,11 @@ from torch import nn
 from torch.nn import functional as F
 
 from nerfloc_core.fields.base import Field
+from nerfloc_core.fields.nerf_mlp import dense
 from nerfloc_core.occupancy import OccupancyGrid
+
+
+WORTH_SKIPPING = 0.9  # occupied share of the cells under which the renderer skips empty ones
 
 
 def direction_encoding(dirs: torch.Tensor, n_freqs: int) -> torch.Tensor:
@@ -98,30 +102,70 @@ class GridField(Field):
         return self.colour(self.sample(self.features, coords), view_dirs)
 
     def forward(self, points: torch.Tensor, view_dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Without grad, density and features are read in one lookup (:meth:`inference_grids`)."""
+        if not torch.is_grad_enabled():
+            return self.along_rays(points, torch.arange(points.shape[0], device=points.device), view_dirs)
         coords = self.normalise(points)
+        sigma = self.density_at(coords)
+        occupied = (sigma > 0).nonzero()[:, 0]
+        rgb = points.new_zeros(points.shape[0], 3)
+        return rgb.index_copy(0, occupied, self.colour_at(coords[occupied], view_dirs[occupied])), sigma
+
+    def along_rays(self, points: torch.Tensor, rays: torch.Tensor, ray_dirs: torch.Tensor
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+        """rgb (m, 3), sigma (m,) at points (m, 3) on rays ``rays`` (m,) with unit view directions
+        ray_dirs (n_rays, 3). Without grad: density and features in one lookup (:meth:`lookup`),
+        colour only where sigma > 0, the view-direction part of the colour MLP once per ray."""
         if torch.is_grad_enabled():
-            sigma = self.density_at(coords)
-            occupied = (sigma > 0).nonzero()[:, 0]
-            rgb = points.new_zeros(points.shape[0], 3)
-            return rgb.index_copy(0, occupied, self.colour_at(coords[occupied], view_dirs[occupied])), sigma
-        values = self.sample(self.inference_grids()[1], coords)  # (n, 1 + C)
+            return self(points, ray_dirs[rays])
+        coords = self.normalise(points)
+        values = self.lookup(coords)  # (m, 1 + C)
         sigma = self.activate(values[:, 0], coords)
         dense = (sigma > 0).nonzero()[:, 0]
         rgb = points.new_zeros(points.shape[0], 3)
-        return rgb.index_copy_(0, dense, self.colour(values[dense, 1:], view_dirs[dense])), sigma
+        return rgb.index_copy_(0, dense, self.colour_on_rays(values[dense, 1:], rays[dense], ray_dirs)), sigma
 
-    def occupancy_grid(self) -> OccupancyGrid:
-        """The cells (between grid vertices) where sigma can be non-zero, grown by one cell."""
-        return self.inference_grids()[0]
+    def colour_on_rays(self, features: torch.Tensor, rays: torch.Tensor, ray_dirs: torch.Tensor) -> torch.Tensor:
+        """:meth:`colour` of features (m, C) on rays (m,) seen along ray_dirs (n_rays, 3): the first
+        layer's direction-encoding term is computed once per ray."""
+        first, second, last = self.colour_mlp[0], self.colour_mlp[2], self.colour_mlp[4]
+        c = self.n_features
+        ray_term = F.linear(direction_encoding(ray_dirs, self.view_freqs), first.weight[:, c:], first.bias)
+        hidden = torch.addmm(ray_term[rays], features, first.weight[:, :c].t()).relu_()
+        hidden = dense(hidden, second.weight, second.bias, relu=True)  # oneDNN's fused ReLU on CPU
+        return torch.sigmoid(features[:, :3] + dense(hidden, last.weight, last.bias))
 
-    def inference_grids(self) -> tuple[OccupancyGrid, torch.Tensor]:
-        """(occupancy, table), cached until the density or feature grid changes (version or storage).
+    def lookup(self, coords: torch.Tensor) -> torch.Tensor:
+        """Trilinear interpolation of density and features at box coords (m, 3) inside the box:
+        (m, 1 + C), as eight weighted rows of the vertex table summed by one ``embedding_bag``."""
+        table, corners = self.inference_grids()[1:]
+        cells = coords.new_tensor(self.resolution) - 1.0  # x, y, z
+        position = (coords + 1.0) * (0.5 * cells)
+        low = position.floor().clamp_(min=0).minimum(cells - 1.0)
+        fraction = position - low
+        low = low.long()
+        nx, ny, _ = self.resolution
+        index = ((low[:, 2] * ny + low[:, 1]) * nx + low[:, 0])[:, None] + corners  # (m, 8)
+        x, y, z = fraction.unbind(-1)
+        wx, wy, wz = (torch.stack([1.0 - f, f], -1) for f in (x, y, z))
+        weights = (wz[:, :, None, None] * wy[:, None, :, None] * wx[:, None, None, :]).reshape(-1, 8)
+        return F.embedding_bag(index, table, per_sample_weights=weights, mode="sum")
+
+    def occupancy_grid(self) -> OccupancyGrid | None:
+        """The cells (between grid vertices) where sigma can be non-zero, grown by one cell; None
+        when nearly all are occupied (a forward-facing haze), where testing samples costs more
+        than it saves."""
+        occupancy = self.inference_grids()[0]
+        return occupancy if occupancy.occupied.float().mean() < WORTH_SKIPPING else None
+
+    def inference_grids(self) -> tuple[OccupancyGrid, torch.Tensor, torch.Tensor]:
+        """(occupancy, table, corners), cached until the density or feature grid changes (version
+        or storage).
 
         occupancy: the cells where trilinear interpolation of the density can reach ``min_sigma``
         (its largest corner, plus a margin for rounding), grown by one cell so that a sample
         rounded into a neighbouring cell is still evaluated; everywhere else sigma is exactly 0.
-        table: (1, 1 + n_features, nz, ny, nx) density then features, ``channels_last_3d``.
+        table: (nz * ny * nx, 1 + n_features) density then features, one row per vertex.
+        corners: (8,) row offsets of a cell's corners from its lowest vertex.
         """
         key = tuple((p.data_ptr(), None if p.is_inference() else p._version) for p in (self.density, self.features))
         if getattr(self, "_inference_key", None) != key:
@@ -132,9 +176,12 @@ class GridField(Field):
                 reachable = (self.density_scale * F.softplus(largest + margin + self.density_shift)
                              >= self.min_sigma).float()
                 occupied = F.max_pool3d(reachable, kernel_size=3, stride=1, padding=1)[0, 0] > 0
-                table = torch.cat([raw, self.features.detach()], dim=1)
+                table = torch.cat([raw, self.features.detach()], dim=1)[0].permute(1, 2, 3, 0)
+                nx, ny, _ = self.resolution
+                corners = torch.tensor([(dz * ny + dy) * nx + dx for dz in (0, 1) for dy in (0, 1) for dx in (0, 1)],
+                                       device=raw.device)
                 self._inference = (OccupancyGrid(self.bbox_min.clone(), self.bbox_max.clone(), occupied),
-                                   table.contiguous(memory_format=torch.channels_last_3d))
+                                   table.reshape(-1, table.shape[-1]).contiguous(), corners)
             self._inference_key = key
         return self._inference
 

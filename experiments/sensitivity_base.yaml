@@ -1,0 +1,31 @@
+# The paper's Table 2 setting (100 px, 45 poses, 16 pts) with 5 seeds: the base grid of
+# experiments/sensitivity.yaml. Its datasets and field settings are the reproduction grid's, so
+# both use the same trained fields.
+name: sensitivity
+description: Table 2 setting, 5 seeds, for the sensitivity variants
+data_root: ../shared/datasets
+datasets:
+  - {name: lego, format: blender, image_size: [200, 200]}
+  - {name: fern, format: llff, image_size: [504, 378], train: {batch_rays: 4096, step_voxels: 1.0, resolutions: [64, 96, 128], stage_starts: [0.0, 0.2, 0.5]}}
+samplers: [rand, randfix, ORB, ORBrand, MSER, MSERrand]
+modes: [pixel, patch]
+n_pixels: [100]
+n_pts: [16]
+n_poses: [45]
+seeds: [0, 1, 2, 3, 4]
+iterations: 20
+sigma_e: 2.0
+field:
+  type: grid
+  train:
+    minutes: 10
+    test_views: 10
+resources:
+  num_cpus: 1
+  num_gpus: 0.25
+  train_num_gpus: 1
+  trials_per_call: 4
+results:
+  models: models
+mlflow:
+  enabled: false

@@ -1,0 +1,170 @@
+"""How much the study's outcome depends on each of the paper's ambiguous choices.
+
+    python -m orchestrator.sensitivity experiments/sensitivity.yaml --data-root ../shared/datasets [--only NAME ...]
+
+The file names a base grid and its variants; each variant is the base grid with TrialConfig
+settings added to some of its datasets (``datasets[i].trial``), and optionally fewer samplers::
+
+    base: sensitivity_base.yaml          # relative to this file
+    results: results/sensitivity
+    variants:
+      - {name: baseline}
+      - {name: weighted, note: "...", trial: {resampling: weighted}}
+      - {name: spread_15deg, datasets: [fern], trial: {init_rotation_deg: 15.0, init_translation: 0.3}}
+
+Every variant is launched (``orchestrator.launch``, so it resumes and reuses trained fields) into
+``<results>/<name>/``; then ``<results>/report.md`` (and ``sensitivity.csv``) gives, per dataset
+and variant: the mean final error of every sampler x mode, the mean over them, the Spearman rank
+agreement of those cells with the paper's mean-error table, and the one-sided paired Wilcoxon
+p-value of MSERrand erring less than ORB on matched cells.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import yaml
+from scipy import stats
+
+from orchestrator.grid import GridError
+from orchestrator.report.compare import QUANTITIES, _spearman, paired
+from orchestrator.report.order import ordered
+from orchestrator.report.paper_tables import mean_error_data
+from orchestrator.report.results import read_results
+from orchestrator.report.stats import CELL
+
+
+def load_plan(path: Path) -> dict:
+    """The sensitivity file, checked: a base grid that exists and variants with distinct names."""
+    try:
+        plan = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise GridError(f"{path}: cannot read: {error}") from error
+    if not isinstance(plan, dict) or not {"base", "variants"} <= set(plan):
+        raise GridError(f"{path}: needs 'base' (a grid file) and 'variants' (a list)")
+    names = [v.get("name") for v in plan["variants"]]
+    if any(not isinstance(n, str) or not n for n in names) or len(set(names)) != len(names):
+        raise GridError(f"{path}: every variant needs a distinct 'name', got {names}")
+    for variant in plan["variants"]:
+        unknown = set(variant) - {"name", "note", "datasets", "samplers", "trial"}
+        if unknown:
+            raise GridError(f"{path}: variant {variant['name']!r}: unknown keys {sorted(unknown)}")
+    plan["base"] = str((path.parent / plan["base"]).resolve())
+    return plan
+
+
+def variant_grid(base: dict, variant: dict) -> dict:
+    """The base grid (raw YAML mapping) with the variant's datasets, samplers and trial settings."""
+    grid = {**base, "name": f"{base['name']}-{variant['name']}"}
+    chosen = variant.get("datasets")
+    datasets = [d for d in base["datasets"] if chosen is None or d["name"] in chosen]
+    grid["datasets"] = [{**d, "trial": {**d.get("trial", {}), **variant.get("trial", {})}} for d in datasets]
+    if "samplers" in variant:
+        grid["samplers"] = variant["samplers"]
+    return grid
+
+
+def launch(grid: dict, folder: Path, extra: list[str]) -> int:
+    """Run one variant's grid with orchestrator.launch into ``folder``; returns its exit code."""
+    folder.mkdir(parents=True, exist_ok=True)
+    grid_file = folder.with_suffix(".grid.yaml")
+    grid_file.write_text(yaml.safe_dump(grid, sort_keys=False))
+    command = [sys.executable, "-m", "orchestrator.launch", str(grid_file), "--results", str(folder),
+               "--no-aggregate", "--no-progress", *extra]
+    print("$ " + " ".join(command), flush=True)
+    return subprocess.call(command)
+
+
+def variant_rows(name: str, trials: pd.DataFrame) -> list[dict]:
+    """One row per dataset: the variant's cell means, their mean, rank agreement and MSERrand vs ORB."""
+    rows = []
+    cells = mean_error_data(trials)
+    quantity = next(q for q in QUANTITIES if q.name == "mean_error")
+    compared = paired(cells, quantity)
+    for dataset, group in trials.groupby("dataset", observed=True):
+        ours = compared[(compared["dataset"] == dataset) & (compared["n_trials"] > 0)]
+        row = {"variant": name, "dataset": dataset, "trials": len(group),
+               "mean_error_pct": group["error_pct"].mean(),
+               "spearman_vs_paper": _spearman(ours["ours"], ours["paper"]), "cells": len(ours)}
+        row |= {f"{mode} {sampler}": value for mode, sampler, value in
+                cells[cells["dataset"] == dataset][["mode", "sampler", "mean_error_pct"]].itertuples(index=False)}
+        row |= mser_rand_beats_orb(group)
+        rows.append(row)
+    return rows
+
+
+def mser_rand_beats_orb(trials: pd.DataFrame) -> dict:
+    """Paired cells of MSERrand and ORB: their count, MSERrand's share of lower errors and the
+    one-sided Wilcoxon signed-rank p-value of MSERrand erring less."""
+    cell = [c for c in CELL if c in trials]
+    wide = trials.pivot_table(index=cell, columns="sampler", values="error_pct", observed=True)
+    if not {"MSERrand", "ORB"} <= set(wide.columns):
+        return {"pairs": 0, "MSERrand_lower_share": np.nan, "p_MSERrand_below_ORB": np.nan}
+    diff = (wide["MSERrand"] - wide["ORB"]).dropna()
+    p = stats.wilcoxon(diff, alternative="less").pvalue if diff.ne(0).any() else np.nan
+    return {"pairs": len(diff), "MSERrand_lower_share": float((diff < 0).mean()), "p_MSERrand_below_ORB": p}
+
+
+def report(plan: dict, results: Path) -> pd.DataFrame:
+    """The sensitivity table of every variant with results, written as CSV and Markdown."""
+    rows, notes = [], []
+    for variant in plan["variants"]:
+        folder = results / variant["name"]
+        if not (folder / "trials").is_dir():
+            continue
+        trials = ordered(read_results(folder).trials)
+        if len(trials):
+            rows += variant_rows(variant["name"], trials)
+            notes.append(f"- **{variant['name']}**: {variant.get('note', '')} "
+                         f"(settings {variant.get('trial', {})}, datasets {variant.get('datasets', 'all')})")
+    table = pd.DataFrame(rows)
+    table.to_csv(results / "sensitivity.csv", index=False)
+    shown = table.copy()
+    for column in shown.columns:
+        if shown[column].dtype.kind == "f":
+            shown[column] = shown[column].map(lambda v: "" if pd.isna(v) else f"{v:.3g}")
+    text = ["# Sensitivity of the results to the paper's ambiguous choices", "",
+            "Mean final error (%) per sampler and mode; `spearman_vs_paper`: rank agreement of those cells "
+            "with the paper's mean-error table (which aggregates over all settings); `p_MSERrand_below_ORB`: "
+            "one-sided paired Wilcoxon test on matched cells.", "", shown.to_markdown(index=False), "",
+            "Variants:", *notes, ""]
+    (results / "report.md").write_text("\n".join(text))
+    return table
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m orchestrator.sensitivity", description=__doc__.split("\n")[0])
+    parser.add_argument("plan", help="sensitivity YAML file (experiments/sensitivity.yaml)")
+    parser.add_argument("--only", nargs="+", help="run only these variants (the report covers every one with results)")
+    parser.add_argument("--report-only", action="store_true", help="launch nothing; rebuild the report")
+    parser.add_argument("--data-root", help="passed to orchestrator.launch")
+    parser.add_argument("--workers", help="passed to orchestrator.launch")
+    args = parser.parse_args(argv)
+    try:
+        plan = load_plan(Path(args.plan))
+    except GridError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    results = Path(plan.get("results", "results/sensitivity"))
+    base = yaml.safe_load(Path(plan["base"]).read_text())
+    extra = [f"--{k.replace('_', '-')}={v}" for k, v in vars(args).items() if k in ("data_root", "workers") and v]
+    failed = []
+    for variant in plan["variants"] if not args.report_only else []:
+        if args.only and variant["name"] not in args.only:
+            continue
+        if launch(variant_grid(base, variant), results / variant["name"], extra) != 0:
+            failed.append(variant["name"])
+    table = report(plan, results)
+    print(f"report: {results / 'report.md'} ({len(table)} rows)")
+    if failed:
+        print(f"error: variants whose launch failed: {failed}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
