@@ -130,6 +130,17 @@ def orb_keypoints(image: np.ndarray, max_count: int, margin: int, detector: str 
 
 
 @cached_pool
+def sift_keypoints(image: np.ndarray, max_count: int, margin: int) -> np.ndarray:
+    """Distinct pixels (m, 2) of up to ``max_count`` SIFT keypoints (OpenCV's defaults), strongest
+    response first."""
+    keypoints = sorted(cv2.SIFT_create(nfeatures=max_count).detect(grey(image), None), key=lambda kp: -kp.response)
+    if not keypoints:
+        return np.zeros((0, 2), np.int64)
+    pixels = np.array([[round(kp.pt[1]), round(kp.pt[0])] for kp in keypoints], np.int64)
+    return unique_in_order(inside(pixels, image.shape, margin))
+
+
+@cached_pool
 def mser_pixels(image: np.ndarray, margin: int) -> np.ndarray:
     """Every distinct pixel inside any MSER region, row-major: (m, 2).
 
@@ -189,6 +200,19 @@ def orb(image, n, rng, margin, orb_detector="strongest"):
 def orb_rand(image, n, rng, margin, orb_detector="strongest"):
     """N drawn each iteration from a pool of up to ORB_POOL_SIZE ORB keypoints detected once."""
     return redrawn(checked(orb_keypoints(image, max(ORB_POOL_SIZE, n), margin, orb_detector), "ORBrand"), n, rng)
+
+
+@register("SIFT")
+def sift(image, n, rng, margin):
+    """The N strongest distinct SIFT keypoint pixels of one detection of up to ORB_POOL_SIZE, fixed
+    (the paper draws SIFT in its likelihood figure)."""
+    return fixed(checked(sift_keypoints(image, max(ORB_POOL_SIZE, n), margin), "SIFT")[:n].copy())
+
+
+@register("SIFTrand")
+def sift_rand(image, n, rng, margin):
+    """N drawn each iteration from a pool of up to ORB_POOL_SIZE SIFT keypoints detected once."""
+    return redrawn(checked(sift_keypoints(image, max(ORB_POOL_SIZE, n), margin), "SIFTrand"), n, rng)
 
 
 @register("MSER")

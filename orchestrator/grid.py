@@ -21,8 +21,10 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-SAMPLERS = ("rand", "randfix", "ORB", "ORBrand", "MSER", "MSERrand")
-MODES = ("pixel", "patch")
+from nerfloc_core.localise import MODES
+from nerfloc_core.samplers import SAMPLERS as SAMPLER_REGISTRY
+
+SAMPLERS = tuple(SAMPLER_REGISTRY)
 DEFAULT_FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data"}
 AXES = ("samplers", "modes", "n_poses", "n_pixels", "n_pts", "seeds")
 # TrialConfig keys that come from the grid's own axes and settings (never from `trial:`).

@@ -40,7 +40,7 @@ MALFORMED = {
                                  "datasets.0.folder: unknown key"),
     "missing axis": (changed(samplers=DELETE), "samplers: Field required"),
     "empty axis": (changed(n_pts=[]), "n_pts: List should have at least 1 item"),
-    "unknown sampler": (changed(samplers=["rand", "SIFT"]), "samplers.1"),
+    "unknown sampler": (changed(samplers=["rand", "SURF"]), "samplers.1"),
     "unknown mode": (changed(modes=["pixels"]), "modes.0"),
     "wrong type": (changed(n_pixels=["many"]), "n_pixels.0: Input should be a valid integer"),
     "non-positive pose count": (changed(n_poses=[0, 5]), "n_poses.0: Input should be greater than 0"),

@@ -1,0 +1,28 @@
+"""orchestrator.snapshot: the same rows in one file per table, read back identically."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from orchestrator.snapshot import main
+from orchestrator.storage import ResultStore
+
+from synthetic_results import failed_row, trial_rows, write_results
+
+
+def test_a_snapshot_holds_every_attempt_and_reads_back_the_same(tmp_path):
+    rows = trial_rows(datasets=("lego",))
+    write_results(tmp_path / "src", rows[:50], failed=[failed_row(rows[3], "boom", 500)], grid_yaml="name: x\n")
+    write_results(tmp_path / "src", rows[50:])  # a second launch's parts
+    assert main([str(tmp_path / "src"), str(tmp_path / "snap")]) == 0
+    assert main([str(tmp_path / "src"), str(tmp_path / "snap")]) == 0  # again: replaced, not doubled
+    source, copy = ResultStore(tmp_path / "src"), ResultStore(tmp_path / "snap")
+    assert copy.read("trials").num_rows == source.read("trials").num_rows == len(rows) + 1
+    assert [p.name for p in (tmp_path / "snap" / "trials").iterdir()] == ["part-snapshot.parquet"]
+    key = ["trial_id"]
+    pd.testing.assert_frame_equal(copy.trials().sort_values(key).reset_index(drop=True),
+                                  source.trials().sort_values(key).reset_index(drop=True))
+    pd.testing.assert_frame_equal(copy.iterations().sort_values(key + ["iteration"]).reset_index(drop=True),
+                                  source.iterations().sort_values(key + ["iteration"]).reset_index(drop=True))
+    assert (tmp_path / "snap" / "grid.yaml").read_text() == "name: x\n"
+    assert main([str(tmp_path / "src"), str(tmp_path / "src")]) == 2
