@@ -270,3 +270,36 @@ def test_packed_weights_follow_parameter_changes_and_survive_pickling(checkpoint
         changed_rgb, _ = field(points, dirs)
     assert torch.allclose(changed_rgb, field(points, dirs)[0], atol=1e-5)
     assert not torch.allclose(changed_rgb, packed_rgb, atol=1e-3)
+
+
+def test_auto_precision_takes_bf16_only_on_amx_and_only_where_it_renders_within_40_db(checkpoint, monkeypatch):
+    from nerfloc_core.fields import nerf_mlp
+
+    smooth = NeRFMLP().eval()  # default initialisation: outputs of moderate size ...
+    with torch.no_grad():
+        smooth.alpha_linear.bias.fill_(3.0)  # ... and density well above 0, so bf16 turns none on or off
+    amplified = load_nerf_pytorch(checkpoint[0])  # heads scaled 20x: bf16's rounding shows
+    points = torch.rand(64, 3)
+    with torch.no_grad():
+        monkeypatch.setattr(nerf_mlp, "cpu_has_amx", lambda: False)
+        assert smooth.inference_dtype(points) == torch.float32
+        monkeypatch.setattr(nerf_mlp, "cpu_has_amx", lambda: True)
+        assert smooth.bf16_psnr() >= 40 and smooth.inference_dtype(points) == torch.bfloat16
+        assert amplified.bf16_psnr() < 40 and amplified.inference_dtype(points) == torch.float32
+        assert smooth.inference_dtype(points.cuda() if torch.cuda.is_available() else points.to("meta")) == torch.float32
+        smooth.precision = "fp32"
+        assert smooth.inference_dtype(points) == torch.float32
+    assert smooth.inference_dtype(points) == torch.float32  # grad on: always fp32
+
+
+def test_bf16_renders_match_fp32_within_40_db():
+    field = NeRFMLP().eval()
+    pose = lego_pose()
+    rows, cols = pixel_grid(LEGO_CAMERA, 8)
+    pixels = torch.stack([rows, cols], -1)
+    with torch.no_grad():
+        field.precision = "fp32"
+        fp32 = render_pixels(field, LEGO_CAMERA, pose[None], pixels, 32).rgb
+        field.precision = "bf16"
+        bf16 = render_pixels(field, LEGO_CAMERA, pose[None], pixels, 32).rgb
+    assert psnr(bf16, fp32) >= 40 and not torch.equal(bf16, fp32)

@@ -13,6 +13,7 @@ unused ``views_linears`` then). The raw outputs become
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import torch
@@ -26,9 +27,25 @@ FUSED_CPU = (torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, 
              and hasattr(torch.ops.mkldnn, "_reorder_linear_weight"))
 
 
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+@functools.cache
+def cpu_has_amx() -> bool:
+    """Whether this CPU multiplies bf16 matrices on AMX tiles (detected at run time, never assumed)."""
+    check = getattr(torch.cpu, "_is_amx_tile_supported", None)
+    if check is not None:
+        return bool(check())
+    try:
+        return "amx_bf16" in Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+
+
 def uses_onednn(x: torch.Tensor) -> bool:
-    """Whether ``dense`` runs oneDNN's fused linear for ``x``: fp32 CPU inference."""
-    return FUSED_CPU and x.device.type == "cpu" and x.dtype == torch.float32 and not torch.is_grad_enabled()
+    """Whether ``dense`` runs oneDNN's fused linear for ``x``: fp32 or bf16 CPU inference."""
+    return (FUSED_CPU and x.device.type == "cpu" and x.dtype in (torch.float32, torch.bfloat16)
+            and not torch.is_grad_enabled())
 
 
 def dense(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu: bool = False) -> torch.Tensor:
@@ -67,6 +84,8 @@ class NeRFMLP(Field):
 
     field_type = "nerf_mlp"
     chunk_points = 4096  # measured best on CPU with packed weights among 2k-16k (benchmarks/bench_renderer.py)
+    precision = "auto"  # inference precision, one of PRECISIONS; see inference_dtype
+    BF16_MIN_PSNR = 40.0  # dB of bf16 against fp32 (colour and alpha on probe points) for "auto" to take bf16
 
     def __init__(self, depth: int = 8, width: int = 256, skip: int = 4, xyz_freqs: int = 10, dir_freqs: int = 4,
                  use_viewdirs: bool = True, output_ch: int = 4):
@@ -96,8 +115,9 @@ class NeRFMLP(Field):
         ``alpha_linear``) plus one of ``d``: the same function with 1.056 instead of 1.187 MFLOP per
         point.
         """
-        weights = self.inference_weights() if uses_onednn(points) else self.layer_weights()
-        encoded = positional_encoding(points, self.xyz_freqs)
+        dtype = self.inference_dtype(points)  # the encodings in fp32: sin(2^9 x) needs x's precision
+        encoded = positional_encoding(points, self.xyz_freqs).to(dtype)
+        weights = self.inference_weights(dtype) if uses_onednn(encoded) else self.layer_weights(dtype)
         h = encoded
         for i, (weight, bias) in enumerate(weights[:self.depth]):
             if i == self.skip + 1:
@@ -105,18 +125,66 @@ class NeRFMLP(Field):
             h = dense(h, weight, bias, relu=True)
         head_weight, head_bias = weights[self.depth]
         if not self.use_viewdirs:
-            return dense(h, head_weight, head_bias)[:, :4]
+            return dense(h, head_weight, head_bias)[:, :4].float()
         folded = dense(h, head_weight, head_bias)  # (n, width/2 + 1)
         half = self.width // 2
-        w_dirs = self.views_linears[0].weight[:, self.width:]
-        hidden = F.relu(torch.addmm(folded[:, :half], positional_encoding(view_dirs, self.dir_freqs), w_dirs.T))
-        return torch.cat([dense(hidden, self.rgb_linear.weight, self.rgb_linear.bias), folded[:, half:]], dim=-1)
+        w_dirs, (w_rgb, b_rgb) = weights[self.depth + 1:]
+        hidden = F.relu(torch.addmm(folded[:, :half], positional_encoding(view_dirs, self.dir_freqs).to(dtype), w_dirs.T))
+        return torch.cat([dense(hidden, w_rgb, b_rgb), folded[:, half:]], dim=-1).float()
 
-    def layer_weights(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    def inference_dtype(self, x: torch.Tensor) -> torch.dtype:
+        """The dtype of an inference pass over ``x``: fp32 whenever grad is on or ``precision`` is
+        "fp32"; bf16 when it is "bf16"; for "auto", bf16 on a CPU with AMX (about 7x fp32's matrix
+        throughput there) if this network's bf16 outputs pass :meth:`bf16_psnr`, else fp32."""
+        if torch.is_grad_enabled() or self.precision == "fp32":
+            return torch.float32
+        if self.precision == "bf16":
+            return torch.bfloat16
+        if x.device.type != "cpu" or not cpu_has_amx():
+            return torch.float32
+        key = tuple((p.data_ptr(), None if p.is_inference() else p._version) for p in self.parameters())
+        if getattr(self, "_auto_key", None) != key:
+            self._auto_dtype = torch.bfloat16 if self.bf16_psnr() >= self.BF16_MIN_PSNR else torch.float32
+            self._auto_key = key
+        return self._auto_dtype
+
+    @torch.no_grad()
+    def bf16_psnr(self, n: int = 4096) -> float:
+        """The lowest PSNR (dB) of this network's bf16 colours and alphas (over steps of 0.01, 0.1
+        and 1) against its fp32 ones, at ``n`` fixed probe points in [-2, 2]^3 with random directions;
+        0 if bf16 turns any probe's density on or off (the renderer's last sample, spacing 1e10,
+        turns such a flip into a whole pixel's colour)."""
+        generator = torch.Generator().manual_seed(0)
+        device = next(self.parameters()).device
+        points = (torch.rand(n, 3, generator=generator) * 4.0 - 2.0).to(device)
+        dirs = F.normalize(torch.randn(n, 3, generator=generator), dim=-1).to(device)
+        outputs = {}
+        for precision in ("fp32", "bf16"):
+            saved, self.precision = self.precision, precision
+            try:
+                rgb, sigma = self(points, dirs)
+            finally:
+                self.precision = saved
+            alphas = [-torch.expm1(-step * sigma)[:, None] for step in (0.01, 0.1, 1.0)]
+            outputs[precision] = torch.cat([rgb, *alphas, (sigma > 0).float()[:, None]], dim=-1)
+        if not torch.equal(outputs["bf16"][:, -1], outputs["fp32"][:, -1]):
+            return 0.0
+        errors = (outputs["bf16"] - outputs["fp32"])[:, :-1].square().mean(dim=0).clamp(min=1e-20)
+        return float(-10.0 * torch.log10(errors.max()))
+
+    def layer_weights(self, dtype: torch.dtype = torch.float32) -> list:
+        """:meth:`fp32_layer_weights` in ``dtype``."""
+        if dtype == torch.float32:
+            return self.fp32_layer_weights()
+        return [tuple(t.to(dtype) for t in item) if isinstance(item, tuple) else item.to(dtype)
+                for item in self.fp32_layer_weights()]
+
+    def fp32_layer_weights(self) -> list:
         """(weight (out, in), bias (out,)) of the ``depth`` point layers, then of the head.
 
         The head is ``output_linear``, or with view directions the folded product of ``feature_linear``
-        into ``views_linears`` stacked with ``alpha_linear``: (width/2 + 1, width).
+        into ``views_linears`` stacked with ``alpha_linear``: (width/2 + 1, width); then the
+        direction part of ``views_linears`` (width/2, dir channels) and ``(rgb_linear weight, bias)``.
         """
         layers = [(layer.weight, layer.bias) for layer in self.pts_linears]
         if not self.use_viewdirs:
@@ -125,25 +193,30 @@ class NeRFMLP(Field):
         w_feature = views.weight[:, :self.width]
         weight = torch.cat([w_feature @ self.feature_linear.weight, self.alpha_linear.weight])
         bias = torch.cat([w_feature @ self.feature_linear.bias + views.bias, self.alpha_linear.bias])
-        return layers + [(weight, bias)]
+        return layers + [(weight, bias), views.weight[:, self.width:], (self.rgb_linear.weight, self.rgb_linear.bias)]
 
-    def inference_weights(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """``layer_weights`` packed for oneDNN, cached until a parameter changes (version or storage).
+    def inference_weights(self, dtype: torch.dtype = torch.float32) -> list:
+        """``layer_weights(dtype)`` with the matrix layers packed for oneDNN, cached per dtype until
+        a parameter changes (version or storage).
 
         Parameters created under ``torch.inference_mode`` keep no version counter; for them only a
         new storage is seen.
         """
-        key = tuple((p.data_ptr(), None if p.is_inference() else p._version) for p in self.parameters())
+        key = (dtype, tuple((p.data_ptr(), None if p.is_inference() else p._version) for p in self.parameters()))
         if getattr(self, "_packed_key", None) != key:
-            self._packed = [(pack_weight(w, self.chunk_points), b.detach()) for w, b in self.layer_weights()]
+            weights = self.layer_weights(dtype)
+            count = self.depth + 1
+            self._packed = [(pack_weight(w, self.chunk_points), b.detach()) for w, b in weights[:count]]
+            self._packed += [w.detach() if not isinstance(w, tuple) else tuple(t.detach() for t in w)
+                             for w in weights[count:]]
             self._packed_key = key
         return self._packed
 
     def __getstate__(self) -> dict:
         """Pickle and deepcopy without the packed-weight cache (oneDNN's opaque tensors have no storage)."""
         state = self.__dict__.copy()
-        state.pop("_packed", None)
-        state.pop("_packed_key", None)
+        for cached in ("_packed", "_packed_key", "_auto_key", "_auto_dtype"):
+            state.pop(cached, None)
         return state
 
     def forward(self, points: torch.Tensor, view_dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
