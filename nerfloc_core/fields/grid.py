@@ -154,16 +154,16 @@ class GridField(Field):
         """The cells (between grid vertices) where sigma can be non-zero, grown by one cell; None
         when nearly all are occupied (a forward-facing haze), where testing samples costs more
         than it saves."""
-        occupancy = self.inference_grids()[0]
-        return occupancy if occupancy.occupied.float().mean() < WORTH_SKIPPING else None
+        return self.inference_grids()[0]
 
-    def inference_grids(self) -> tuple[OccupancyGrid, torch.Tensor, torch.Tensor]:
+    def inference_grids(self) -> tuple[OccupancyGrid | None, torch.Tensor, torch.Tensor]:
         """(occupancy, table, corners), cached until the density or feature grid changes (version
         or storage).
 
         occupancy: the cells where trilinear interpolation of the density can reach ``min_sigma``
         (its largest corner, plus a margin for rounding), grown by one cell so that a sample
         rounded into a neighbouring cell is still evaluated; everywhere else sigma is exactly 0.
+        None when at least WORTH_SKIPPING of the cells are occupied.
         table: (nz * ny * nx, 1 + n_features) density then features, one row per vertex.
         corners: (8,) row offsets of a cell's corners from its lowest vertex.
         """
@@ -180,8 +180,9 @@ class GridField(Field):
                 nx, ny, _ = self.resolution
                 corners = torch.tensor([(dz * ny + dy) * nx + dx for dz in (0, 1) for dy in (0, 1) for dx in (0, 1)],
                                        device=raw.device)
-                self._inference = (OccupancyGrid(self.bbox_min.clone(), self.bbox_max.clone(), occupied),
-                                   table.reshape(-1, table.shape[-1]).contiguous(), corners)
+                worth = occupied.float().mean() < WORTH_SKIPPING
+                self._inference = (OccupancyGrid(self.bbox_min.clone(), self.bbox_max.clone(), occupied) if worth
+                                   else None, table.reshape(-1, table.shape[-1]).contiguous(), corners)
             self._inference_key = key
         return self._inference
 

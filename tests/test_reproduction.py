@@ -1,0 +1,31 @@
+"""The committed reproduction (REPRODUCTION.md): rerunning the aggregate on the committed results
+reproduces the committed report's tables and text (the lines that name when and with which commit
+it was generated aside; figures are images, compared by name only)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from orchestrator.aggregate import main as aggregate
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS, REPORT = REPO / "reproduction" / "results", REPO / "reproduction" / "report"
+VOLATILE = ("- generated:", "- git commit")
+
+
+def text_lines(path: Path) -> list[str]:
+    return [line for line in path.read_text().splitlines() if not line.startswith(VOLATILE)]
+
+
+@pytest.mark.slow
+def test_the_aggregate_of_the_committed_results_is_the_committed_report(tmp_path, monkeypatch):
+    assert (RESULTS / "trials").is_dir() and (REPORT / "report.md").is_file()
+    monkeypatch.chdir(REPO)  # the report names its results location as given: the same relative path
+    aggregate([str(RESULTS.relative_to(REPO)), "--out", str(tmp_path)])
+    committed = sorted(p.relative_to(REPORT) for p in REPORT.rglob("*") if p.is_file())
+    assert committed == sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
+    for relative in committed:
+        if relative.suffix in (".md", ".csv", ".tex"):
+            assert text_lines(tmp_path / relative) == text_lines(REPORT / relative), relative
