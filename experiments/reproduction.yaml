@@ -11,8 +11,10 @@ datasets:
   - {name: lego, format: blender, image_size: [200, 200]}   # the staged lego is 200x200 already
   - {name: drums, format: blender}
   - {name: chair, format: blender}
-  - {name: fern, format: llff, image_size: [504, 378], train: &forward_facing_train {batch_rays: 4096, step_voxels: 1.0, resolutions: [64, 96, 128], stage_starts: [0.0, 0.2, 0.5]}}
-  - {name: flower, format: llff, image_size: [504, 378], train: *forward_facing_train}
+  - {name: fern, format: llff, image_size: [504, 378], trial: {init_rotation_deg: 15.0, init_translation: 0.3},
+     train: &forward_facing_train {batch_rays: 4096, step_voxels: 1.0, resolutions: [64, 96, 128], stage_starts: [0.0, 0.2, 0.5]}}
+  - {name: flower, format: llff, image_size: [504, 378], trial: {init_rotation_deg: 15.0, init_translation: 0.3},
+     train: *forward_facing_train}
 samplers: [rand, randfix, ORB, ORBrand, MSER, MSERrand]
 modes: [pixel, patch]
 n_pixels: [100, 500, 1000]

@@ -4,10 +4,10 @@
 base: sensitivity_base.yaml
 results: results/sensitivity
 variants:
-  - {name: baseline, note: "the defaults: Eq. 2 as written (mean absolute difference), rank-only resampling, strongest ORB keypoints, forward-facing start 5 deg / 0.1"}
+  - {name: baseline, note: "the defaults: Eq. 2 as written (mean absolute difference), rank-only resampling, strongest ORB keypoints; forward-facing start 15 deg / 0.3 (the grids' choice, REPRODUCTION.md)"}
   # forward-facing start: "perturbing the poses in the dataset with various rotation and translations" (Section 4)
-  - {name: spread_10deg, datasets: [fern], trial: {init_rotation_deg: 10.0, init_translation: 0.2}, note: "initial particles: training poses perturbed by 10 deg / 0.2"}
-  - {name: spread_15deg, datasets: [fern], trial: {init_rotation_deg: 15.0, init_translation: 0.3}, note: "15 deg / 0.3"}
+  - {name: spread_5deg, datasets: [fern], trial: {init_rotation_deg: 5.0, init_translation: 0.1}, note: "initial particles: training poses perturbed by 5 deg / 0.1 (TrialConfig's default)"}
+  - {name: spread_10deg, datasets: [fern], trial: {init_rotation_deg: 10.0, init_translation: 0.2}, note: "10 deg / 0.2"}
   - {name: spread_20deg, datasets: [fern], trial: {init_rotation_deg: 20.0, init_translation: 0.4}, note: "20 deg / 0.4"}
   - {name: spread_30deg, datasets: [fern], trial: {init_rotation_deg: 30.0, init_translation: 0.6}, note: "30 deg / 0.6"}
   # resampling on the weights' values: Algorithm 1 "sample poses based on weights"; sigma_e "controls the weighting"

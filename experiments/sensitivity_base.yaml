@@ -6,7 +6,8 @@ description: Table 2 setting, 5 seeds, for the sensitivity variants
 data_root: ../shared/datasets
 datasets:
   - {name: lego, format: blender, image_size: [200, 200]}
-  - {name: fern, format: llff, image_size: [504, 378], train: {batch_rays: 4096, step_voxels: 1.0, resolutions: [64, 96, 128], stage_starts: [0.0, 0.2, 0.5]}}
+  - {name: fern, format: llff, image_size: [504, 378], trial: {init_rotation_deg: 15.0, init_translation: 0.3},
+     train: {batch_rays: 4096, step_voxels: 1.0, resolutions: [64, 96, 128], stage_starts: [0.0, 0.2, 0.5]}}
 samplers: [rand, randfix, ORB, ORBrand, MSER, MSERrand]
 modes: [pixel, patch]
 n_pixels: [100]

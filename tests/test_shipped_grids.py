@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import yaml
 
 from orchestrator.grid import load_grid
 from orchestrator.runner import load_dataset_spec
@@ -12,9 +13,24 @@ from orchestrator.runner import load_dataset_spec
 from conftest import shared_data_root
 
 REPO = Path(__file__).resolve().parents[1]
-GRIDS = sorted((REPO / "experiments").glob("*.yaml"))
+FILES = sorted((REPO / "experiments").glob("*.yaml"))
+PLANS = [f for f in FILES if "variants" in yaml.safe_load(f.read_text())]  # orchestrator.sensitivity's
+GRIDS = [f for f in FILES if f not in PLANS]
 STAGED = [(grid.name, index) for grid in GRIDS for index, dataset in enumerate(load_grid(grid).datasets)
           if dataset.folder and (shared_data_root() / dataset.folder).is_dir()]
+
+
+def test_every_sensitivity_plan_names_a_shipped_grid_and_valid_variants(tmp_path):
+    from orchestrator.sensitivity import load_plan, variant_grid
+
+    assert [p.name for p in PLANS] == ["sensitivity.yaml"]
+    for path in PLANS:
+        plan = load_plan(path)
+        base = yaml.safe_load(Path(plan["base"]).read_text())
+        for variant in plan["variants"]:
+            grid = tmp_path / f"{variant['name']}.yaml"
+            grid.write_text(yaml.safe_dump(variant_grid(base, variant)))
+            assert load_grid(grid).datasets, variant["name"]
 
 
 def test_there_are_grids_and_staged_datasets_to_check():
