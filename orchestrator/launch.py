@@ -22,6 +22,26 @@ from orchestrator.grid import Grid, GridError, TrialSpec, expand, load_grid
 
 EXIT_BAD_GRID, EXIT_MISSING_DATA, EXIT_LOCKED = 2, 3, 4
 FLUSH_SECONDS, FLUSH_ROWS = 2.0, 256
+# Ray 2.61's servers (GCS, raylet, object manager, workers' gRPC, agents) listen on loopback only when
+# the node's address is 127.0.0.1, but ray.init turns _node_ip_address="127.0.0.1" into the machine's
+# external address (resolve_ip_for_localhost, ray/_private/services.py:782) unless this variable is
+# false when ray is imported (ray_constants.ENABLE_RAY_CLUSTER; it also stops `ray start --address`).
+RAY_LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+class LaunchError(RuntimeError):
+    """A launch that cannot go on; the message says why and what to change."""
+
+    def __init__(self, message: str, code: int = EXIT_BAD_GRID):
+        super().__init__(message)
+        self.code = code
+
+
+def positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -36,7 +56,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--data-root", help="folder of the datasets (default: $NERFLOC_DATA_ROOT, the grid's data_root, ./data)")
     parser.add_argument("--results", help="results location, a path or URI (default: the grid's results.dir)")
     parser.add_argument("--models", help="trained-field cache location (default: the grid's results.models)")
-    parser.add_argument("--workers", type=int, help="worker slots (default: as many as the cluster fits)")
+    parser.add_argument("--allow-no-auth", action="store_true",
+                        help="join an --address cluster even with RAY_AUTH_MODE=disabled (anyone who reaches it can run code)")
+    parser.add_argument("--workers", type=positive_int, help="worker slots (default: as many as the cluster fits)")
     parser.add_argument("--no-mlflow", action="store_true", help="do not log to MLflow (Parquet only)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--no-aggregate", action="store_true", help="do not run orchestrator.aggregate at the end")
@@ -186,13 +208,41 @@ class Recorder:
         self.bar.close()
 
 
+def check_cluster_auth(allow_no_auth: bool) -> None:
+    """A cluster launch needs Ray's token authentication on, unless the user says otherwise."""
+    from ray._private.authentication.authentication_utils import is_token_auth_enabled
+
+    try:
+        enabled = is_token_auth_enabled()
+    except ValueError as error:  # an RAY_AUTH_MODE Ray does not know
+        raise LaunchError(str(error)) from error
+    if not enabled and not allow_no_auth:
+        raise LaunchError("RAY_AUTH_MODE=disabled: without token authentication anyone who reaches the cluster "
+                          "can run code on it; unset RAY_AUTH_MODE (token is the default) or pass --allow-no-auth")
+
+
 def start_ray(address: str | None) -> None:
     import ray
+    from ray._private.services import resolve_ip_for_localhost
 
     if address:
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
-    else:  # always a new local Ray (never a cluster someone else started on this machine)
-        ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+        return
+    # always a new local Ray (never a cluster someone else started on this machine), on loopback only
+    if resolve_ip_for_localhost("127.0.0.1") != "127.0.0.1":
+        raise LaunchError(f"a local Ray would listen on {resolve_ip_for_localhost('127.0.0.1')}, not 127.0.0.1 only: "
+                          f"{RAY_LOOPBACK_ENV}=0 must be set before ray is imported (launch.main does this)", 1)
+    ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+
+
+def check_resources(grid: Grid) -> None:
+    from orchestrator.placement import unfit_resources
+
+    res = grid.resources
+    unfit = unfit_resources(res.num_cpus, res.num_gpus, res.train_num_gpus)
+    if unfit:
+        raise LaunchError(f"the cluster cannot run this grid: {'; '.join(unfit)} "
+                          "(lower it with --set resources.<name>=..., or add a bigger node)")
 
 
 def run(plan: Plan, args: argparse.Namespace) -> int:
@@ -206,6 +256,9 @@ def run(plan: Plan, args: argparse.Namespace) -> int:
     except LaunchLocked as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_LOCKED
+    except LaunchError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return error.code
 
 
 def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> int:
@@ -237,6 +290,7 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
     try:
         if todo:
             start_ray(args.address)
+            check_resources(grid)
             scenes = {d.name: fields_cache.scene_for(grid, d, plan.data_root, plan.models)
                       for d in grid.datasets if d.name not in missing}
             trained, rendered = fields_cache.prepare(list(scenes.values()), grid.resources.num_cpus,
@@ -254,6 +308,9 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
     except KeyboardInterrupt:
         status = "KILLED"
         print("\ninterrupted: the finished trials are saved; relaunch the same command to resume", file=sys.stderr)
+    except BaseException:
+        status = "FAILED"  # the launch's MLflow run too
+        raise
     finally:
         if recorder:
             recorder.close()
@@ -300,9 +357,13 @@ def aggregate(results: str, grid_name: str) -> None:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if not args.address:
+        os.environ[RAY_LOOPBACK_ENV] = "0"  # before ray is imported: see start_ray
     try:
         plan = make_plan(args)
-    except GridError as error:
+        if args.address and not args.dry_run:
+            check_cluster_auth(args.allow_no_auth)
+    except (GridError, LaunchError) as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_BAD_GRID
     if args.dry_run:

@@ -73,6 +73,23 @@ def worker_options(num_cpus: float, num_gpus: float) -> dict:
             "scheduling_strategy": "SPREAD", "max_restarts": 0, "max_task_retries": 0}
 
 
+def largest_node() -> dict[str, float]:
+    """The CPUs and GPUs of the cluster's biggest alive node: an actor or a task must fit on one node."""
+    nodes = [node["Resources"] for node in ray.nodes() if node["Alive"]]
+    return {kind: max((r.get(kind, 0.0) for r in nodes), default=0.0) for kind in ("CPU", "GPU")}
+
+
+def unfit_resources(num_cpus: float, num_gpus: float, train_num_gpus: float) -> list[str]:
+    """The grid's ``resources`` settings that no node of the cluster can give (Ray would wait for
+    such a node for ever), one sentence each; empty when everything fits."""
+    node = largest_node()
+    asks = [("num_cpus", num_cpus, "CPU")]
+    if ray.cluster_resources().get("GPU", 0) > 0:  # GPU settings apply only where the cluster has GPUs
+        asks += [("num_gpus", num_gpus, "GPU"), ("train_num_gpus", train_num_gpus, "GPU")]
+    return [f"resources.{name} is {value:g}, but the largest node of the cluster has {node[kind]:g} {kind}s"
+            for name, value, kind in asks if value > node[kind] + 1e-9]
+
+
 def default_workers(options: dict) -> int:
     """As many worker slots as the cluster's resources fit."""
     total = ray.cluster_resources()

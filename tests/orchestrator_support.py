@@ -109,3 +109,64 @@ def trial_runs(tracking_uri: str, experiment: str) -> list:
         return []
     return list(client.search_runs([found.experiment_id], "tags.`nerfloc.role` = 'trial'", ViewType.ACTIVE_ONLY,
                                    max_results=10000))
+
+
+def descendants(root: int) -> set[int]:
+    """``root`` and every process below it (from /proc)."""
+    table = processes()
+    found, grown = {root}, True
+    while grown:
+        children = {pid for pid, (parent, _) in table.items() if parent in found} - found
+        found |= children
+        grown = bool(children)
+    return found
+
+
+def socket_inodes(pid: int) -> set[str]:
+    inodes = set()
+    try:
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            try:
+                target = os.readlink(fd)
+            except OSError:
+                continue
+            if target.startswith("socket:["):
+                inodes.add(target[len("socket:["):-1])
+    except OSError:
+        pass
+    return inodes
+
+
+def proc_address(hex_address: str) -> tuple[str, int]:
+    """(IP, port) of an address as /proc/net/tcp{,6} writes it (32-bit words in host byte order)."""
+    import ipaddress
+
+    ip, port = hex_address.split(":")
+    raw = b"".join(bytes.fromhex(ip[i:i + 8])[::-1] for i in range(0, len(ip), 8))
+    return str(ipaddress.ip_address(raw)), int(port, 16)
+
+
+def listening_sockets(pids: set[int]) -> set[tuple[str, str, int]]:
+    """(process name, IP, port) of every TCP socket in LISTEN state that one of ``pids`` holds.
+    /proc/<pid>/net/tcp lists the whole network namespace, so sockets are matched to the
+    processes by the inodes of their file descriptors."""
+    found = set()
+    for pid in pids:
+        inodes = socket_inodes(pid)
+        if not inodes:
+            continue
+        try:
+            name = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0].decode(errors="replace")
+            lines = [line.split() for table in ("tcp", "tcp6")
+                     for line in Path(f"/proc/{pid}/net/{table}").read_text().splitlines()[1:]]
+        except OSError:
+            continue
+        found |= {(name, *proc_address(f[1])) for f in lines if f[3] == "0A" and f[9] in inodes}
+    return found
+
+
+def is_loopback(ip: str) -> bool:
+    import ipaddress
+
+    address = ipaddress.ip_address(ip)
+    return (getattr(address, "ipv4_mapped", None) or address).is_loopback

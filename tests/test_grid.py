@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -175,3 +176,23 @@ def test_a_datasets_own_trial_settings_apply_to_its_trials_only_and_are_checked(
         load_grid(write(tmp_path, {**GOOD, "datasets": bad}))
     with pytest.raises(GridError, match="set by the grid's own keys"):
         load_grid(write(tmp_path, {**GOOD, "datasets": [{**datasets[0], "trial": {"n_poses": 3}}]}))
+
+
+@pytest.mark.parametrize("workers", ["0", "-1"])
+def test_fewer_than_one_worker_is_refused(tmp_path, workers):
+    out = launch(str(write(tmp_path, {**GOOD, "results": {"dir": str(tmp_path / "results")}})), "--workers", workers)
+    assert out.returncode == 2 and f"--workers: must be at least 1, got {workers}" in out.stderr
+    assert not (tmp_path / "results").exists()
+
+
+def test_a_cluster_launch_without_token_auth_is_refused_unless_asked_for(tmp_path):
+    grid = str(write(tmp_path, {**GOOD, "results": {"dir": str(tmp_path / "results")}}))
+    env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
+    out = launch(grid, "--address", "127.0.0.1:9", env=env)
+    assert out.returncode == 2 and "RAY_AUTH_MODE=disabled" in out.stderr and "--allow-no-auth" in out.stderr
+    assert not (tmp_path / "results").exists()
+    for allow, expected in [(True, "goes on"), (False, "LaunchError: RAY_AUTH_MODE=disabled")]:
+        # Ray reads RAY_AUTH_MODE once per process: one process per case
+        check = f"from orchestrator.launch import check_cluster_auth; check_cluster_auth({allow}); print('goes on')"
+        out = subprocess.run([sys.executable, "-c", check], cwd=REPO, capture_output=True, text=True, env=env)
+        assert expected in out.stdout + out.stderr

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import time
 
 import pytest
 
@@ -12,7 +13,8 @@ from orchestrator.fields_cache import scene_for
 from orchestrator.grid import expand, load_grid
 from orchestrator.runner import LocaliseRunner
 from orchestrator.storage import ResultStore
-from orchestrator_support import MODELS, parquet_rows, run, small_grid, start, stop_group, trial_runs, wait_for
+from orchestrator_support import (MODELS, descendants, is_loopback, listening_sockets, parquet_rows, run, small_grid,
+                                  start, stop_group, trial_runs, wait_for)
 from test_dashboard import check_dashboard
 
 
@@ -67,6 +69,37 @@ def test_quickstart_axes_end_to_end_then_a_relaunch_runs_nothing(tmp_path):
     again = run("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress")
     assert again.returncode == 0 and f"{len(trials)} already done or skipped, 0 to run" in again.stdout
     assert parquet_rows(results) == len(trials)
+
+
+@pytest.mark.slow
+def test_a_local_launch_listens_on_loopback_only(tmp_path):
+    results = tmp_path / "results"
+    grid = small_grid(tmp_path, str(results), samplers=["rand"], modes=["pixel"], seeds=[0, 1, 2], iterations=20,
+                      resources={"num_cpus": 1, "trials_per_call": 1})
+    driver = start("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--no-mlflow",
+                   log=tmp_path / "driver.log")
+    seen = set()
+    try:
+        while driver.poll() is None:  # the listeners of this launch's processes only, sampled as they come and go
+            seen |= listening_sockets(descendants(driver.pid))
+            time.sleep(0.2)
+    finally:
+        stop_group(driver)
+    log = (tmp_path / "driver.log").read_text()
+    assert driver.returncode == 0, log
+    names = " ".join(name for name, _, _ in seen)
+    assert "gcs_server" in names and "raylet" in names and "ray::TrialWorker" in names, seen
+    assert not {s for s in seen if not is_loopback(s[1])}, f"listening beyond loopback: {sorted(seen)}"
+
+
+@pytest.mark.slow
+def test_resources_no_node_can_give_fail_at_once_naming_the_setting(tmp_path):
+    cpus = os.cpu_count()
+    grid = small_grid(tmp_path, str(tmp_path / "results"), samplers=["rand"], modes=["pixel"],
+                      resources={"num_cpus": cpus + 2})
+    out = run("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--no-mlflow", timeout=120)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert f"resources.num_cpus is {cpus + 2}, but the largest node of the cluster has {cpus} CPUs" in out.stderr
 
 
 @pytest.mark.slow
