@@ -65,7 +65,9 @@ def run_name(params: dict) -> str:
 
 def trial_payload(row: dict, iteration_rows: list[dict], commit: str) -> tuple[list, list, list]:
     """(params, metrics, tags) of one trial attempt's child run."""
-    params = {**json.loads(row["params_json"]), "field": row["field"], "query_view": row["query_view"]}
+    params = {**json.loads(row["params_json"]), "field": row["field"]}
+    if is_number(row.get("query_view")):  # a failed attempt may have none
+        params["query_view"] = int(row["query_view"])
     stamp = int(time.time() * 1000)
     metrics = [Metric(key, float(row[key]), stamp, 0) for key in FINAL_METRICS if is_number(row.get(key))]
     metrics += [Metric(f"{key}_by_iteration", float(it[key]), stamp, int(it["iteration"]))

@@ -10,8 +10,9 @@ from pathlib import Path
 import pytest
 
 from orchestrator.grid import expand, load_grid
-from orchestrator.storage import ResultStore, utc_now
-from orchestrator.tracking import MlflowLog, sync
+from orchestrator.storage import ResultStore, trial_rows, utc_now
+from orchestrator.runner import failure
+from orchestrator.tracking import BackgroundTracker, MlflowLog, sync
 from orchestrator_support import parquet_rows, run, small_grid, start, stop_group, trial_runs, wait_for
 
 
@@ -86,7 +87,7 @@ def attempt(trial_id: str, status: str, launch_id: str = "launch-1") -> dict:
     return {"trial_id": trial_id, "status": status, "attempt_id": uuid.uuid4().hex, "finished_at": utc_now(),
             "dataset": "procedural", "sampler": "rand", "mode": "pixel", "n_poses": 5, "n_pixels": 10,
             "n_pts": 8, "seed": 0, "error_pct": 1.5 if status == "ok" else None, "field": "exact:x",
-            "query_view": 0, "error_message": None if status == "ok" else "boom", "launch_id": launch_id,
+            **({"query_view": 0} if status == "ok" else {}), "error_message": None if status == "ok" else "boom", "launch_id": launch_id,
             "params_json": '{"dataset": "procedural", "mode": "pixel", "n_pixels": 10, "n_poses": 5, '
                            '"n_pts": 8, "sampler": "rand", "seed": 0}'}
 
@@ -109,3 +110,24 @@ def test_sync_replaces_superseded_and_incomplete_runs_and_logs_missing_ones(tmp_
     assert runs["t1"].data.tags["mlflow.parentRunId"] != runs["t2"].data.tags["mlflow.parentRunId"]  # its launch
     assert [m.value for m in log.client.get_metric_history(runs["t2"].info.run_id, "error_pct_by_iteration")] == [3.0]
     assert sync(store, log) == {"trials": 2, "already_logged": 2, "logged": 0, "deleted": 0}
+
+
+def test_a_failed_trial_is_logged_as_a_failed_run_and_logging_goes_on(tmp_path):
+    """Rows as the launch makes them: a failed outcome has no metrics (no query_view)."""
+    specs = expand(load_grid(small_grid(tmp_path, str(tmp_path / "results"))))[:2]
+    try:
+        raise ValueError("query_view 99 is not a test view")
+    except ValueError as error:
+        failed = failure(specs[0].trial_id, error)
+    ok = {"trial_id": specs[1].trial_id, "status": "ok", "error_message": None, "iterations": [],
+          "metrics": {"query_view": 3, "error_pct": 1.5, "forward_passes": 100}}
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    tracker = BackgroundTracker(lambda: MlflowLog(uri, "quickstart", "results"), "launch-1", "quickstart", 2)
+    for spec, outcome in [(specs[0], failed), (specs[1], ok)]:
+        tracker.log(*trial_rows(spec, outcome, 1, "launch-1", "exact"))
+    tracker.close(timeout=60)
+    assert tracker.error is None and tracker.logged == 2
+    runs = {r.data.tags["nerfloc.trial_id"]: r for r in trial_runs(uri, "quickstart")}
+    assert runs[specs[0].trial_id].info.status == "FAILED" and "query_view" not in runs[specs[0].trial_id].data.params
+    assert "query_view 99" in runs[specs[0].trial_id].data.tags["nerfloc.error_message"]
+    assert runs[specs[1].trial_id].info.status == "FINISHED" and runs[specs[1].trial_id].data.params["query_view"] == "3"
