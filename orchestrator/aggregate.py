@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 import io
+import os
+import shutil
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from functools import cached_property
@@ -79,7 +81,8 @@ def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Re
         ("The paper's tables", [t for t in ours.values() if not t.data.empty]),  # the notes say why not
         ("Figures", plots),
         ("Comparison with the paper", comparison_tables(ours, n_pixels, n_poses) if ours else []),
-        ("Statistics beyond the paper", [stats.sampler_pairs_table(trials)] if ours else []),
+        ("Statistics beyond the paper", [stats.sampler_pairs_table(trials)] if ours and trials["sampler"].nunique() > 1
+         else []),  # pairs need two samplers
         ("Failed trials", [failed_table(results.failed)] if not results.failed.empty else []),
     ]
     report.sections = [(title, items) for title, items in sections if items]
@@ -222,16 +225,39 @@ def coverage_notes(results: Results, n_pixels: int, n_poses: int) -> list[str]:
     return notes
 
 
+REPORT_ENTRIES = ("tables", "figures", "report.md", "index.html")  # what write_report puts in its folder
+
+
 def write_report(report: Report, out: Path) -> None:
+    """Write the report into a folder beside ``out``, then move each of its entries into ``out``
+    in place of the previous report's: a failure on the way leaves the previous report as it was,
+    never half a report (other files in ``out`` are left alone)."""
+    out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)
+    staging, old = (out.parent / f".{out.name}.{what}-{os.getpid()}" for what in ("partial", "old"))
+    for folder in (staging, old):
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir()
+    try:
+        write_files(report, staging)
+        for name in REPORT_ENTRIES:
+            if (out / name).exists():
+                (out / name).replace(old / name)
+            (staging / name).replace(out / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def write_files(report: Report, out: Path) -> None:
+    (out / "tables").mkdir()
+    (out / "figures").mkdir()
     for table in report.tables:
         table.write(out / "tables")
     for item in report.figures:
         item.write(out / "figures")
     (out / "report.md").write_text(render_markdown(report))
-    partial = out / ".index.html.partial"  # a browser reloading the page never sees half of it
-    partial.write_text(render_page(report))
-    partial.replace(out / "index.html")
+    (out / "index.html").write_text(render_page(report))
 
 
 def render_markdown(report: Report) -> str:

@@ -20,7 +20,7 @@ import yaml
 
 from orchestrator.grid import Grid, GridError, TrialSpec, expand, load_grid
 
-EXIT_BAD_GRID, EXIT_MISSING_DATA, EXIT_LOCKED = 2, 3, 4
+EXIT_BAD_GRID, EXIT_MISSING_DATA, EXIT_LOCKED, EXIT_ALL_FAILED, EXIT_AGGREGATE_FAILED = 2, 3, 4, 5, 6
 FLUSH_SECONDS, FLUSH_ROWS = 2.0, 256
 # Ray 2.61's servers (GCS, raylet, object manager, workers' gRPC, agents) listen on loopback only when
 # the node's address is 127.0.0.1, but ray.init turns _node_ip_address="127.0.0.1" into the machine's
@@ -319,7 +319,12 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
         if ray.is_initialized():
             ray.shutdown()
     summarise(store, plan, recorder, tracker, uri, time.monotonic() - started)
-    return 130 if status == "KILLED" else 0
+    if status == "KILLED":
+        return 130
+    if recorder and recorder.failed and not recorder.ok:
+        print(f"error: every trial of this launch failed ({recorder.failed})", file=sys.stderr)
+        return EXIT_ALL_FAILED
+    return 0
 
 
 def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: float) -> None:
@@ -339,20 +344,18 @@ def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: fl
     print("\n".join(lines), flush=True)
 
 
-def aggregate(results: str, grid_name: str) -> None:
-    """Run orchestrator.aggregate on the results, where that module exists; its output goes to
-    ``<results>/report`` (local results) or ``reports/<grid name>``."""
-    import importlib.util
+def aggregate(results: str, grid_name: str) -> bool:
+    """Run orchestrator.aggregate on the results; its output goes to ``<results>/report`` (local
+    results) or ``reports/<grid name>``. True when it succeeded."""
     import subprocess
 
     from orchestrator.storage import local_path
 
-    if importlib.util.find_spec("orchestrator.aggregate") is None:
-        return
     local = local_path(results)
     out = str(local / "report" if local else Path("reports") / grid_name)
     code = subprocess.call([sys.executable, "-m", "orchestrator.aggregate", results, "--out", out])
     print(f"aggregate: {'tables and figures in ' + out if code == 0 else f'failed (exit {code})'}", flush=True)
+    return code == 0
 
 
 def main(argv=None) -> int:
@@ -374,8 +377,8 @@ def main(argv=None) -> int:
               "(set --data-root or $NERFLOC_DATA_ROOT, or pass --skip-missing to leave them out)", file=sys.stderr)
         return EXIT_MISSING_DATA
     code = run(plan, args)
-    if code == 0 and not args.no_aggregate:
-        aggregate(plan.results, plan.grid.name)
+    if code in (0, EXIT_ALL_FAILED) and not args.no_aggregate and not aggregate(plan.results, plan.grid.name):
+        return code or EXIT_AGGREGATE_FAILED
     return code
 
 

@@ -226,3 +226,45 @@ def test_progress_against_the_launched_grid(tmp_path):
     progress = table(report, "progress").data.set_index("dataset")
     assert progress.loc["procedural"].to_dict() == {"done": 10, "failed": 2, "to run": len(planned) - 12, "all": len(planned)}
     assert report.metadata["trials done"] == f"10 of {len(planned)}"
+
+
+SHAPES = {
+    "one sampler": dict(datasets=("lego",), samplers=["rand"]),
+    "one sampler, one mode, one dataset": dict(datasets=("fern",), samplers=["MSER"], modes=("patch",)),
+    "two samplers, a dataset outside the paper": dict(datasets=("procedural",), samplers=["ORB", "rand"]),
+}
+
+
+@pytest.mark.parametrize("shape", sorted(SHAPES))
+def test_any_grid_shape_aggregates(tmp_path, shape):
+    rows = trial_rows(**SHAPES[shape])
+    write_results(tmp_path / "results", rows)
+    main([str(tmp_path / "results"), "--out", str(tmp_path / "out")])
+    assert (tmp_path / "out" / "index.html").is_file()
+    mean = pd.read_csv(tmp_path / "out" / "tables" / "mean_error.csv")
+    assert mean["n_trials"].sum() == len(rows)
+    assert (tmp_path / "out" / "tables" / "sampler_pairs.csv").exists() == (len(SHAPES[shape]["samplers"]) > 1)
+
+
+def test_a_failed_aggregate_leaves_the_previous_report_whole(tmp_path, monkeypatch):
+    import orchestrator.aggregate as aggregate
+
+    write_results(tmp_path / "results", trial_rows(datasets=("lego",), samplers=["rand", "MSER"]))
+    out = tmp_path / "out"
+    main([str(tmp_path / "results"), "--out", str(out)])
+    (out / "notes.txt").write_text("mine")
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+
+    def broken(report):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(aggregate, "render_page", broken)  # the last file written
+    with pytest.raises(OSError, match="disk full"):
+        main([str(tmp_path / "results"), "--out", str(out)])
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "results"]  # nothing left beside it
+
+    monkeypatch.undo()
+    write_results(tmp_path / "other", trial_rows(datasets=("lego",), samplers=["rand"]))
+    main([str(tmp_path / "other"), "--out", str(out)])  # a new report replaces the old one whole
+    assert not (out / "tables" / "sampler_pairs.csv").exists() and (out / "notes.txt").read_text() == "mine"

@@ -103,6 +103,23 @@ def test_resources_no_node_can_give_fail_at_once_naming_the_setting(tmp_path):
 
 
 @pytest.mark.slow
+def test_a_launch_whose_trials_all_failed_or_whose_aggregate_failed_exits_non_zero(tmp_path):
+    one = {"samplers": ["rand"], "modes": ["pixel"], "n_poses": [10], "seeds": [0]}
+    failing = small_grid(tmp_path, str(tmp_path / "failing"), trial={"query_view": 99},
+                         resources={"max_retries": 0}, **one)
+    out = run("orchestrator.launch", str(failing), "--no-progress", "--no-mlflow")
+    assert out.returncode == 5 and "every trial of this launch failed (1)" in out.stderr, out.stdout + out.stderr
+    assert "Failed trials" in (tmp_path / "failing" / "report" / "report.md").read_text()  # aggregated all the same
+
+    (tmp_path / "fine").mkdir()
+    (tmp_path / "fine" / "report").write_text("a file where the report folder goes")
+    out = run("orchestrator.launch", str(small_grid(tmp_path, str(tmp_path / "fine"), **one)), "--no-progress",
+              "--no-mlflow")
+    assert out.returncode == 6 and "aggregate: failed" in out.stdout, out.stdout + out.stderr
+    assert (ResultStore(tmp_path / "fine").trials()["status"] == "ok").all()
+
+
+@pytest.mark.slow
 def test_sigkill_mid_grid_then_relaunch_gives_every_trial_once_and_a_second_launch_is_refused(tmp_path):
     results = tmp_path / "results"
     grid = small_grid(tmp_path, str(results), seeds=[0, 1, 2, 3], iterations=12,
