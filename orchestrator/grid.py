@@ -14,6 +14,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+from collections.abc import Hashable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -29,6 +30,15 @@ AXES = ("samplers", "modes", "n_poses", "n_pixels", "n_pts", "seeds")
 TRIAL_KEYS_FROM_GRID = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed", "iterations", "sigma_e")
 
 PositiveInt = Annotated[int, Field(gt=0)]
+MAX_GRID_BYTES = 1_000_000  # a grid file is a few kB; the full grid is under 2 kB
+MAX_GRID_NODES = 100_000  # YAML nodes of a grid with its aliases expanded (an alias bomb expands to billions)
+
+
+def not_only_dots(name: str) -> str:
+    """A name that becomes a folder (results/<grid name>, <dataset folder>/<name>) must not be . or .."""
+    if set(name) == {"."}:
+        raise ValueError(f"{name!r} names no folder of its own: use letters or digits")
+    return name
 
 
 def trial_keys_are_not_axes(values: dict) -> dict:
@@ -62,6 +72,8 @@ class DatasetSpec(Strict):
     @classmethod
     def _trial_keys_are_not_axes(cls, values):
         return trial_keys_are_not_axes(values)
+
+    _name = field_validator("name")(not_only_dots)
 
     @model_validator(mode="after")
     def _path_is_relative(self):
@@ -160,6 +172,8 @@ class Grid(Strict):
     def _trial_keys_are_not_axes(cls, values):
         return trial_keys_are_not_axes(values)
 
+    _name = field_validator("name")(not_only_dots)
+
     @model_validator(mode="after")
     def _exact_field_needs_procedural(self):
         if self.field.type == "exact":
@@ -189,12 +203,7 @@ def load_grid(path: str | Path, overrides: list[str] = ()) -> Grid:
     """Read and validate a grid file, with ``key.sub=value`` overrides (values in YAML syntax,
     e.g. ``field.train.minutes=0.5``); any fault raises GridError naming the file and the key."""
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise GridError(f"{path}: cannot read grid file: {error.strerror}") from error
-    except yaml.YAMLError as error:
-        raise GridError(f"{path}: not valid YAML: {error}") from error
+    raw = parse_yaml(read_grid_text(path), f"{path}: the file ")
     if not isinstance(raw, dict):
         raise GridError(f"{path}: a grid file must be a mapping of keys, got {type(raw).__name__}")
     for override in overrides:
@@ -205,6 +214,20 @@ def load_grid(path: str | Path, overrides: list[str] = ()) -> Grid:
         raise GridError(f"{path}: invalid grid:\n{describe(error)}") from error
     check_settings(grid, path)
     return grid
+
+
+def read_grid_text(path: Path) -> str:
+    try:
+        with path.open("rb") as stream:
+            data = stream.read(MAX_GRID_BYTES + 1)
+    except OSError as error:
+        raise GridError(f"{path}: cannot read grid file: {error.strerror}") from error
+    if len(data) > MAX_GRID_BYTES:
+        raise GridError(f"{path}: larger than {MAX_GRID_BYTES:,} bytes: not a grid file")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise GridError(f"{path}: not UTF-8 text (byte {error.start}): save the grid file as UTF-8") from error
 
 
 def apply_override(raw: dict, override: str, path: Path) -> None:
@@ -218,10 +241,51 @@ def apply_override(raw: dict, override: str, path: Path) -> None:
         target = target.setdefault(part, {})
         if not isinstance(target, dict):
             raise GridError(f"{path}: override {override!r}: {part} is not a mapping")
+    target[last] = parse_yaml(value, f"{path}: override {override!r}: value ")
+
+
+class GridLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a key repeated in one mapping (plain PyYAML keeps the last)."""
+
+    def construct_mapping(self, node, deep=False):
+        first_lines = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if not isinstance(key, Hashable):
+                continue  # SafeLoader reports an unhashable key itself
+            if key in first_lines:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"repeated key {key!r} (first on line {first_lines[key] + 1})", key_node.start_mark)
+            first_lines[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep)
+
+
+def expanded_size(node, sizes: dict) -> int:
+    """Nodes of a composed YAML tree with every alias expanded (an alias is the node it names, so
+    shared nodes count once per use); linear in the distinct nodes."""
+    if id(node) not in sizes:
+        children = node.value if isinstance(node, yaml.SequenceNode) else \
+            [n for pair in node.value for n in pair] if isinstance(node, yaml.MappingNode) else []
+        sizes[id(node)] = 1 + sum(expanded_size(child, sizes) for child in children)
+    return sizes[id(node)]
+
+
+def parse_yaml(text: str, where: str):
+    """The value of a YAML text (grid file or override), or GridError: invalid YAML, a repeated key,
+    or more than MAX_GRID_NODES nodes once its aliases are expanded."""
+    loader = GridLoader(text)
     try:
-        target[last] = yaml.safe_load(value)
+        node = loader.get_single_node()
+        if node is not None and expanded_size(node, {}) > MAX_GRID_NODES:
+            raise GridError(f"{where}expands to more than {MAX_GRID_NODES:,} YAML nodes through its aliases "
+                            "(&anchor / *alias): not a grid")
+        return None if node is None else loader.construct_document(node)
     except yaml.YAMLError as error:
-        raise GridError(f"{path}: override {override!r}: value is not valid YAML: {error}") from error
+        raise GridError(f"{where}is not valid YAML: {error}") from error
+    except RecursionError as error:
+        raise GridError(f"{where}is nested too deeply to be a grid") from error
+    finally:
+        loader.dispose()
 
 
 def check_settings(grid: Grid, path: Path) -> None:

@@ -24,8 +24,18 @@ GOOD = {
 
 def write(tmp_path: Path, grid) -> Path:
     path = tmp_path / "grid.yaml"
-    path.write_text(grid if isinstance(grid, str) else yaml.safe_dump(grid))
+    if isinstance(grid, bytes):
+        path.write_bytes(grid)
+    else:
+        path.write_text(grid if isinstance(grid, str) else yaml.safe_dump(grid))
     return path
+
+
+def alias_bomb(levels: int = 9) -> str:
+    """A grid whose `trial:` holds 9**levels strings once its aliases are expanded (a "billion laughs")."""
+    lines = ["a0: &a0 [lol, lol, lol, lol, lol, lol, lol, lol, lol]"]
+    lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 9)}]" for i in range(1, levels)]
+    return yaml.safe_dump(GOOD) + "trial:\n" + "".join(f"  {line}\n" for line in lines)
 
 
 def changed(**changes) -> dict:
@@ -66,6 +76,13 @@ MALFORMED = {
     "value TrialConfig rejects": (changed(n_poses=[3]), "n_poses (3) must be at least n_top"),
     "not a mapping": ("- just\n- a list\n", "must be a mapping"),
     "not YAML": ("name: [unclosed\n", "not valid YAML"),
+    "repeated key": (yaml.safe_dump(GOOD) + "n_poses: [20]\n", "repeated key 'n_poses' (first on line"),
+    "repeated nested key": (yaml.safe_dump(GOOD) + "trial: {n_top: 3, n_top: 4}\n", "repeated key 'n_top'"),
+    "grid named ..": (changed(name=".."), "name: Value error, '..' names no folder of its own"),
+    "dataset named .": (changed(datasets=[{"name": ".", "format": "procedural"}]), "datasets.0.name: Value error"),
+    "alias bomb": (alias_bomb(), "expands to more than 100,000 YAML nodes through its aliases"),
+    "not UTF-8": (yaml.safe_dump(GOOD).encode() + b"description: caf\xe9\n", "not UTF-8 text"),
+    "too large": (yaml.safe_dump(GOOD) + "#" * 1_000_000, "larger than 1,000,000 bytes"),
 }
 
 
