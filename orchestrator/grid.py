@@ -31,6 +31,7 @@ TRIAL_KEYS_FROM_GRID = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_
 
 PositiveInt = Annotated[int, Field(gt=0)]
 MAX_GRID_BYTES = 1_000_000  # a grid file is a few kB; the full grid is under 2 kB
+STALL_SECONDS = 600.0  # a launch in which no worker was placed and no call returned for this long says why
 MAX_GRID_NODES = 100_000  # YAML nodes of a grid with its aliases expanded (an alias bomb expands to billions)
 
 
@@ -122,6 +123,7 @@ class Resources(Strict):
     trials_per_call: PositiveInt = 4  # trials sent to a worker in one call (scheduling overhead)
     max_retries: Annotated[int, Field(ge=0)] = 2  # extra attempts of a failed trial
     train_num_gpus: Annotated[float, Field(ge=0)] = 1.0  # for the training stage, where GPUs exist
+    stall_seconds: Annotated[float, Field(gt=0)] = STALL_SECONDS
 
 
 class ResultsSpec(Strict):

@@ -193,6 +193,9 @@ class Recorder:
         self.bar.update(1)
         self.tick()
 
+    def warn(self, message: str) -> None:
+        self.bar.write(f"warning: {message}", file=sys.stderr)
+
     def tick(self) -> None:
         if self.trials and (len(self.trials) >= FLUSH_ROWS or time.monotonic() - self.last_flush >= FLUSH_SECONDS):
             self.flush()
@@ -302,9 +305,9 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
             recorder = Recorder(store, tracker, launch_id, grid.field.type, len(todo), not args.no_progress)
             res = grid.resources
             scheduler = Scheduler(LocaliseRunner(res.batch_trials), by_key, res.num_cpus, res.num_gpus,
-                                  args.workers or res.workers, res.trials_per_call, res.max_retries)
+                                  args.workers or res.workers, res.trials_per_call, res.max_retries, res.stall_seconds)
             scheduler.run([Pending(t.trial_id, t.field_key, t.params) for t in todo],
-                          lambda p, o: recorder.add(specs[p.trial_id], p, o), recorder.tick)
+                          lambda p, o: recorder.add(specs[p.trial_id], p, o), recorder.tick, recorder.warn)
     except KeyboardInterrupt:
         status = "KILLED"
         print("\ninterrupted: the finished trials are saved; relaunch the same command to resume", file=sys.stderr)

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 
 import ray
 
+from orchestrator.grid import STALL_SECONDS
+
 IN_FLIGHT_PER_WORKER = 2
 MAX_FAILED_STARTS_PER_WORKER = 3
 
@@ -102,8 +104,9 @@ class Scheduler:
     """Runs trials on a pool of TrialWorker actors until every trial has an outcome."""
 
     def __init__(self, runner, scenes: dict[str, dict], num_cpus: float = 1.0, num_gpus: float = 0.0,
-                 workers: int | None = None, trials_per_call: int = 4, max_retries: int = 2):
-        self.runner, self.scenes = runner, scenes
+                 workers: int | None = None, trials_per_call: int = 4, max_retries: int = 2,
+                 stall_seconds: float = STALL_SECONDS):
+        self.runner, self.scenes, self.stall_seconds = runner, scenes, stall_seconds
         self.options = worker_options(num_cpus, num_gpus)
         self.n_workers = workers or default_workers(self.options)
         self.trials_per_call, self.max_retries = trials_per_call, max_retries
@@ -117,24 +120,47 @@ class Scheduler:
         actor = TrialWorker.options(**self.options).remote(self.runner, int(max(1, self.options["num_cpus"])))
         self.starting[actor.ready.remote()] = actor
 
-    def run(self, trials: list[Pending], on_outcome, on_tick=lambda: None) -> None:
+    def run(self, trials: list[Pending], on_outcome, on_tick=lambda: None, on_stall=print) -> None:
         """Run ``trials``; ``on_outcome(pending, outcome)`` gets each final outcome as it arrives,
-        ``on_tick()`` is called at least once a second."""
+        ``on_tick()`` is called at least once a second, ``on_stall(message)`` every ``stall_seconds``
+        in which no worker was placed and no call returned."""
         for trial in trials:
             self.queues.setdefault(trial.key, deque()).append(trial)
         self.n_workers = min(self.n_workers, -(-len(trials) // self.trials_per_call))  # no idle workers
         for _ in range(self.n_workers):
             self.start_worker()
+        progress = time.monotonic()
         try:
             while self.calls or any(self.queues.values()):
                 self.dispatch()
                 ready, _ = ray.wait([*self.calls, *self.starting], num_returns=1, timeout=1.0)
                 for ref in ready:
                     self.settle(ref, on_outcome)
+                if ready:
+                    progress = time.monotonic()
+                elif time.monotonic() - progress >= self.stall_seconds:
+                    on_stall(self.stall_message(time.monotonic() - progress))
+                    progress = time.monotonic()
                 on_tick()
         finally:
             for actor in [*self.starting.values(), *(s.actor for s in self.slots)]:
                 ray.kill(actor)
+
+    def stall_message(self, seconds: float) -> str:
+        """Why nothing has happened for ``seconds``: the workers Ray has not placed, the calls running."""
+        free = ray.available_resources()
+        queued = sum(len(q) for q in self.queues.values())
+        lines = [f"no progress for {seconds:.0f} s: {len(self.slots)} of {self.n_workers} workers running, "
+                 f"{len(self.calls)} calls of up to {self.trials_per_call} trials running, {queued} trials queued"]
+        if self.starting:
+            lines.append(f"{len(self.starting)} workers not started yet (Ray places each where "
+                         f"{self.options['num_cpus']:g} CPUs and {self.options['num_gpus']:g} GPUs are free; free now: "
+                         f"{free.get('CPU', 0):g} CPUs, {free.get('GPU', 0):g} GPUs): their processes are starting, "
+                         "or other jobs hold the cluster's resources")
+        if self.calls:
+            lines.append(f"the running trials have taken longer than {seconds:.0f} s so far: slow settings, or a "
+                         "hung worker (stop with Ctrl-C; a relaunch resumes)")
+        return "\n  ".join(lines)
 
     def dispatch(self) -> None:
         for slot in self.slots:

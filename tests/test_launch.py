@@ -120,6 +120,18 @@ def test_a_launch_whose_trials_all_failed_or_whose_aggregate_failed_exits_non_ze
 
 
 @pytest.mark.slow
+def test_a_launch_without_progress_says_why(tmp_path):
+    grid = small_grid(tmp_path, str(tmp_path / "results"), samplers=["rand"], modes=["pixel"], n_poses=[10], seeds=[0],
+                      iterations=1000, resources={"num_cpus": 1, "stall_seconds": 1})
+    out = run("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--no-mlflow")
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "warning: no progress for 1 s: 0 of 1 workers running, 0 calls" in out.stderr  # while the worker starts
+    assert "1 workers not started yet" in out.stderr
+    assert "1 of 1 workers running, 1 calls of up to 4 trials running, 0 trials queued" in out.stderr  # its trial
+    assert "the running trials have taken longer than 1 s so far" in out.stderr
+
+
+@pytest.mark.slow
 def test_sigkill_mid_grid_then_relaunch_gives_every_trial_once_and_a_second_launch_is_refused(tmp_path):
     results = tmp_path / "results"
     grid = small_grid(tmp_path, str(results), seeds=[0, 1, 2, 3], iterations=12,
