@@ -161,13 +161,14 @@ def dry_run(plan: Plan) -> str:
 
 class Recorder:
     """The driver's side of every finished trial: Parquet (buffered, flushed every few seconds),
-    MLflow (queued), and the progress bar."""
+    MLflow (queued once its Parquet part is written: MLflow holds only what Parquet holds), and
+    the progress bar."""
 
     def __init__(self, store, tracker, launch_id: str, field_name: str, total: int, progress: bool):
         from tqdm import tqdm
 
         self.store, self.tracker, self.launch_id, self.field_name = store, tracker, launch_id, field_name
-        self.trials, self.iterations = [], []
+        self.trials, self.iterations, self.unlogged = [], [], []
         self.last_flush = time.monotonic()
         self.ok = self.failed = self.forward_passes = 0
         self.started = time.monotonic()
@@ -179,8 +180,7 @@ class Recorder:
         row, iterations = trial_rows(spec, outcome, pending.attempts, self.launch_id, self.field_name)
         self.trials.append(row)
         self.iterations += iterations
-        if self.tracker:
-            self.tracker.log(row, iterations)
+        self.unlogged.append((row, iterations))
         if row["status"] == "ok":
             self.ok += 1
             self.forward_passes += row["forward_passes"] or 0
@@ -202,7 +202,9 @@ class Recorder:
 
     def flush(self) -> None:
         self.store.write(self.trials, self.iterations)
-        self.trials, self.iterations = [], []
+        for row, iterations in self.unlogged if self.tracker else []:
+            self.tracker.log(row, iterations)
+        self.trials, self.iterations, self.unlogged = [], [], []
         self.last_flush = time.monotonic()
 
     def close(self) -> None:

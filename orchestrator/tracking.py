@@ -119,6 +119,14 @@ class MlflowLog:
     def finish_parent(self, parent_id: str, status: str = "FINISHED") -> None:
         self.client.set_terminated(parent_id, status)
 
+    def close_stale_runs(self) -> int:
+        """Mark FAILED every run of this results location still RUNNING: runs of a launch that was
+        killed. Only the holder of the results lock (a launch, before its first run, or sync) calls this."""
+        stale = self.search("attributes.status = 'RUNNING'")
+        for run in stale:
+            self.client.set_terminated(run.info.run_id, "FAILED")
+        return len(stale)
+
     def search(self, filter_string: str) -> list:
         """Every active run of this results location matching a filter."""
         query = f"tags.`{TAG}results` = '{self.results}' and {filter_string}"
@@ -159,6 +167,7 @@ class BackgroundTracker:
     def _work(self) -> None:
         try:
             log = self._connect()
+            log.close_stale_runs()
             parent = log.parent_run(*self._launch)
             while True:
                 item = self._queue.get()
@@ -176,9 +185,11 @@ class BackgroundTracker:
 def sync(store: ResultStore, log: MlflowLog) -> dict:
     """Make the child runs of a results location match its trials table exactly.
 
-    Logs the kept attempt of every trial that has no complete run, deletes runs of superseded
-    attempts and runs left incomplete by an interruption. Idempotent.
+    Marks FAILED the runs a killed launch left RUNNING, logs the kept attempt of every trial that
+    has no complete run, deletes runs of superseded attempts and runs left incomplete by an
+    interruption. Idempotent.
     """
+    log.close_stale_runs()
     trials = store.trials()
     iterations = store.iterations()
     kept = dict(zip(trials["attempt_id"], trials.to_dict("records")))
@@ -199,4 +210,7 @@ def sync(store: ResultStore, log: MlflowLog) -> dict:
         if row["launch_id"] not in parents:
             parents[row["launch_id"]] = log.parent_run(row["launch_id"], "sync", len(trials))
         log.log_trial(parents[row["launch_id"]], row, by_attempt.get(attempt, []))
+    for parent in parents.values():  # stale ones were closed above: a running one is new
+        if log.client.get_run(parent).info.status == "RUNNING":
+            log.finish_parent(parent)
     return {"trials": len(kept), "already_logged": len(logged), "logged": len(missing), "deleted": deleted}

@@ -97,9 +97,14 @@ def test_resources_no_node_can_give_fail_at_once_naming_the_setting(tmp_path):
     cpus = os.cpu_count()
     grid = small_grid(tmp_path, str(tmp_path / "results"), samplers=["rand"], modes=["pixel"],
                       resources={"num_cpus": cpus + 2})
-    out = run("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--no-mlflow", timeout=120)
+    out = run("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", timeout=120)
     assert out.returncode == 2, out.stdout + out.stderr
     assert f"resources.num_cpus is {cpus + 2}, but the largest node of the cluster has {cpus} CPUs" in out.stderr
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(f"sqlite:///{tmp_path / 'results' / 'mlflow.db'}")
+    [launch] = client.search_runs([client.get_experiment_by_name("quickstart").experiment_id])
+    assert launch.info.status == "FAILED"  # a launch that ended in an error is no FINISHED run
 
 
 @pytest.mark.slow

@@ -131,3 +131,49 @@ def test_a_failed_trial_is_logged_as_a_failed_run_and_logging_goes_on(tmp_path):
     assert runs[specs[0].trial_id].info.status == "FAILED" and "query_view" not in runs[specs[0].trial_id].data.params
     assert "query_view 99" in runs[specs[0].trial_id].data.tags["nerfloc.error_message"]
     assert runs[specs[1].trial_id].info.status == "FINISHED" and runs[specs[1].trial_id].data.params["query_view"] == "3"
+
+
+def test_mlflow_gets_a_trial_only_once_its_parquet_part_is_written(tmp_path):
+    from orchestrator.launch import Recorder
+    from orchestrator.placement import Pending
+
+    events = []
+
+    class Store:
+        def write(self, trials, iterations):
+            events.append(("parquet", [t["trial_id"] for t in trials]))
+
+    class Tracker:
+        def log(self, row, iterations):
+            events.append(("mlflow", row["trial_id"]))
+
+    specs = expand(load_grid(small_grid(tmp_path, str(tmp_path / "results"))))[:2]
+    recorder = Recorder(Store(), Tracker(), "launch-1", "exact", len(specs), progress=False)
+    for spec in specs:
+        outcome = {"trial_id": spec.trial_id, "status": "ok", "error_message": None, "iterations": [],
+                   "metrics": {"query_view": 0, "error_pct": 1.0, "forward_passes": 10}}
+        recorder.add(spec, Pending(spec.trial_id, spec.field_key, spec.params, 1), outcome)
+    assert events == []  # buffered: neither is in Parquet yet
+    recorder.close()
+    assert events == [("parquet", [s.trial_id for s in specs])] + [("mlflow", s.trial_id) for s in specs]
+
+
+def test_a_launch_or_sync_closes_the_runs_a_killed_launch_left_running(tmp_path):
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    killed = MlflowLog(uri, "grid", store.canonical)
+    parent = killed.parent_run("launch-1", "grid", 2)
+    child = killed.client.create_run(killed.experiment_id, tags={"nerfloc.role": "trial",
+                                                                 "nerfloc.results": store.canonical})
+    other = MlflowLog(uri, "grid", "elsewhere").parent_run("launch-0", "grid", 1)  # another results location
+
+    tracker = BackgroundTracker(lambda: MlflowLog(uri, "grid", store.canonical), "launch-2", "grid", 0)
+    tracker.close(timeout=60)
+    status = {r.info.run_id: r.info.status for r in killed.client.search_runs([killed.experiment_id])}
+    assert status[parent] == "FAILED" and status[child.info.run_id] == "FAILED" and status[other] == "RUNNING"
+    assert sorted(status.values()).count("FINISHED") == 1  # the relaunch's own parent
+
+    again = killed.parent_run("launch-3", "grid", 0)  # killed too; then sync
+    sync(store, killed)
+    assert killed.client.get_run(again).info.status == "FAILED"
