@@ -206,9 +206,10 @@ def progress_table(results: Results, planned: pd.DataFrame) -> Table:
 def coverage_notes(results: Results, n_pixels: int, n_poses: int) -> list[str]:
     """What the results lack against the paper's datasets, samplers and modes, and what failed."""
     trials = results.trials
+    notes = [f"Unreadable part file skipped (the next launch sets it aside in quarantine/ and reruns its trials): "
+             f"{path}: {why}" for path, why in sorted(results.unreadable.items())]
     if trials.empty:
-        return ["No trial has finished yet: no tables or figures."]
-    notes = []
+        return notes + ["No trial has finished yet: no tables or figures."]
     for column, known in PAPER_ORDER.items():
         absent = [value for value in known if value not in set(trials[column])]
         if absent:

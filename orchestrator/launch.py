@@ -276,6 +276,8 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
     started = time.monotonic()
     grid = plan.grid
     store.makedirs()
+    for line in store.quarantine():
+        print(f"warning: unreadable part file set aside in quarantine/, its trials run again: {line}", file=sys.stderr)
     store.write_text("grid.yaml", plan.grid_text)
     done = store.finished_ids(args.retry_failed)
     missing = set(plan.missing)

@@ -29,7 +29,6 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import pyarrow as pa
-import pyarrow.dataset as ds
 import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
@@ -93,6 +92,7 @@ class ResultStore:
         self.location = str(location)
         self.fs, self.root = open_location(location)
         self._sequence = 0
+        self.unreadable: dict[str, str] = {}  # part files read() skipped -> why
 
     @property
     def canonical(self) -> str:
@@ -123,19 +123,46 @@ class ResultStore:
         data = pa.Table.from_pylist(rows, schema=TABLES[table])
         final = self.path(table, name)
         if not is_local(self.fs):  # object stores publish an object only when its upload is complete
-            pq.write_table(data, final, filesystem=self.fs)
+            pq.write_table(data, final, filesystem=self.fs, write_page_checksum=True)
             return
         partial = self.path(table, f".{name}.partial")
-        pq.write_table(data, partial, filesystem=self.fs)
+        pq.write_table(data, partial, filesystem=self.fs, write_page_checksum=True)  # read() verifies them
         self.fs.move(partial, final)
 
+    def parts(self, table: str) -> list[str]:
+        """The part files of a table (hidden partial files and any other file left out)."""
+        infos = self.fs.get_file_info(pafs.FileSelector(self.path(table), allow_not_found=True))
+        return sorted(info.path for info in infos if info.type == pafs.FileType.File
+                      and info.base_name.endswith(".parquet") and not info.base_name.startswith((".", "_")))
+
     def read(self, table: str) -> pa.Table:
-        """Every row of a table as written (duplicates included); empty if nothing is written yet."""
-        path = self.path(table)
-        if self.fs.get_file_info(path).type != pafs.FileType.Directory:
-            return TABLES[table].empty_table()
-        dataset = ds.dataset(path, filesystem=self.fs, format="parquet", schema=TABLES[table])
-        return dataset.to_table()
+        """Every row of a table as written (duplicates included); empty if nothing is written yet.
+        A part file that cannot be read whole (truncated, empty, a page checksum that does not
+        match) is skipped and recorded in ``unreadable``."""
+        tables = []
+        for part in self.parts(table):
+            try:
+                tables.append(pq.read_table(part, filesystem=self.fs, schema=TABLES[table],
+                                            page_checksum_verification=True))
+            except (pa.ArrowException, OSError) as error:
+                self.unreadable[part] = f"{type(error).__name__}: {error}".splitlines()[0][:300]
+        return pa.concat_tables(tables) if tables else TABLES[table].empty_table()
+
+    def quarantine(self) -> list[str]:
+        """Move every unreadable part file, with the part of the same name in the other table, to
+        ``quarantine/<table>/`` (never deleted), so that their trials count as not run. Only the
+        holder of the results lock calls this. Returns one line per unreadable file: path and why."""
+        self.unreadable.clear()
+        for table in TABLES:
+            self.read(table)
+        for name in sorted({path.rsplit("/", 1)[-1] for path in self.unreadable}):
+            for table in TABLES:
+                source = self.path(table, name)
+                if self.fs.get_file_info(source).type == pafs.FileType.File:
+                    self.fs.create_dir(self.path("quarantine", table), recursive=True)
+                    self.fs.move(source, self.path("quarantine", table, name))
+        found, self.unreadable = self.unreadable, {}
+        return [f"{path}: {why}" for path, why in sorted(found.items())]
 
     def trials(self):
         """The trials table as a DataFrame, one row per trial_id (last ok attempt, else last)."""

@@ -268,3 +268,17 @@ def test_a_failed_aggregate_leaves_the_previous_report_whole(tmp_path, monkeypat
     write_results(tmp_path / "other", trial_rows(datasets=("lego",), samplers=["rand"]))
     main([str(tmp_path / "other"), "--out", str(out)])  # a new report replaces the old one whole
     assert not (out / "tables" / "sampler_pairs.csv").exists() and (out / "notes.txt").read_text() == "mine"
+
+
+def test_an_unreadable_part_is_skipped_and_named(tmp_path):
+    rows = trial_rows(datasets=("lego",), samplers=["rand", "MSER"])
+    write_results(tmp_path / "results", rows)  # two parts
+    first = sorted((tmp_path / "results" / "trials").glob("*.parquet"))[0]
+    first.write_bytes(first.read_bytes()[:100])
+    (tmp_path / "results" / "trials" / "notes.txt").write_text("a stray file")
+    main([str(tmp_path / "results"), "--out", str(tmp_path / "out")])
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert f"Unreadable part file skipped (the next launch sets it aside in quarantine/ and reruns its trials): {first}" \
+        in report
+    n_left = len(read_results(tmp_path / "results").trials)
+    assert 0 < n_left < len(rows) and pd.read_csv(tmp_path / "out" / "tables" / "mean_error.csv")["n_trials"].sum() == n_left

@@ -137,6 +137,23 @@ def test_a_launch_without_progress_says_why(tmp_path):
 
 
 @pytest.mark.slow
+def test_a_relaunch_sets_unreadable_parts_aside_and_reruns_their_trials(tmp_path):
+    results = tmp_path / "results"
+    grid = small_grid(tmp_path, str(results), samplers=["rand"], modes=["pixel"], n_poses=[10])
+    args = ("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--no-mlflow")
+    assert run(*args).returncode == 0
+    parts = sorted((results / "trials").glob("*.parquet"))
+    for part in parts:
+        part.write_bytes(part.read_bytes()[:-20])  # truncated: no footer
+    out = run(*args)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert out.stderr.count("warning: unreadable part file set aside in quarantine/") == len(parts)
+    assert "0 already done or skipped, 2 to run" in out.stdout
+    assert sorted(p.name for p in (results / "quarantine" / "trials").iterdir()) == [p.name for p in parts]
+    assert len(ResultStore(results).trials()) == 2
+
+
+@pytest.mark.slow
 def test_sigkill_mid_grid_then_relaunch_gives_every_trial_once_and_a_second_launch_is_refused(tmp_path):
     results = tmp_path / "results"
     grid = small_grid(tmp_path, str(results), seeds=[0, 1, 2, 3], iterations=12,

@@ -106,3 +106,44 @@ def test_heartbeat_lock_refuses_a_live_holder_and_takes_over_a_stale_one():
         stream.write(json.dumps({"launch_id": "dead", "heartbeat": time.time() - 5}).encode())
     with HeartbeatLock(fs, path, "third", "here", stale=1.0) as third:
         assert third.read()["launch_id"] == "third"
+
+
+def test_unreadable_parts_are_skipped_named_and_set_aside_with_their_twin(tmp_path):
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    for trial_id in ("cut", "fine", "cut-iterations"):
+        attempt = row(trial_id)
+        store.write([attempt], [{"trial_id": trial_id, "iteration": 1, "attempt_id": attempt["attempt_id"]}])
+    results = tmp_path / "results"
+    name = {pd.read_parquet(part)["trial_id"][0]: part.name for part in (results / "trials").glob("*.parquet")}
+    for path in (results / "trials" / name["cut"], results / "iterations" / name["cut-iterations"]):
+        path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])  # truncated
+    (results / "trials" / "part-empty.parquet").write_bytes(b"")
+    (results / "trials" / "notes.txt").write_text("not a part")
+
+    assert sorted(store.trials()["trial_id"]) == ["cut-iterations", "fine"]  # a reader skips what it cannot read
+    assert sorted(store.unreadable) == [str(results / "trials" / n) for n in sorted(["part-empty.parquet", name["cut"]])]
+
+    found = store.quarantine()  # what a launch does first
+    assert len(found) == 3 and all(":" in line for line in found)
+    assert store.finished_ids() == {"fine"}  # the others run again
+    assert sorted(p.name for p in (results / "quarantine" / "trials").iterdir()) == \
+        sorted(["part-empty.parquet", name["cut"], name["cut-iterations"]])
+    assert sorted(p.name for p in (results / "quarantine" / "iterations").iterdir()) == \
+        sorted([name["cut"], name["cut-iterations"]])
+    assert (results / "trials" / "notes.txt").read_text() == "not a part" and store.quarantine() == []
+
+
+def test_a_flipped_bit_in_a_data_page_is_detected(tmp_path):
+    import struct
+
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    store.write([row("a", error_pct=1.2345678901)], [])
+    [part] = (tmp_path / "results" / "trials").glob("*.parquet")
+    data = bytearray(part.read_bytes())
+    at = data.find(struct.pack("<d", 1.2345678901))
+    assert at > 0  # the value as stored in its data page
+    data[at] ^= 1  # its lowest mantissa bit: a plausible value, 1.2345678901000002
+    part.write_bytes(bytes(data))
+    assert store.trials().empty and "checksum" in store.unreadable[str(part)].lower()

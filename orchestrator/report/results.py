@@ -6,7 +6,7 @@ failed attempts never count, and a trial with no `ok` attempt is reported as fai
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
@@ -23,6 +23,7 @@ class Results:
     failed: pd.DataFrame  # the last attempt of each trial with no ok attempt
     likelihood: pd.DataFrame  # the likelihood study's rows (likelihood/*.csv), with `source`
     grid_text: str | None  # the launched grid (grid.yaml), if present
+    unreadable: dict[str, str] = field(default_factory=dict)  # part files skipped -> why
 
 
 def read_results(location: str | Path) -> Results:
@@ -40,6 +41,7 @@ def read_results(location: str | Path) -> Results:
         failed=latest[~ok].reset_index(drop=True),
         likelihood=read_likelihood(directory / "likelihood") if directory else pd.DataFrame(),
         grid_text=read_text(store, "grid.yaml"),
+        unreadable=store.unreadable,
     )
 
 
