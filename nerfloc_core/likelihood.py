@@ -10,8 +10,11 @@ def average_error(rendered: torch.Tensor, observed: torch.Tensor, colour_scale: 
 
     rendered: (n_poses, n_pixels, 3); observed: (n_pixels, 3); both in [0, 1]. Returns (n_poses,).
     The square root of a squared scalar difference is its absolute value, so Eq. 2 is the mean
-    absolute difference over pixels and channels.
+    absolute difference over pixels and channels. Non-finite rendered colours raise ValueError:
+    NaN weights would rank particles arbitrarily and still give plausible-looking pose errors.
     """
+    if not torch.isfinite(rendered).all():
+        raise ValueError("the field rendered non-finite colours (NaN or inf): check its weights and the scene")
     return (rendered - observed[None]).abs().mean(dim=(1, 2)) * colour_scale
 
 

@@ -13,6 +13,7 @@ A trial outcome is a dict ``{"trial_id", "status": "ok" | "failed", "metrics", "
 from __future__ import annotations
 
 import io
+import math
 import os
 import tempfile
 import traceback
@@ -115,11 +116,20 @@ def load_scene_field(scene: dict, device: str):
 
     fs, path = open_location(field["location"])
     if is_local(fs):
-        return load_field(path, device)[0]
+        return finite_field(load_field(path, device)[0], field["location"])
     with tempfile.TemporaryDirectory() as tmp:  # a checkpoint on an object store: fetch it first
         local = Path(tmp) / Path(path).name
         local.write_bytes(read_bytes(field["location"]))
-        return load_field(local, device)[0]
+        return finite_field(load_field(local, device)[0], field["location"])
+
+
+def finite_field(field, location: str):
+    """The field, if every weight is finite (NaN weights render plausible-looking errors)."""
+    bad = [name for name, tensor in field.state_dict().items()
+           if tensor.is_floating_point() and not torch.isfinite(tensor).all()]
+    if bad:
+        raise ValueError(f"field {location} has non-finite (NaN or inf) weights in {', '.join(bad[:5])}")
+    return field
 
 
 def failure(trial_id: str, error: BaseException) -> dict:
@@ -129,8 +139,13 @@ def failure(trial_id: str, error: BaseException) -> dict:
 
 
 def success(trial_id: str, result) -> dict:
-    return {"trial_id": trial_id, "status": "ok", "error_message": None,
-            "metrics": {k: getattr(result, k) for k in METRICS},
+    """The outcome of a finished trial: ok, or failed if an error it reports is not finite."""
+    metrics = {k: getattr(result, k) for k in METRICS}
+    bad = {k: v for k, v in metrics.items() if isinstance(v, float) and not math.isfinite(v)}
+    if bad:
+        return {"trial_id": trial_id, "status": "failed", "metrics": {}, "iterations": [],
+                "error_message": f"non-finite result {bad}: the field or the scene gives NaN or inf"}
+    return {"trial_id": trial_id, "status": "ok", "error_message": None, "metrics": metrics,
             "iterations": [{k: getattr(it, k) for k in ITERATION_FIELDS} for it in result.iterations]}
 
 

@@ -154,6 +154,14 @@ def test_llff_count_mismatch_and_corrupt_files_are_named(fern_copy):
         load_llff(fern_copy)
 
 
+def test_llff_depth_bounds_of_zero_are_refused(fern_copy):
+    rows = np.load(fern_copy / "poses_bounds.npy")
+    rows[3, 15] = 0.0  # 1 / min bound would scale the scene to infinity: nan% errors
+    np.save(fern_copy / "poses_bounds.npy", rows)
+    with pytest.raises(DatasetError, match=r"depth bounds \(columns 15, 16\) must be positive, got 0 in row 3"):
+        load_llff(fern_copy)
+
+
 def _ref_normalize(x):
     return x / np.linalg.norm(x)
 

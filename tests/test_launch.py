@@ -8,6 +8,7 @@ import signal
 import time
 
 import pytest
+import torch
 
 from orchestrator.fields_cache import scene_for
 from orchestrator.grid import expand, load_grid
@@ -42,6 +43,46 @@ def test_a_failing_trial_is_an_outcome_not_an_exception(loaded):
     bad = {"dataset": "procedural", "n_poses": 6, "n_pixels": 20, "n_pts": 8, "iterations": 2, "query_view": 99}
     [outcome] = LocaliseRunner().run(loaded, [("t", bad)], "cpu")
     assert outcome["status"] == "failed" and "query_view 99" in outcome["error_message"]
+
+
+def test_a_field_with_nan_weights_fails_its_trials_with_a_message(tmp_path):
+    import torch
+
+    from nerfloc_core.fields.grid import GridField
+    from nerfloc_core.fields.io import save_field
+    from orchestrator.runner import load_scene_field
+
+    field = GridField([-1.5] * 3, [1.5] * 3, [8] * 3)
+    with torch.no_grad():
+        next(field.parameters()).view(-1)[0] = float("nan")
+    path = save_field(field, tmp_path / "field.pt")
+    with pytest.raises(ValueError, match=r"field .*field\.pt has non-finite \(NaN or inf\) weights in "):
+        load_scene_field({"field": {"type": "checkpoint", "location": str(path)}}, "cpu")
+
+
+def test_a_trial_whose_errors_are_not_finite_fails_with_a_message(loaded):
+    from nerfloc_core.fields.base import Field
+
+    class NanField(Field):  # a field that renders NaN colours
+        def forward(self, points, view_dirs):
+            return torch.full_like(points, float("nan")), torch.ones(points.shape[0])
+
+    field, dataset = loaded
+    trial = {"dataset": "procedural", "n_poses": 6, "n_pixels": 20, "n_pts": 8, "iterations": 2, "seed": 0}
+    [outcome] = LocaliseRunner().run((NanField(), dataset), [("t", trial)], "cpu")
+    assert outcome["status"] == "failed" and "rendered non-finite colours" in outcome["error_message"], outcome
+
+
+def test_a_result_with_a_non_finite_error_is_a_failure():
+    from types import SimpleNamespace
+
+    from orchestrator.runner import METRICS, success
+
+    result = SimpleNamespace(**{k: 1.0 for k in METRICS}, iterations=[])
+    assert success("t", result)["status"] == "ok"
+    result.error_pct = float("nan")  # e.g. a scene scaled by 1 / 0
+    outcome = success("t", result)
+    assert outcome["status"] == "failed" and "non-finite result {'error_pct': nan}" in outcome["error_message"]
 
 
 @pytest.mark.slow

@@ -60,6 +60,9 @@ def read_poses_bounds(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise DatasetError(f"corrupt poses file {path}: {error}") from error
     if rows.ndim != 2 or rows.shape[1] != 17 or not np.all(np.isfinite(rows)):
         raise DatasetError(f"poses file {path} must be a finite (n, 17) array, got shape {rows.shape}")
+    if not np.all(rows[:, 15:] > 0):  # the scene is scaled by 1 / the smallest bound
+        raise DatasetError(f"poses file {path}: depth bounds (columns 15, 16) must be positive, "
+                           f"got {rows[:, 15:].min():g} in row {int(np.argmin(rows[:, 15:].min(axis=1)))}")
     matrices = rows[:, :15].reshape(-1, 3, 5)
     return matrices[:, :, :4], matrices[:, :, 4], rows[:, 15:]
 
