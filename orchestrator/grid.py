@@ -31,6 +31,9 @@ TRIAL_KEYS_FROM_GRID = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_
 
 PositiveInt = Annotated[int, Field(gt=0)]
 MAX_GRID_BYTES = 1_000_000  # a grid file is a few kB; the full grid is under 2 kB
+# The largest trial a worker is given: rays per iteration (n_poses x n_pixels; each (n_poses, n_pixels, 3)
+# float32 tensor is 200 MB at the limit) and samples per ray. The full grid's largest is 100 x 1000 x 64.
+MAX_RAYS_PER_ITERATION, MAX_PTS = 2**24, 4096
 STALL_SECONDS = 600.0  # a launch in which no worker was placed and no call returned for this long says why
 MAX_GRID_NODES = 100_000  # YAML nodes of a grid with its aliases expanded (an alias bomb expands to billions)
 
@@ -311,8 +314,19 @@ def check_settings(grid: Grid, path: Path) -> None:
     for trial in expand(grid):
         try:
             TrialConfig(**trial.params).validate()
+            check_size(trial.params)
         except (TypeError, ValueError) as error:
             raise GridError(f"{path}: invalid grid: trial {trial.params}: {error}") from error
+
+
+def check_size(params: dict) -> None:
+    """ValueError naming the limit when a trial is larger than a worker is given."""
+    rays = params["n_poses"] * params["n_pixels"]
+    if rays > MAX_RAYS_PER_ITERATION:
+        raise ValueError(f"n_poses x n_pixels = {rays:,} rays per iteration is more than the limit "
+                         f"{MAX_RAYS_PER_ITERATION:,}: lower n_poses or n_pixels")
+    if params["n_pts"] > MAX_PTS:
+        raise ValueError(f"n_pts {params['n_pts']:,} is more than the limit {MAX_PTS:,} samples per ray")
 
 
 def dataclass_keys(cls) -> set[str]:

@@ -149,6 +149,15 @@ def success(trial_id: str, result) -> dict:
             "iterations": [{k: getattr(it, k) for k in ITERATION_FIELDS} for it in result.iterations]}
 
 
+def check_pixel_count(config, dataset) -> None:
+    """A trial may not ask for more pixels than an image has: the sampler would render fewer, and
+    the tables would group the trial under the number asked for."""
+    camera = dataset.camera
+    if config.n_pixels > camera.height * camera.width:
+        raise ValueError(f"n_pixels {config.n_pixels} is more than the {camera.width}x{camera.height} = "
+                         f"{camera.height * camera.width} pixels of {dataset.name!r}'s images")
+
+
 class LocaliseRunner:
     """Runs trials of Algorithm 1 (nerfloc_core.localise) in a loaded scene."""
 
@@ -168,6 +177,8 @@ class LocaliseRunner:
             chunk = trials[start:start + self.batch_trials]
             try:
                 configs = [TrialConfig(**params) for _, params in chunk]
+                for config in configs:
+                    check_pixel_count(config, dataset)
                 if len(chunk) == 1:
                     results = [run_trial(configs[0], field, dataset, device)]
                 else:

@@ -74,6 +74,9 @@ MALFORMED = {
         changed(datasets=[{"name": "procedural", "format": "procedural", "train": {"minutes": 1}}]),
         "datasets[0].train: training settings need field type 'grid', not 'exact'"),
     "value TrialConfig rejects": (changed(n_poses=[3]), "n_poses (3) must be at least n_top"),
+    "a trial too large for a worker": (changed(n_poses=[5, 10**9]), "n_poses x n_pixels = 100,000,000,000 rays per "
+                                       "iteration is more than the limit 16,777,216"),
+    "too many samples per ray": (changed(n_pts=[10**6]), "n_pts 1,000,000 is more than the limit 4,096"),
     "not a mapping": ("- just\n- a list\n", "must be a mapping"),
     "not YAML": ("name: [unclosed\n", "not valid YAML"),
     "repeated key": (yaml.safe_dump(GOOD) + "n_poses: [20]\n", "repeated key 'n_poses' (first on line"),

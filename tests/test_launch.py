@@ -45,6 +45,15 @@ def test_a_failing_trial_is_an_outcome_not_an_exception(loaded):
     assert outcome["status"] == "failed" and "query_view 99" in outcome["error_message"]
 
 
+def test_more_pixels_than_the_image_has_fail_the_trial_naming_both(loaded):
+    field, dataset = loaded
+    pixels = dataset.camera.height * dataset.camera.width
+    trial = {"dataset": "procedural", "n_poses": 6, "n_pixels": pixels + 1, "n_pts": 8, "iterations": 2, "seed": 0}
+    [outcome] = LocaliseRunner().run(loaded, [("t", trial)], "cpu")
+    assert outcome["status"] == "failed"
+    assert f"n_pixels {pixels + 1} is more than the 40x40 = {pixels} pixels" in outcome["error_message"]
+
+
 def test_a_field_with_nan_weights_fails_its_trials_with_a_message(tmp_path):
     import torch
 
