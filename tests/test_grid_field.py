@@ -121,3 +121,25 @@ def test_bad_checkpoint_files_raise_errors_naming_the_file(tmp_path):
     torch.save(saved, wrong)
     with pytest.raises(CheckpointError, match="wrong.pt.*do not fit"):
         load_field(wrong)
+
+
+@pytest.mark.parametrize("case", ["empty file", "keys missing", "config missing its arguments", "config of empty lists"])
+def test_malformed_checkpoints_raise_checkpoint_errors_that_say_what_is_wrong(tmp_path, case):
+    from nerfloc_core.fields.io import FORMAT
+
+    path = tmp_path / "field.pt"
+    whole = {"format": FORMAT, "field_type": "grid", "state_dict": {}, "metadata": {}}
+    saved, expected = {
+        "empty file": (None, "is empty (0 bytes)"),
+        "keys missing": ({"format": FORMAT}, "checkpoint without ['config', 'field_type', 'metadata', 'state_dict']"),
+        "config missing its arguments": ({**whole, "config": {}}, "does not make a grid field: TypeError"),
+        "config of empty lists": ({**whole, "config": {"bbox_min": [], "bbox_max": [], "resolution": []}},
+                                  "does not make a grid field: ValueError"),
+    }[case]
+    if saved is None:
+        path.write_bytes(b"")
+    else:
+        torch.save(saved, path)
+    with pytest.raises(CheckpointError, match="field.pt") as error:
+        load_field(path)
+    assert expected in str(error.value)

@@ -49,10 +49,12 @@ def load_field(path: str | Path, device: str | torch.device = "cpu", network: st
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"field checkpoint not found: {path}")
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"field checkpoint {path} is empty (0 bytes)")
     try:
         saved = torch.load(path, map_location=device, weights_only=True)
     except Exception as error:  # torch raises several types for truncated or foreign files
-        raise CheckpointError(f"cannot read field checkpoint {path}: {error}") from error
+        raise CheckpointError(f"cannot read field checkpoint {path}: {type(error).__name__}: {error}") from error
     if isinstance(saved, dict) and "network_fn_state_dict" in saved:
         field = load_nerf_pytorch(path, network=network, device=device)
         return field, {"field_type": field.field_type, "source": "nerf-pytorch", "network": network,
@@ -60,11 +62,18 @@ def load_field(path: str | Path, device: str | torch.device = "cpu", network: st
     if not isinstance(saved, dict) or saved.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a nerfloc field checkpoint (expected format {FORMAT!r}) "
                               "nor a nerf-pytorch checkpoint")
+    missing = sorted({"field_type", "config", "state_dict", "metadata"} - set(saved))
+    if missing:
+        raise CheckpointError(f"{path}: a {FORMAT} checkpoint without {missing}")
     if saved["field_type"] not in FIELD_TYPES:
         raise CheckpointError(f"{path}: unknown field type {saved['field_type']!r}; known: {sorted(FIELD_TYPES)}")
-    field = FIELD_TYPES[saved["field_type"]](**saved["config"])
+    try:
+        field = FIELD_TYPES[saved["field_type"]](**saved["config"])
+    except (TypeError, ValueError, IndexError, KeyError) as error:
+        raise CheckpointError(f"{path}: its config {saved['config']!r} does not make a {saved['field_type']} field: "
+                              f"{type(error).__name__}: {error}") from error
     try:
         field.load_state_dict(saved["state_dict"])
-    except RuntimeError as error:
+    except (RuntimeError, TypeError, AttributeError) as error:
         raise CheckpointError(f"{path}: weights do not fit the field's config: {error}") from error
     return field.to(device).eval(), saved["metadata"]
