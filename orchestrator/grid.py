@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import inspect
 import itertools
 import json
 from collections.abc import Hashable
@@ -311,6 +312,12 @@ def check_settings(grid: Grid, path: Path) -> None:
         unknown = sorted(set(keys) - known)
         if unknown:
             raise GridError(f"{path}: invalid grid:\n  {where}.{unknown[0]}: unknown key (known: {sorted(known)})")
+    for i, dataset in enumerate(grid.datasets):
+        known = loader_options(dataset.format)
+        unknown = sorted(set(dataset.options) - known)
+        if unknown:
+            raise GridError(f"{path}: invalid grid:\n  datasets[{i}].options.{unknown[0]}: not an option of the "
+                            f"{dataset.format} loader (known: {sorted(known)})")
     for trial in expand(grid):
         try:
             TrialConfig(**trial.params).validate()
@@ -327,6 +334,15 @@ def check_size(params: dict) -> None:
                          f"{MAX_RAYS_PER_ITERATION:,}: lower n_poses or n_pixels")
     if params["n_pts"] > MAX_PTS:
         raise ValueError(f"n_pts {params['n_pts']:,} is more than the limit {MAX_PTS:,} samples per ray")
+
+
+def loader_options(format: str) -> set[str]:
+    """The options a dataset entry may pass to its format's loader (its keyword arguments)."""
+    from nerfloc_core.datasets import load_blender, load_llff
+    from nerfloc_core.datasets.procedural import load_procedural
+
+    loader = {"blender": load_blender, "llff": load_llff, "procedural": load_procedural}[format]
+    return set(inspect.signature(loader).parameters) - {"path", "forward"}  # given by the loader's caller
 
 
 def dataclass_keys(cls) -> set[str]:

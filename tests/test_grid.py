@@ -77,6 +77,9 @@ MALFORMED = {
     "a trial too large for a worker": (changed(n_poses=[5, 10**9]), "n_poses x n_pixels = 100,000,000,000 rays per "
                                        "iteration is more than the limit 16,777,216"),
     "too many samples per ray": (changed(n_pts=[10**6]), "n_pts 1,000,000 is more than the limit 4,096"),
+    "dataset option typo": (changed(datasets=[{"name": "procedural", "format": "procedural",
+                                               "options": {"resolutoin": 40}}]),
+                            "datasets[0].options.resolutoin: not an option of the procedural loader (known: "),
     "not a mapping": ("- just\n- a list\n", "must be a mapping"),
     "not YAML": ("name: [unclosed\n", "not valid YAML"),
     "repeated key": (yaml.safe_dump(GOOD) + "n_poses: [20]\n", "repeated key 'n_poses' (first on line"),
