@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 import uuid
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ import yaml
 from orchestrator.grid import Grid, GridError, TrialSpec, expand, load_grid
 
 EXIT_BAD_GRID, EXIT_MISSING_DATA, EXIT_LOCKED, EXIT_ALL_FAILED, EXIT_AGGREGATE_FAILED = 2, 3, 4, 5, 6
+EXIT_RESULTS_UNWRITABLE = 7
 FLUSH_SECONDS, FLUSH_ROWS = 2.0, 256
 # Ray 2.61's servers (GCS, raylet, object manager, workers' gRPC, agents) listen on loopback only when
 # the node's address is 127.0.0.1, but ray.init turns _node_ip_address="127.0.0.1" into the machine's
@@ -169,6 +171,7 @@ class Recorder:
 
         self.store, self.tracker, self.launch_id, self.field_name = store, tracker, launch_id, field_name
         self.trials, self.iterations, self.unlogged = [], [], []
+        self.fallback = None  # where results went when the results location could not be written
         self.last_flush = time.monotonic()
         self.ok = self.failed = self.forward_passes = 0
         self.started = time.monotonic()
@@ -201,11 +204,31 @@ class Recorder:
             self.flush()
 
     def flush(self) -> None:
-        self.store.write(self.trials, self.iterations)
+        try:
+            self.store.write(self.trials, self.iterations)
+        except OSError as error:  # keep this launch's results: write them elsewhere from now on
+            self.store = self.fallback_store(error)
+            self.store.write(self.trials, self.iterations)
         for row, iterations in self.unlogged if self.tracker else []:
             self.tracker.log(row, iterations)
         self.trials, self.iterations, self.unlogged = [], [], []
         self.last_flush = time.monotonic()
+
+    def fallback_store(self, error: OSError):
+        """A results location in the working directory (else the temporary one) for the rest of the launch."""
+        from orchestrator.storage import ResultStore
+
+        for folder in (Path.cwd(), Path(tempfile.gettempdir())):
+            store = ResultStore(folder / f"nerfloc-unsaved-{self.launch_id}")
+            try:
+                store.check_writable()
+            except OSError:
+                continue
+            self.warn(f"cannot write results to {self.store.location} ({error}); this launch's results go to "
+                      f"{store.location} from now on: move its trials/ and iterations/ part files there once it works")
+            self.fallback = store.location
+            return store
+        raise error
 
     def close(self) -> None:
         if self.trials:
@@ -255,6 +278,11 @@ def run(plan: Plan, args: argparse.Namespace) -> int:
 
     store = ResultStore(plan.results)
     launch_id = f"{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}-{uuid.uuid4().hex[:6]}"
+    try:
+        store.check_writable()
+    except OSError as error:
+        print(f"error: cannot write results to {store.location}: {error}", file=sys.stderr)
+        return EXIT_RESULTS_UNWRITABLE
     try:
         with store.lock(launch_id):
             return run_locked(plan, args, store, launch_id)
@@ -325,6 +353,10 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
             tracker.close(timeout=60.0, status=status)
         if ray.is_initialized():
             ray.shutdown()
+    if recorder and recorder.fallback:
+        print(f"error: this launch's results from the first failed write on are in {recorder.fallback}, not in "
+              f"{store.location}: move its trials/ and iterations/ part files there", file=sys.stderr)
+        return EXIT_RESULTS_UNWRITABLE
     summarise(store, plan, recorder, tracker, uri, time.monotonic() - started)
     if status == "KILLED":
         return 130

@@ -106,6 +106,14 @@ class ResultStore:
         for table in TABLES:
             self.fs.create_dir(self.path(table), recursive=True)
 
+    def check_writable(self) -> None:
+        """Make the tables' folders and write (then delete) a file there; OSError says why not."""
+        self.makedirs()
+        probe = self.path("trials", f".write-test-{uuid.uuid4().hex}")
+        with self.fs.open_output_stream(probe) as stream:
+            stream.write(b"")
+        self.fs.delete_file(probe)
+
     def write_text(self, name: str, text: str) -> None:
         with self.fs.open_output_stream(self.path(name)) as stream:
             stream.write(text.encode())

@@ -219,3 +219,10 @@ def test_a_cluster_launch_without_token_auth_is_refused_unless_asked_for(tmp_pat
         check = f"from orchestrator.launch import check_cluster_auth; check_cluster_auth({allow}); print('goes on')"
         out = subprocess.run([sys.executable, "-c", check], cwd=REPO, capture_output=True, text=True, env=env)
         assert expected in out.stdout + out.stderr
+
+
+def test_a_results_location_that_cannot_be_written_is_a_message(tmp_path):
+    (tmp_path / "results").write_text("a file, not a folder")
+    out = launch(str(write(tmp_path, {**GOOD, "results": {"dir": str(tmp_path / "results")}})))
+    assert out.returncode == 7 and f"error: cannot write results to {tmp_path / 'results'}" in out.stderr
+    assert "Traceback" not in out.stderr

@@ -54,6 +54,29 @@ def test_more_pixels_than_the_image_has_fail_the_trial_naming_both(loaded):
     assert f"n_pixels {pixels + 1} is more than the 40x40 = {pixels} pixels" in outcome["error_message"]
 
 
+def test_results_that_become_unwritable_mid_launch_are_written_elsewhere_and_said_so(tmp_path, monkeypatch, capsys):
+    from orchestrator.launch import Recorder
+    from orchestrator.placement import Pending
+
+    monkeypatch.chdir(tmp_path)
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    specs = expand(load_grid(small_grid(tmp_path, str(tmp_path / "results"))))[:2]
+    recorder = Recorder(store, None, "launch-1", "exact", 2, progress=False)
+    for spec in specs:
+        outcome = {"trial_id": spec.trial_id, "status": "ok", "error_message": None, "iterations": [],
+                   "metrics": {"error_pct": 1.0, "forward_passes": 10}}
+        recorder.add(spec, Pending(spec.trial_id, spec.field_key, spec.params, 1), outcome)
+        if spec is specs[0]:
+            recorder.flush()
+            (tmp_path / "results" / "trials").rename(tmp_path / "moved")
+            (tmp_path / "results" / "trials").write_text("no longer a folder")
+    recorder.close()
+    fallback = tmp_path / "nerfloc-unsaved-launch-1"
+    assert recorder.fallback == str(fallback) and f"this launch's results go to {fallback}" in capsys.readouterr().err
+    assert list(ResultStore(fallback).trials()["trial_id"]) == [specs[1].trial_id]
+
+
 def test_a_field_with_nan_weights_fails_its_trials_with_a_message(tmp_path):
     import torch
 
