@@ -279,7 +279,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--te-re-poses", type=int, default=45, help="N_poses of the TE/RE table")
     args = parser.parse_args(argv)
     report = build_report(read_results(args.results), args.te_re_pixels, args.te_re_poses)
-    write_report(report, args.out)
+    try:
+        write_report(report, args.out)
+    except OSError as error:
+        raise SystemExit(f"error: cannot write the report to {args.out}: {error}") from error
     print(f"wrote {len(report.tables)} tables, {len(report.figures)} figures and {args.out / 'index.html'}")
     for note in report.notes:
         print(f"note: {note}")

@@ -259,7 +259,7 @@ def test_a_failed_aggregate_leaves_the_previous_report_whole(tmp_path, monkeypat
         raise OSError("disk full")
 
     monkeypatch.setattr(aggregate, "render_page", broken)  # the last file written
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(SystemExit, match=f"error: cannot write the report to {out}: disk full"):
         main([str(tmp_path / "results"), "--out", str(out)])
     assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "results"]  # nothing left beside it
