@@ -16,7 +16,11 @@ def average_error(rendered: torch.Tensor, observed: torch.Tensor, colour_scale: 
     The square root of a squared scalar difference is its absolute value, so Eq. 2 as written
     (``metric="mae"``) is the mean absolute difference over pixels and channels. The text calls
     it a mean square error: ``metric="mse"`` is ``1/3 sum_c 1/N sum_ij (p_ij - p^_ij)^2``.
+    Non-finite rendered colours raise ValueError: NaN weights would rank particles arbitrarily
+    and still give plausible-looking pose errors.
     """
+    if not torch.isfinite(rendered).all():
+        raise ValueError("the field rendered non-finite colours (NaN or inf): check its weights and the scene")
     difference = rendered - observed[None]
     if metric == "mse":
         return difference.square().mean(dim=(1, 2)) * colour_scale ** 2

@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import inspect
 import itertools
 import json
+from collections.abc import Hashable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -31,6 +33,19 @@ AXES = ("samplers", "modes", "n_poses", "n_pixels", "n_pts", "seeds")
 TRIAL_KEYS_FROM_GRID = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed", "iterations", "sigma_e")
 
 PositiveInt = Annotated[int, Field(gt=0)]
+MAX_GRID_BYTES = 1_000_000  # a grid file is a few kB; the full grid is under 2 kB
+# The largest trial a worker is given: rays per iteration (n_poses x n_pixels; each (n_poses, n_pixels, 3)
+# float32 tensor is 200 MB at the limit) and samples per ray. The full grid's largest is 100 x 1000 x 64.
+MAX_RAYS_PER_ITERATION, MAX_PTS = 2**24, 4096
+STALL_SECONDS = 600.0  # a launch in which no worker was placed and no call returned for this long says why
+MAX_GRID_NODES = 100_000  # YAML nodes of a grid with its aliases expanded (an alias bomb expands to billions)
+
+
+def not_only_dots(name: str) -> str:
+    """A name that becomes a folder (results/<grid name>, <dataset folder>/<name>) must not be . or .."""
+    if set(name) == {"."}:
+        raise ValueError(f"{name!r} names no folder of its own: use letters or digits")
+    return name
 
 
 def trial_keys_are_not_axes(values: dict) -> dict:
@@ -64,6 +79,8 @@ class DatasetSpec(Strict):
     @classmethod
     def _trial_keys_are_not_axes(cls, values):
         return trial_keys_are_not_axes(values)
+
+    _name = field_validator("name")(not_only_dots)
 
     @model_validator(mode="after")
     def _path_is_relative(self):
@@ -112,6 +129,7 @@ class Resources(Strict):
     trials_per_call: PositiveInt = 4  # trials sent to a worker in one call (scheduling overhead)
     max_retries: Annotated[int, Field(ge=0)] = 2  # extra attempts of a failed trial
     train_num_gpus: Annotated[float, Field(ge=0)] = 1.0  # for the training stage, where GPUs exist
+    stall_seconds: Annotated[float, Field(gt=0)] = STALL_SECONDS
 
 
 class ResultsSpec(Strict):
@@ -162,6 +180,8 @@ class Grid(Strict):
     def _trial_keys_are_not_axes(cls, values):
         return trial_keys_are_not_axes(values)
 
+    _name = field_validator("name")(not_only_dots)
+
     @model_validator(mode="after")
     def _exact_field_needs_procedural(self):
         if self.field.type == "exact":
@@ -191,12 +211,7 @@ def load_grid(path: str | Path, overrides: list[str] = ()) -> Grid:
     """Read and validate a grid file, with ``key.sub=value`` overrides (values in YAML syntax,
     e.g. ``field.train.minutes=0.5``); any fault raises GridError naming the file and the key."""
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise GridError(f"{path}: cannot read grid file: {error.strerror}") from error
-    except yaml.YAMLError as error:
-        raise GridError(f"{path}: not valid YAML: {error}") from error
+    raw = parse_yaml(read_grid_text(path), f"{path}: the file ")
     if not isinstance(raw, dict):
         raise GridError(f"{path}: a grid file must be a mapping of keys, got {type(raw).__name__}")
     for override in overrides:
@@ -207,6 +222,20 @@ def load_grid(path: str | Path, overrides: list[str] = ()) -> Grid:
         raise GridError(f"{path}: invalid grid:\n{describe(error)}") from error
     check_settings(grid, path)
     return grid
+
+
+def read_grid_text(path: Path) -> str:
+    try:
+        with path.open("rb") as stream:
+            data = stream.read(MAX_GRID_BYTES + 1)
+    except OSError as error:
+        raise GridError(f"{path}: cannot read grid file: {error.strerror}") from error
+    if len(data) > MAX_GRID_BYTES:
+        raise GridError(f"{path}: larger than {MAX_GRID_BYTES:,} bytes: not a grid file")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise GridError(f"{path}: not UTF-8 text (byte {error.start}): save the grid file as UTF-8") from error
 
 
 def apply_override(raw: dict, override: str, path: Path) -> None:
@@ -220,10 +249,51 @@ def apply_override(raw: dict, override: str, path: Path) -> None:
         target = target.setdefault(part, {})
         if not isinstance(target, dict):
             raise GridError(f"{path}: override {override!r}: {part} is not a mapping")
+    target[last] = parse_yaml(value, f"{path}: override {override!r}: value ")
+
+
+class GridLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a key repeated in one mapping (plain PyYAML keeps the last)."""
+
+    def construct_mapping(self, node, deep=False):
+        first_lines = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if not isinstance(key, Hashable):
+                continue  # SafeLoader reports an unhashable key itself
+            if key in first_lines:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"repeated key {key!r} (first on line {first_lines[key] + 1})", key_node.start_mark)
+            first_lines[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep)
+
+
+def expanded_size(node, sizes: dict) -> int:
+    """Nodes of a composed YAML tree with every alias expanded (an alias is the node it names, so
+    shared nodes count once per use); linear in the distinct nodes."""
+    if id(node) not in sizes:
+        children = node.value if isinstance(node, yaml.SequenceNode) else \
+            [n for pair in node.value for n in pair] if isinstance(node, yaml.MappingNode) else []
+        sizes[id(node)] = 1 + sum(expanded_size(child, sizes) for child in children)
+    return sizes[id(node)]
+
+
+def parse_yaml(text: str, where: str):
+    """The value of a YAML text (grid file or override), or GridError: invalid YAML, a repeated key,
+    or more than MAX_GRID_NODES nodes once its aliases are expanded."""
+    loader = GridLoader(text)
     try:
-        target[last] = yaml.safe_load(value)
+        node = loader.get_single_node()
+        if node is not None and expanded_size(node, {}) > MAX_GRID_NODES:
+            raise GridError(f"{where}expands to more than {MAX_GRID_NODES:,} YAML nodes through its aliases "
+                            "(&anchor / *alias): not a grid")
+        return None if node is None else loader.construct_document(node)
     except yaml.YAMLError as error:
-        raise GridError(f"{path}: override {override!r}: value is not valid YAML: {error}") from error
+        raise GridError(f"{where}is not valid YAML: {error}") from error
+    except RecursionError as error:
+        raise GridError(f"{where}is nested too deeply to be a grid") from error
+    finally:
+        loader.dispose()
 
 
 def check_settings(grid: Grid, path: Path) -> None:
@@ -244,11 +314,37 @@ def check_settings(grid: Grid, path: Path) -> None:
         unknown = sorted(set(keys) - known)
         if unknown:
             raise GridError(f"{path}: invalid grid:\n  {where}.{unknown[0]}: unknown key (known: {sorted(known)})")
+    for i, dataset in enumerate(grid.datasets):
+        known = loader_options(dataset.format)
+        unknown = sorted(set(dataset.options) - known)
+        if unknown:
+            raise GridError(f"{path}: invalid grid:\n  datasets[{i}].options.{unknown[0]}: not an option of the "
+                            f"{dataset.format} loader (known: {sorted(known)})")
     for trial in expand(grid):
         try:
             TrialConfig(**trial.params).validate()
+            check_size(trial.params)
         except (TypeError, ValueError) as error:
             raise GridError(f"{path}: invalid grid: trial {trial.params}: {error}") from error
+
+
+def check_size(params: dict) -> None:
+    """ValueError naming the limit when a trial is larger than a worker is given."""
+    rays = params["n_poses"] * params["n_pixels"]
+    if rays > MAX_RAYS_PER_ITERATION:
+        raise ValueError(f"n_poses x n_pixels = {rays:,} rays per iteration is more than the limit "
+                         f"{MAX_RAYS_PER_ITERATION:,}: lower n_poses or n_pixels")
+    if params["n_pts"] > MAX_PTS:
+        raise ValueError(f"n_pts {params['n_pts']:,} is more than the limit {MAX_PTS:,} samples per ray")
+
+
+def loader_options(format: str) -> set[str]:
+    """The options a dataset entry may pass to its format's loader (its keyword arguments)."""
+    from nerfloc_core.datasets import load_blender, load_llff
+    from nerfloc_core.datasets.procedural import load_procedural
+
+    loader = {"blender": load_blender, "llff": load_llff, "procedural": load_procedural}[format]
+    return set(inspect.signature(loader).parameters) - {"path", "forward"}  # given by the loader's caller
 
 
 def dataclass_keys(cls) -> set[str]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 import uuid
 from dataclasses import dataclass
@@ -20,8 +21,29 @@ import yaml
 
 from orchestrator.grid import Grid, GridError, TrialSpec, expand, load_grid
 
-EXIT_BAD_GRID, EXIT_MISSING_DATA, EXIT_LOCKED = 2, 3, 4
+EXIT_BAD_GRID, EXIT_MISSING_DATA, EXIT_LOCKED, EXIT_ALL_FAILED, EXIT_AGGREGATE_FAILED = 2, 3, 4, 5, 6
+EXIT_RESULTS_UNWRITABLE = 7
 FLUSH_SECONDS, FLUSH_ROWS = 2.0, 256
+# Ray 2.61's servers (GCS, raylet, object manager, workers' gRPC, agents) listen on loopback only when
+# the node's address is 127.0.0.1, but ray.init turns _node_ip_address="127.0.0.1" into the machine's
+# external address (resolve_ip_for_localhost, ray/_private/services.py:782) unless this variable is
+# false when ray is imported (ray_constants.ENABLE_RAY_CLUSTER; it also stops `ray start --address`).
+RAY_LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+class LaunchError(RuntimeError):
+    """A launch that cannot go on; the message says why and what to change."""
+
+    def __init__(self, message: str, code: int = EXIT_BAD_GRID):
+        super().__init__(message)
+        self.code = code
+
+
+def positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -36,7 +58,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--data-root", help="folder of the datasets (default: $NERFLOC_DATA_ROOT, the grid's data_root, ./data)")
     parser.add_argument("--results", help="results location, a path or URI (default: the grid's results.dir)")
     parser.add_argument("--models", help="trained-field cache location (default: the grid's results.models)")
-    parser.add_argument("--workers", type=int, help="worker slots (default: as many as the cluster fits)")
+    parser.add_argument("--allow-no-auth", action="store_true",
+                        help="join an --address cluster even with RAY_AUTH_MODE=disabled (anyone who reaches it can run code)")
+    parser.add_argument("--workers", type=positive_int, help="worker slots (default: as many as the cluster fits)")
     parser.add_argument("--no-mlflow", action="store_true", help="do not log to MLflow (Parquet only)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--no-aggregate", action="store_true", help="do not run orchestrator.aggregate at the end")
@@ -139,13 +163,15 @@ def dry_run(plan: Plan) -> str:
 
 class Recorder:
     """The driver's side of every finished trial: Parquet (buffered, flushed every few seconds),
-    MLflow (queued), and the progress bar."""
+    MLflow (queued once its Parquet part is written: MLflow holds only what Parquet holds), and
+    the progress bar."""
 
     def __init__(self, store, tracker, launch_id: str, field_name: str, total: int, progress: bool):
         from tqdm import tqdm
 
         self.store, self.tracker, self.launch_id, self.field_name = store, tracker, launch_id, field_name
-        self.trials, self.iterations = [], []
+        self.trials, self.iterations, self.unlogged = [], [], []
+        self.fallback = None  # where results went when the results location could not be written
         self.last_flush = time.monotonic()
         self.ok = self.failed = self.forward_passes = 0
         self.started = time.monotonic()
@@ -157,8 +183,7 @@ class Recorder:
         row, iterations = trial_rows(spec, outcome, pending.attempts, self.launch_id, self.field_name)
         self.trials.append(row)
         self.iterations += iterations
-        if self.tracker:
-            self.tracker.log(row, iterations)
+        self.unlogged.append((row, iterations))
         if row["status"] == "ok":
             self.ok += 1
             self.forward_passes += row["forward_passes"] or 0
@@ -171,14 +196,39 @@ class Recorder:
         self.bar.update(1)
         self.tick()
 
+    def warn(self, message: str) -> None:
+        self.bar.write(f"warning: {message}", file=sys.stderr)
+
     def tick(self) -> None:
         if self.trials and (len(self.trials) >= FLUSH_ROWS or time.monotonic() - self.last_flush >= FLUSH_SECONDS):
             self.flush()
 
     def flush(self) -> None:
-        self.store.write(self.trials, self.iterations)
-        self.trials, self.iterations = [], []
+        try:
+            self.store.write(self.trials, self.iterations)
+        except OSError as error:  # keep this launch's results: write them elsewhere from now on
+            self.store = self.fallback_store(error)
+            self.store.write(self.trials, self.iterations)
+        for row, iterations in self.unlogged if self.tracker else []:
+            self.tracker.log(row, iterations)
+        self.trials, self.iterations, self.unlogged = [], [], []
         self.last_flush = time.monotonic()
+
+    def fallback_store(self, error: OSError):
+        """A results location in the working directory (else the temporary one) for the rest of the launch."""
+        from orchestrator.storage import ResultStore
+
+        for folder in (Path.cwd(), Path(tempfile.gettempdir())):
+            store = ResultStore(folder / f"nerfloc-unsaved-{self.launch_id}")
+            try:
+                store.check_writable()
+            except OSError:
+                continue
+            self.warn(f"cannot write results to {self.store.location} ({error}); this launch's results go to "
+                      f"{store.location} from now on: move its trials/ and iterations/ part files there once it works")
+            self.fallback = store.location
+            return store
+        raise error
 
     def close(self) -> None:
         if self.trials:
@@ -186,13 +236,41 @@ class Recorder:
         self.bar.close()
 
 
+def check_cluster_auth(allow_no_auth: bool) -> None:
+    """A cluster launch needs Ray's token authentication on, unless the user says otherwise."""
+    from ray._private.authentication.authentication_utils import is_token_auth_enabled
+
+    try:
+        enabled = is_token_auth_enabled()
+    except ValueError as error:  # an RAY_AUTH_MODE Ray does not know
+        raise LaunchError(str(error)) from error
+    if not enabled and not allow_no_auth:
+        raise LaunchError("RAY_AUTH_MODE=disabled: without token authentication anyone who reaches the cluster "
+                          "can run code on it; unset RAY_AUTH_MODE (token is the default) or pass --allow-no-auth")
+
+
 def start_ray(address: str | None) -> None:
     import ray
+    from ray._private.services import resolve_ip_for_localhost
 
     if address:
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
-    else:  # always a new local Ray (never a cluster someone else started on this machine)
-        ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+        return
+    # always a new local Ray (never a cluster someone else started on this machine), on loopback only
+    if resolve_ip_for_localhost("127.0.0.1") != "127.0.0.1":
+        raise LaunchError(f"a local Ray would listen on {resolve_ip_for_localhost('127.0.0.1')}, not 127.0.0.1 only: "
+                          f"{RAY_LOOPBACK_ENV}=0 must be set before ray is imported (launch.main does this)", 1)
+    ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+
+
+def check_resources(grid: Grid) -> None:
+    from orchestrator.placement import unfit_resources
+
+    res = grid.resources
+    unfit = unfit_resources(res.num_cpus, res.num_gpus, res.train_num_gpus)
+    if unfit:
+        raise LaunchError(f"the cluster cannot run this grid: {'; '.join(unfit)} "
+                          "(lower it with --set resources.<name>=..., or add a bigger node)")
 
 
 def run(plan: Plan, args: argparse.Namespace) -> int:
@@ -201,11 +279,19 @@ def run(plan: Plan, args: argparse.Namespace) -> int:
     store = ResultStore(plan.results)
     launch_id = f"{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}-{uuid.uuid4().hex[:6]}"
     try:
+        store.check_writable()
+    except OSError as error:
+        print(f"error: cannot write results to {store.location}: {error}", file=sys.stderr)
+        return EXIT_RESULTS_UNWRITABLE
+    try:
         with store.lock(launch_id):
             return run_locked(plan, args, store, launch_id)
     except LaunchLocked as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_LOCKED
+    except LaunchError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return error.code
 
 
 def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> int:
@@ -218,6 +304,8 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
     started = time.monotonic()
     grid = plan.grid
     store.makedirs()
+    for line in store.quarantine():
+        print(f"warning: unreadable part file set aside in quarantine/, its trials run again: {line}", file=sys.stderr)
     store.write_text("grid.yaml", plan.grid_text)
     done = store.finished_ids(args.retry_failed)
     missing = set(plan.missing)
@@ -237,6 +325,7 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
     try:
         if todo:
             start_ray(args.address)
+            check_resources(grid)
             scenes = {d.name: fields_cache.scene_for(grid, d, plan.data_root, plan.models)
                       for d in grid.datasets if d.name not in missing}
             trained, rendered = fields_cache.prepare(list(scenes.values()), grid.resources.num_cpus,
@@ -248,12 +337,15 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
             recorder = Recorder(store, tracker, launch_id, grid.field.type, len(todo), not args.no_progress)
             res = grid.resources
             scheduler = Scheduler(LocaliseRunner(res.batch_trials), by_key, res.num_cpus, res.num_gpus,
-                                  args.workers or res.workers, res.trials_per_call, res.max_retries)
+                                  args.workers or res.workers, res.trials_per_call, res.max_retries, res.stall_seconds)
             scheduler.run([Pending(t.trial_id, t.field_key, t.params) for t in todo],
-                          lambda p, o: recorder.add(specs[p.trial_id], p, o), recorder.tick)
+                          lambda p, o: recorder.add(specs[p.trial_id], p, o), recorder.tick, recorder.warn)
     except KeyboardInterrupt:
         status = "KILLED"
         print("\ninterrupted: the finished trials are saved; relaunch the same command to resume", file=sys.stderr)
+    except BaseException:
+        status = "FAILED"  # the launch's MLflow run too
+        raise
     finally:
         if recorder:
             recorder.close()
@@ -261,8 +353,17 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
             tracker.close(timeout=60.0, status=status)
         if ray.is_initialized():
             ray.shutdown()
+    if recorder and recorder.fallback:
+        print(f"error: this launch's results from the first failed write on are in {recorder.fallback}, not in "
+              f"{store.location}: move its trials/ and iterations/ part files there", file=sys.stderr)
+        return EXIT_RESULTS_UNWRITABLE
     summarise(store, plan, recorder, tracker, uri, time.monotonic() - started)
-    return 130 if status == "KILLED" else 0
+    if status == "KILLED":
+        return 130
+    if recorder and recorder.failed and not recorder.ok:
+        print(f"error: every trial of this launch failed ({recorder.failed})", file=sys.stderr)
+        return EXIT_ALL_FAILED
+    return 0
 
 
 def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: float) -> None:
@@ -282,27 +383,29 @@ def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: fl
     print("\n".join(lines), flush=True)
 
 
-def aggregate(results: str, grid_name: str) -> None:
-    """Run orchestrator.aggregate on the results, where that module exists; its output goes to
-    ``<results>/report`` (local results) or ``reports/<grid name>``."""
-    import importlib.util
+def aggregate(results: str, grid_name: str) -> bool:
+    """Run orchestrator.aggregate on the results; its output goes to ``<results>/report`` (local
+    results) or ``reports/<grid name>``. True when it succeeded."""
     import subprocess
 
     from orchestrator.storage import local_path
 
-    if importlib.util.find_spec("orchestrator.aggregate") is None:
-        return
     local = local_path(results)
     out = str(local / "report" if local else Path("reports") / grid_name)
     code = subprocess.call([sys.executable, "-m", "orchestrator.aggregate", results, "--out", out])
     print(f"aggregate: {'tables and figures in ' + out if code == 0 else f'failed (exit {code})'}", flush=True)
+    return code == 0
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if not args.address:
+        os.environ[RAY_LOOPBACK_ENV] = "0"  # before ray is imported: see start_ray
     try:
         plan = make_plan(args)
-    except GridError as error:
+        if args.address and not args.dry_run:
+            check_cluster_auth(args.allow_no_auth)
+    except (GridError, LaunchError) as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_BAD_GRID
     if args.dry_run:
@@ -313,8 +416,8 @@ def main(argv=None) -> int:
               "(set --data-root or $NERFLOC_DATA_ROOT, or pass --skip-missing to leave them out)", file=sys.stderr)
         return EXIT_MISSING_DATA
     code = run(plan, args)
-    if code == 0 and not args.no_aggregate:
-        aggregate(plan.results, plan.grid.name)
+    if code in (0, EXIT_ALL_FAILED) and not args.no_aggregate and not aggregate(plan.results, plan.grid.name):
+        return code or EXIT_AGGREGATE_FAILED
     return code
 
 

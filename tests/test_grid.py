@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -23,8 +24,18 @@ GOOD = {
 
 def write(tmp_path: Path, grid) -> Path:
     path = tmp_path / "grid.yaml"
-    path.write_text(grid if isinstance(grid, str) else yaml.safe_dump(grid))
+    if isinstance(grid, bytes):
+        path.write_bytes(grid)
+    else:
+        path.write_text(grid if isinstance(grid, str) else yaml.safe_dump(grid))
     return path
+
+
+def alias_bomb(levels: int = 9) -> str:
+    """A grid whose `trial:` holds 9**levels strings once its aliases are expanded (a "billion laughs")."""
+    lines = ["a0: &a0 [lol, lol, lol, lol, lol, lol, lol, lol, lol]"]
+    lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 9)}]" for i in range(1, levels)]
+    return yaml.safe_dump(GOOD) + "trial:\n" + "".join(f"  {line}\n" for line in lines)
 
 
 def changed(**changes) -> dict:
@@ -63,8 +74,21 @@ MALFORMED = {
         changed(datasets=[{"name": "procedural", "format": "procedural", "train": {"minutes": 1}}]),
         "datasets[0].train: training settings need field type 'grid', not 'exact'"),
     "value TrialConfig rejects": (changed(n_poses=[3]), "n_poses (3) must be at least n_top"),
+    "a trial too large for a worker": (changed(n_poses=[5, 10**9]), "n_poses x n_pixels = 100,000,000,000 rays per "
+                                       "iteration is more than the limit 16,777,216"),
+    "too many samples per ray": (changed(n_pts=[10**6]), "n_pts 1,000,000 is more than the limit 4,096"),
+    "dataset option typo": (changed(datasets=[{"name": "procedural", "format": "procedural",
+                                               "options": {"resolutoin": 40}}]),
+                            "datasets[0].options.resolutoin: not an option of the procedural loader (known: "),
     "not a mapping": ("- just\n- a list\n", "must be a mapping"),
     "not YAML": ("name: [unclosed\n", "not valid YAML"),
+    "repeated key": (yaml.safe_dump(GOOD) + "n_poses: [20]\n", "repeated key 'n_poses' (first on line"),
+    "repeated nested key": (yaml.safe_dump(GOOD) + "trial: {n_top: 3, n_top: 4}\n", "repeated key 'n_top'"),
+    "grid named ..": (changed(name=".."), "name: Value error, '..' names no folder of its own"),
+    "dataset named .": (changed(datasets=[{"name": ".", "format": "procedural"}]), "datasets.0.name: Value error"),
+    "alias bomb": (alias_bomb(), "expands to more than 100,000 YAML nodes through its aliases"),
+    "not UTF-8": (yaml.safe_dump(GOOD).encode() + b"description: caf\xe9\n", "not UTF-8 text"),
+    "too large": (yaml.safe_dump(GOOD) + "#" * 1_000_000, "larger than 1,000,000 bytes"),
 }
 
 
@@ -175,3 +199,30 @@ def test_a_datasets_own_trial_settings_apply_to_its_trials_only_and_are_checked(
         load_grid(write(tmp_path, {**GOOD, "datasets": bad}))
     with pytest.raises(GridError, match="set by the grid's own keys"):
         load_grid(write(tmp_path, {**GOOD, "datasets": [{**datasets[0], "trial": {"n_poses": 3}}]}))
+
+
+@pytest.mark.parametrize("workers", ["0", "-1"])
+def test_fewer_than_one_worker_is_refused(tmp_path, workers):
+    out = launch(str(write(tmp_path, {**GOOD, "results": {"dir": str(tmp_path / "results")}})), "--workers", workers)
+    assert out.returncode == 2 and f"--workers: must be at least 1, got {workers}" in out.stderr
+    assert not (tmp_path / "results").exists()
+
+
+def test_a_cluster_launch_without_token_auth_is_refused_unless_asked_for(tmp_path):
+    grid = str(write(tmp_path, {**GOOD, "results": {"dir": str(tmp_path / "results")}}))
+    env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
+    out = launch(grid, "--address", "127.0.0.1:9", env=env)
+    assert out.returncode == 2 and "RAY_AUTH_MODE=disabled" in out.stderr and "--allow-no-auth" in out.stderr
+    assert not (tmp_path / "results").exists()
+    for allow, expected in [(True, "goes on"), (False, "LaunchError: RAY_AUTH_MODE=disabled")]:
+        # Ray reads RAY_AUTH_MODE once per process: one process per case
+        check = f"from orchestrator.launch import check_cluster_auth; check_cluster_auth({allow}); print('goes on')"
+        out = subprocess.run([sys.executable, "-c", check], cwd=REPO, capture_output=True, text=True, env=env)
+        assert expected in out.stdout + out.stderr
+
+
+def test_a_results_location_that_cannot_be_written_is_a_message(tmp_path):
+    (tmp_path / "results").write_text("a file, not a folder")
+    out = launch(str(write(tmp_path, {**GOOD, "results": {"dir": str(tmp_path / "results")}})))
+    assert out.returncode == 7 and f"error: cannot write results to {tmp_path / 'results'}" in out.stderr
+    assert "Traceback" not in out.stderr

@@ -5,14 +5,17 @@ from __future__ import annotations
 import json
 import os
 import signal
+import time
 
 import pytest
+import torch
 
 from orchestrator.fields_cache import scene_for
 from orchestrator.grid import expand, load_grid
 from orchestrator.runner import LocaliseRunner
 from orchestrator.storage import ResultStore
-from orchestrator_support import MODELS, parquet_rows, run, small_grid, start, stop_group, trial_runs, wait_for
+from orchestrator_support import (MODELS, descendants, is_loopback, listening_sockets, parquet_rows, run, small_grid,
+                                  start, stop_group, trial_runs, wait_for)
 from test_dashboard import check_dashboard
 
 
@@ -42,6 +45,78 @@ def test_a_failing_trial_is_an_outcome_not_an_exception(loaded):
     assert outcome["status"] == "failed" and "query_view 99" in outcome["error_message"]
 
 
+def test_more_pixels_than_the_image_has_fail_the_trial_naming_both(loaded):
+    field, dataset = loaded
+    pixels = dataset.camera.height * dataset.camera.width
+    trial = {"dataset": "procedural", "n_poses": 6, "n_pixels": pixels + 1, "n_pts": 8, "iterations": 2, "seed": 0}
+    [outcome] = LocaliseRunner().run(loaded, [("t", trial)], "cpu")
+    assert outcome["status"] == "failed"
+    assert f"n_pixels {pixels + 1} is more than the 40x40 = {pixels} pixels" in outcome["error_message"]
+
+
+def test_results_that_become_unwritable_mid_launch_are_written_elsewhere_and_said_so(tmp_path, monkeypatch, capsys):
+    from orchestrator.launch import Recorder
+    from orchestrator.placement import Pending
+
+    monkeypatch.chdir(tmp_path)
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    specs = expand(load_grid(small_grid(tmp_path, str(tmp_path / "results"))))[:2]
+    recorder = Recorder(store, None, "launch-1", "exact", 2, progress=False)
+    for spec in specs:
+        outcome = {"trial_id": spec.trial_id, "status": "ok", "error_message": None, "iterations": [],
+                   "metrics": {"error_pct": 1.0, "forward_passes": 10}}
+        recorder.add(spec, Pending(spec.trial_id, spec.field_key, spec.params, 1), outcome)
+        if spec is specs[0]:
+            recorder.flush()
+            (tmp_path / "results" / "trials").rename(tmp_path / "moved")
+            (tmp_path / "results" / "trials").write_text("no longer a folder")
+    recorder.close()
+    fallback = tmp_path / "nerfloc-unsaved-launch-1"
+    assert recorder.fallback == str(fallback) and f"this launch's results go to {fallback}" in capsys.readouterr().err
+    assert list(ResultStore(fallback).trials()["trial_id"]) == [specs[1].trial_id]
+
+
+def test_a_field_with_nan_weights_fails_its_trials_with_a_message(tmp_path):
+    import torch
+
+    from nerfloc_core.fields.grid import GridField
+    from nerfloc_core.fields.io import save_field
+    from orchestrator.runner import load_scene_field
+
+    field = GridField([-1.5] * 3, [1.5] * 3, [8] * 3)
+    with torch.no_grad():
+        next(field.parameters()).view(-1)[0] = float("nan")
+    path = save_field(field, tmp_path / "field.pt")
+    with pytest.raises(ValueError, match=r"field .*field\.pt has non-finite \(NaN or inf\) weights in "):
+        load_scene_field({"field": {"type": "checkpoint", "location": str(path)}}, "cpu")
+
+
+def test_a_trial_whose_errors_are_not_finite_fails_with_a_message(loaded):
+    from nerfloc_core.fields.base import Field
+
+    class NanField(Field):  # a field that renders NaN colours
+        def forward(self, points, view_dirs):
+            return torch.full_like(points, float("nan")), torch.ones(points.shape[0])
+
+    field, dataset = loaded
+    trial = {"dataset": "procedural", "n_poses": 6, "n_pixels": 20, "n_pts": 8, "iterations": 2, "seed": 0}
+    [outcome] = LocaliseRunner().run((NanField(), dataset), [("t", trial)], "cpu")
+    assert outcome["status"] == "failed" and "rendered non-finite colours" in outcome["error_message"], outcome
+
+
+def test_a_result_with_a_non_finite_error_is_a_failure():
+    from types import SimpleNamespace
+
+    from orchestrator.runner import METRICS, success
+
+    result = SimpleNamespace(**{k: 1.0 for k in METRICS}, iterations=[])
+    assert success("t", result)["status"] == "ok"
+    result.error_pct = float("nan")  # e.g. a scene scaled by 1 / 0
+    outcome = success("t", result)
+    assert outcome["status"] == "failed" and "non-finite result {'error_pct': nan}" in outcome["error_message"]
+
+
 @pytest.mark.slow
 def test_quickstart_axes_end_to_end_then_a_relaunch_runs_nothing(tmp_path):
     results = tmp_path / "results"
@@ -67,6 +142,88 @@ def test_quickstart_axes_end_to_end_then_a_relaunch_runs_nothing(tmp_path):
     again = run("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress")
     assert again.returncode == 0 and f"{len(trials)} already done or skipped, 0 to run" in again.stdout
     assert parquet_rows(results) == len(trials)
+
+
+@pytest.mark.slow
+def test_a_local_launch_listens_on_loopback_only(tmp_path):
+    results = tmp_path / "results"
+    grid = small_grid(tmp_path, str(results), samplers=["rand"], modes=["pixel"], seeds=[0, 1, 2], iterations=20,
+                      resources={"num_cpus": 1, "trials_per_call": 1})
+    driver = start("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--no-mlflow",
+                   log=tmp_path / "driver.log")
+    seen = set()
+    try:
+        while driver.poll() is None:  # the listeners of this launch's processes only, sampled as they come and go
+            seen |= listening_sockets(descendants(driver.pid))
+            time.sleep(0.2)
+    finally:
+        stop_group(driver)
+    log = (tmp_path / "driver.log").read_text()
+    assert driver.returncode == 0, log
+    names = " ".join(name for name, _, _ in seen)
+    assert "gcs_server" in names and "raylet" in names and "ray::TrialWorker" in names, seen
+    assert not {s for s in seen if not is_loopback(s[1])}, f"listening beyond loopback: {sorted(seen)}"
+
+
+@pytest.mark.slow
+def test_resources_no_node_can_give_fail_at_once_naming_the_setting(tmp_path):
+    cpus = os.cpu_count()
+    grid = small_grid(tmp_path, str(tmp_path / "results"), samplers=["rand"], modes=["pixel"],
+                      resources={"num_cpus": cpus + 2})
+    out = run("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", timeout=120)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert f"resources.num_cpus is {cpus + 2}, but the largest node of the cluster has {cpus} CPUs" in out.stderr
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(f"sqlite:///{tmp_path / 'results' / 'mlflow.db'}")
+    [launch] = client.search_runs([client.get_experiment_by_name("quickstart").experiment_id])
+    assert launch.info.status == "FAILED"  # a launch that ended in an error is no FINISHED run
+
+
+@pytest.mark.slow
+def test_a_launch_whose_trials_all_failed_or_whose_aggregate_failed_exits_non_zero(tmp_path):
+    one = {"samplers": ["rand"], "modes": ["pixel"], "n_poses": [10], "seeds": [0]}
+    failing = small_grid(tmp_path, str(tmp_path / "failing"), trial={"query_view": 99},
+                         resources={"max_retries": 0}, **one)
+    out = run("orchestrator.launch", str(failing), "--no-progress", "--no-mlflow")
+    assert out.returncode == 5 and "every trial of this launch failed (1)" in out.stderr, out.stdout + out.stderr
+    assert "Failed trials" in (tmp_path / "failing" / "report" / "report.md").read_text()  # aggregated all the same
+
+    (tmp_path / "fine").mkdir()
+    (tmp_path / "fine" / "report").write_text("a file where the report folder goes")
+    out = run("orchestrator.launch", str(small_grid(tmp_path, str(tmp_path / "fine"), **one)), "--no-progress",
+              "--no-mlflow")
+    assert out.returncode == 6 and "aggregate: failed" in out.stdout, out.stdout + out.stderr
+    assert (ResultStore(tmp_path / "fine").trials()["status"] == "ok").all()
+
+
+@pytest.mark.slow
+def test_a_launch_without_progress_says_why(tmp_path):
+    grid = small_grid(tmp_path, str(tmp_path / "results"), samplers=["rand"], modes=["pixel"], n_poses=[10], seeds=[0],
+                      iterations=1000, resources={"num_cpus": 1, "stall_seconds": 1})
+    out = run("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--no-mlflow")
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "warning: no progress for 1 s: 0 of 1 workers running, 0 calls" in out.stderr  # while the worker starts
+    assert "1 workers not started yet" in out.stderr
+    assert "1 of 1 workers running, 1 calls of up to 4 trials running, 0 trials queued" in out.stderr  # its trial
+    assert "the running trials have taken longer than 1 s so far" in out.stderr
+
+
+@pytest.mark.slow
+def test_a_relaunch_sets_unreadable_parts_aside_and_reruns_their_trials(tmp_path):
+    results = tmp_path / "results"
+    grid = small_grid(tmp_path, str(results), samplers=["rand"], modes=["pixel"], n_poses=[10])
+    args = ("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--no-mlflow")
+    assert run(*args).returncode == 0
+    parts = sorted((results / "trials").glob("*.parquet"))
+    for part in parts:
+        part.write_bytes(part.read_bytes()[:-20])  # truncated: no footer
+    out = run(*args)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert out.stderr.count("warning: unreadable part file set aside in quarantine/") == len(parts)
+    assert "0 already done or skipped, 2 to run" in out.stdout
+    assert sorted(p.name for p in (results / "quarantine" / "trials").iterdir()) == [p.name for p in parts]
+    assert len(ResultStore(results).trials()) == 2
 
 
 @pytest.mark.slow
