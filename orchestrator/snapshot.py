@@ -1,10 +1,13 @@
 """A compact, committable copy of a results location: one Parquet file per table, and grid.yaml.
 
-    python -m orchestrator.snapshot results/reproduction reproduction/results
+    python -m orchestrator.snapshot results/reproduction [results/reproduction_fern ...] reproduction/results \
+        [--grid experiments/reproduction.yaml]
 
 A running grid writes many small part files; the snapshot holds the same rows (every attempt, so
 readers deduplicate it exactly as they do the original) in ``trials/part-snapshot.parquet`` and
-``iterations/part-snapshot.parquet``. MLflow's database and the launch lock are left out.
+``iterations/part-snapshot.parquet``, from one results location or several (parts of one grid
+launched into different locations). grid.yaml is the first location's, or ``--grid``'s (validated).
+MLflow's database and the launch lock are left out.
 ``orchestrator.aggregate`` reads a snapshot like any results location.
 """
 
@@ -15,19 +18,23 @@ import shutil
 import sys
 from pathlib import Path
 
+import pyarrow as pa
 import pyarrow.parquet as pq
+import yaml
 
+from orchestrator.grid import GridError, load_grid
 from orchestrator.storage import TABLES, ResultStore
 
 
-def snapshot(source: str, target: Path) -> dict[str, int]:
-    """Write ``source``'s tables into ``target`` (replacing an earlier snapshot there); returns
-    the rows per table."""
-    store = ResultStore(source)
+def snapshot(sources: list[str], target: Path, grid_text: str | None = None) -> dict[str, int]:
+    """Write the tables of ``sources`` into ``target`` (replacing an earlier snapshot there), with
+    ``grid_text`` (default: the first source's grid.yaml); returns the rows per table."""
+    stores = [ResultStore(source) for source in sources]
     written = {}
     for table in TABLES:
-        rows = store.read(table).sort_by([("trial_id", "ascending"), ("attempt_id", "ascending")] +
-                                         ([("iteration", "ascending")] if table == "iterations" else []))
+        rows = pa.concat_tables([store.read(table) for store in stores])
+        rows = rows.sort_by([("trial_id", "ascending"), ("attempt_id", "ascending")] +
+                            ([("iteration", "ascending")] if table == "iterations" else []))
         folder = target / table
         staging = target / f".{table}.new"
         shutil.rmtree(staging, ignore_errors=True)
@@ -36,22 +43,32 @@ def snapshot(source: str, target: Path) -> dict[str, int]:
         shutil.rmtree(folder, ignore_errors=True)
         staging.rename(folder)
         written[table] = rows.num_rows
-    grid = Path(store.path("grid.yaml"))
-    if grid.is_file():
-        shutil.copyfile(grid, target / "grid.yaml")
+    grid = Path(stores[0].path("grid.yaml"))
+    if grid_text is None and grid.is_file():
+        grid_text = grid.read_text()
+    if grid_text is not None:
+        (target / "grid.yaml").write_text(grid_text)
     return written
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m orchestrator.snapshot", description=__doc__.split("\n")[0])
-    parser.add_argument("source", help="results location (a local path or URI)")
+    parser.add_argument("sources", nargs="+", help="results locations (local paths or URIs)")
     parser.add_argument("target", help="local folder for the snapshot")
+    parser.add_argument("--grid", help="grid file to store as the snapshot's grid.yaml (default: the first source's)")
     args = parser.parse_args(argv)
     target = Path(args.target)
-    if target.resolve() == Path(ResultStore(args.source).root).resolve():
-        print("error: the snapshot must go to another folder than its source", file=sys.stderr)
+    if any(target.resolve() == Path(ResultStore(s).root).resolve() for s in args.sources):
+        print("error: the snapshot must go to another folder than its sources", file=sys.stderr)
         return 2
-    written = snapshot(args.source, target)
+    grid_text = None
+    if args.grid:
+        try:
+            grid_text = yaml.safe_dump(load_grid(args.grid).model_dump(), sort_keys=False)
+        except GridError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+    written = snapshot(args.sources, target, grid_text)
     print(", ".join(f"{table}: {n} rows" for table, n in written.items()) + f" -> {target}")
     return 0
 

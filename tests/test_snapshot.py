@@ -26,3 +26,17 @@ def test_a_snapshot_holds_every_attempt_and_reads_back_the_same(tmp_path):
                                   source.iterations().sort_values(key + ["iteration"]).reset_index(drop=True))
     assert (tmp_path / "snap" / "grid.yaml").read_text() == "name: x\n"
     assert main([str(tmp_path / "src"), str(tmp_path / "src")]) == 2
+
+
+def test_a_snapshot_of_several_locations_holds_them_all_with_the_given_grid(tmp_path):
+    from pathlib import Path
+
+    rows = trial_rows(datasets=("lego", "fern"))
+    lego, fern = [r for r in rows if r["dataset"] == "lego"], [r for r in rows if r["dataset"] == "fern"]
+    write_results(tmp_path / "a", lego, grid_yaml="name: a\n")
+    write_results(tmp_path / "b", fern)
+    grid = Path(__file__).resolve().parents[1] / "experiments" / "quickstart.yaml"
+    assert main([str(tmp_path / "a"), str(tmp_path / "b"), str(tmp_path / "snap"), "--grid", str(grid)]) == 0
+    assert len(ResultStore(tmp_path / "snap").trials()) == len(rows)
+    assert "name: quickstart" in (tmp_path / "snap" / "grid.yaml").read_text()
+    assert main([str(tmp_path / "a"), str(tmp_path / "snap2"), "--grid", str(tmp_path / "none.yaml")]) == 2
