@@ -39,6 +39,7 @@ FINAL_METRICS = ("error_pct", "translation_error_pct", "rotation_error_pct", "ro
 STEP_METRICS = ("error_pct", "translation_error_pct", "rotation_error_pct", "rotation_error_deg",
                 "best_weight", "cumulative_forward_passes")
 TAG = "nerfloc."  # prefix of this project's tags
+EXPERIMENT_KIND_TAG, EXPERIMENT_KIND = "mlflow.experimentKind", "custom_model_development"
 
 
 def resolve_tracking_uri(store: ResultStore, configured: str | None = None) -> str:
@@ -94,6 +95,8 @@ class MlflowLog:
         found = self.client.get_experiment_by_name(experiment)
         self.experiment_id = found.experiment_id if found else self.client.create_experiment(
             experiment, artifact_location=artifact_root)
+        # the MLflow UI (3.x) opens an experiment of this kind on its runs table, not the GenAI overview
+        self.client.set_experiment_tag(self.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
 
     def parent_run(self, launch_id: str, grid_name: str, n_trials: int) -> str:
         """The parent run of a launch (created once, found again by its launch id)."""

@@ -177,3 +177,13 @@ def test_a_launch_or_sync_closes_the_runs_a_killed_launch_left_running(tmp_path)
     again = killed.parent_run("launch-3", "grid", 0)  # killed too; then sync
     sync(store, killed)
     assert killed.client.get_run(again).info.status == "FAILED"
+
+
+def test_the_experiment_opens_on_the_runs_table_in_the_mlflow_ui(tmp_path):
+    """MLflow 3.x's UI reads the experiment-kind tag to choose its view: runs, not GenAI traces."""
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    log = MlflowLog(uri, "kinds", "results")
+    experiment = MlflowClient(uri).get_experiment(log.experiment_id)
+    assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
