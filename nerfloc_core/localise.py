@@ -256,7 +256,8 @@ def localisation_steps(config: TrialConfig, dataset: SceneDataset, query_image: 
     """Algorithm 1. query_image: (H, W, 3) in [0, 1]; query_pose: (4, 4), used only for the metrics.
 
     Iteration 1's particles are drawn from the pose range with equal weights; every later
-    iteration resamples from the previous weights ``w = exp(-e_ave / sigma_e)``.
+    iteration resamples from the previous weights ``w = exp(-e_ave / sigma_e)`` (divided by the
+    largest, so that none underflows: the resamplers use ranks and proportions only).
     """
     _, pixel_rng, particle_rng = trial_generators(config)
     search = particle_search(config, dataset)
@@ -266,16 +267,20 @@ def localisation_steps(config: TrialConfig, dataset: SceneDataset, query_image: 
     particles = search.initial(particle_rng)
     for iteration in range(1, config.iterations + 1):
         if iteration > 1:
-            particles = search.resample(particles, weights, particle_rng)
+            particles = search.resample(particles, relative, particle_rng)
         poses, pixels = search.to_poses(particles), draw_pixels()
         rendered = yield RenderRequest(torch.as_tensor(poses, dtype=torch.float32), torch.as_tensor(pixels),
                                        config.n_pts)
         observed = query_image[pixels[:, 0], pixels[:, 1]]
         errors = average_error(rendered.rgb, observed, config.colour_scale, config.error_metric)
-        weights = likelihood_weights(errors.double(), config.sigma_e).numpy()  # float64: no ties from underflow
+        errors = errors.double()
+        weights = likelihood_weights(errors, config.sigma_e).numpy()  # Eq. 3, as reported
+        # Eq. 3 over its largest value: the same ranking and proportions, but the best particles'
+        # weights cannot underflow to ties (squared errors on 8-bit colours reach exp(-1e4))
+        relative = likelihood_weights(errors - errors.min(), config.sigma_e).numpy()
         forward_passes += rendered.points_queried
         points_evaluated += rendered.points_evaluated
-        top = top_indices(weights, config.n_top)
+        top = top_indices(relative, config.n_top)
         trace.iterations.append(iteration_record(iteration, poses, weights, top, truth, dataset.max_distance,
                                                  forward_passes, points_evaluated))
     trace.top_poses, trace.top_weights, trace.pixels = poses[top], weights[top], pixels

@@ -189,3 +189,13 @@ def test_each_ambiguity_switch_reaches_algorithm_1(scene, field, switch):
 def test_bad_switch_values_are_refused_naming_the_setting(setting, value):
     with pytest.raises(ValueError, match=setting):
         TrialConfig(dataset="procedural", **{setting: value}).validate()
+
+
+def test_weights_that_underflow_still_rank_the_particles(scene, field):
+    """Squared errors on 8-bit colours make exp(-e / sigma_e) underflow to 0 for every particle;
+    Algorithm 1 ranks by the weights relative to the best, so the MSE reading still localises."""
+    config = TrialConfig(dataset="procedural", sampler="rand", n_poses=30, n_pixels=200, n_pts=16, iterations=8,
+                         seed=2, error_metric="mse")
+    result = run_trial(config, field, scene)
+    assert result.iterations[0].best_weight == 0.0  # every absolute weight underflowed
+    assert result.error_pct < 0.5 * result.iterations[0].error_pct
