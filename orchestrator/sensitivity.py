@@ -110,16 +110,33 @@ def mser_rand_beats_orb(trials: pd.DataFrame) -> dict:
     return {"pairs": len(diff), "MSERrand_lower_share": float((diff < 0).mean()), "p_MSERrand_below_ORB": p}
 
 
+def with_baseline_cells(trials: pd.DataFrame, baseline: pd.DataFrame | None) -> pd.DataFrame:
+    """A variant's trials plus the baseline's for the samplers the variant did not run (so a
+    variant of some samplers is judged on the whole table)."""
+    if baseline is None:
+        return trials
+    missing = baseline[baseline["dataset"].isin(trials["dataset"].unique())
+                       & ~baseline["sampler"].isin(trials["sampler"].unique())]
+    return ordered(pd.concat([trials, missing], ignore_index=True))
+
+
 def report(plan: dict, results: Path) -> pd.DataFrame:
-    """The sensitivity table of every variant with results, written as CSV and Markdown."""
+    """The sensitivity table of every variant with results, written as CSV and Markdown. A variant
+    of some samplers is shown with the baseline variant's cells for the others."""
     rows, notes = [], []
+    baseline = None
+    if (results / "baseline" / "trials").is_dir():
+        baseline = ordered(read_results(results / "baseline").trials)
     for variant in plan["variants"]:
         folder = results / variant["name"]
         if not (folder / "trials").is_dir():
             continue
         trials = ordered(read_results(folder).trials)
         if len(trials):
-            rows += variant_rows(variant["name"], trials)
+            own = trials.groupby("dataset", observed=True).size()  # the variant's own trials per dataset
+            if "samplers" in variant:
+                trials = with_baseline_cells(trials, baseline)
+            rows += [row | {"trials": int(own[row["dataset"]])} for row in variant_rows(variant["name"], trials)]
             notes.append(f"- **{variant['name']}**: {variant.get('note', '')} "
                          f"(settings {variant.get('trial', {})}, datasets {variant.get('datasets', 'all')})")
     table = pd.DataFrame(rows)
@@ -131,7 +148,8 @@ def report(plan: dict, results: Path) -> pd.DataFrame:
     text = ["# Sensitivity of the results to the paper's ambiguous choices", "",
             "Mean final error (%) per sampler and mode; `spearman_vs_paper`: rank agreement of those cells "
             "with the paper's mean-error table (which aggregates over all settings); `p_MSERrand_below_ORB`: "
-            "one-sided paired Wilcoxon test on matched cells.", "", shown.to_markdown(index=False), "",
+            "one-sided paired Wilcoxon test on matched cells. A variant of some samplers only is shown with "
+            "the baseline's cells for the other samplers.", "", shown.to_markdown(index=False), "",
             "Variants:", *notes, ""]
     (results / "report.md").write_text("\n".join(text))
     return table

@@ -58,6 +58,17 @@ def test_the_report_gives_cell_means_rank_agreement_and_the_paired_test(tmp_path
     assert "one" in (tmp_path / "out" / "report.md").read_text()
 
 
+def test_a_variant_of_some_samplers_is_judged_with_the_baselines_other_cells(tmp_path):
+    plan = load_plan(write_plan(tmp_path, [{"name": "baseline"}, {"name": "orb", "samplers": ["ORB"]}]))
+    rows = trial_rows(datasets=("lego",))
+    write_results(tmp_path / "out" / "baseline", rows)
+    write_results(tmp_path / "out" / "orb", [{**r, "error_pct": 1.0} for r in rows if r["sampler"] == "ORB"])
+    table = report(plan, tmp_path / "out").set_index("variant")
+    assert table.loc["orb", "pixel ORB"] == 1.0  # the variant's own cells ...
+    assert table.loc["orb", "pixel MSERrand"] == table.loc["baseline", "pixel MSERrand"]  # ... and the baseline's
+    assert table.loc["orb", "cells"] == 12 and table.loc["orb", "p_MSERrand_below_ORB"] > 0.99
+
+
 @pytest.mark.slow
 def test_two_variants_launch_and_report(tmp_path):
     plan = write_plan(tmp_path, [{"name": "baseline"},
