@@ -72,7 +72,7 @@ def variant_grid(base: dict, variant: dict) -> dict:
 def launch(grid: dict, folder: Path, extra: list[str]) -> int:
     """Run one variant's grid with orchestrator.launch into ``folder``; returns its exit code."""
     folder.mkdir(parents=True, exist_ok=True)
-    grid_file = folder.with_suffix(".grid.yaml")
+    grid_file = folder.parent / f"{folder.name}.grid.yaml"  # (with_suffix would cut a name like elite_0.4)
     grid_file.write_text(yaml.safe_dump(grid, sort_keys=False))
     command = [sys.executable, "-m", "orchestrator.launch", str(grid_file), "--results", str(folder),
                "--no-aggregate", "--no-progress", *extra]
