@@ -1,12 +1,14 @@
 """A compact, committable copy of a results location: one Parquet file per table, and grid.yaml.
 
     python -m orchestrator.snapshot results/reproduction [results/reproduction_fern ...] reproduction/results \
-        [--grid experiments/reproduction.yaml]
+        [--grid experiments/reproduction.yaml [--set n_poses=[5,25,45] ...]]
 
 A running grid writes many small part files; the snapshot holds the same rows (every attempt, so
 readers deduplicate it exactly as they do the original) in ``trials/part-snapshot.parquet`` and
 ``iterations/part-snapshot.parquet``, from one results location or several (parts of one grid
-launched into different locations). grid.yaml is the first location's, or ``--grid``'s (validated).
+launched into different locations). grid.yaml is the first location's; with ``--grid`` (and its
+``--set`` overrides, as the launch takes them) it is that grid, and the snapshot holds only that
+grid's trials (by trial id), so that its report compares samplers on the same cells.
 MLflow's database and the launch lock are left out.
 ``orchestrator.aggregate`` reads a snapshot like any results location.
 """
@@ -19,20 +21,25 @@ import sys
 from pathlib import Path
 
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import yaml
 
-from orchestrator.grid import GridError, load_grid
+from orchestrator.grid import GridError, expand, load_grid
 from orchestrator.storage import TABLES, ResultStore
 
 
-def snapshot(sources: list[str], target: Path, grid_text: str | None = None) -> dict[str, int]:
+def snapshot(sources: list[str], target: Path, grid_text: str | None = None,
+             trial_ids: set[str] | None = None) -> dict[str, int]:
     """Write the tables of ``sources`` into ``target`` (replacing an earlier snapshot there), with
-    ``grid_text`` (default: the first source's grid.yaml); returns the rows per table."""
+    ``grid_text`` (default: the first source's grid.yaml), only the rows of ``trial_ids`` if
+    given; returns the rows per table."""
     stores = [ResultStore(source) for source in sources]
     written = {}
     for table in TABLES:
         rows = pa.concat_tables([store.read(table) for store in stores])
+        if trial_ids is not None:
+            rows = rows.filter(pc.is_in(rows["trial_id"], pa.array(sorted(trial_ids))))
         rows = rows.sort_by([("trial_id", "ascending"), ("attempt_id", "ascending")] +
                             ([("iteration", "ascending")] if table == "iterations" else []))
         folder = target / table
@@ -55,20 +62,23 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m orchestrator.snapshot", description=__doc__.split("\n")[0])
     parser.add_argument("sources", nargs="+", help="results locations (local paths or URIs)")
     parser.add_argument("target", help="local folder for the snapshot")
-    parser.add_argument("--grid", help="grid file to store as the snapshot's grid.yaml (default: the first source's)")
+    parser.add_argument("--grid", help="keep only this grid's trials and store it as grid.yaml (default: every "
+                        "row, the first source's grid.yaml)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override of --grid's settings")
     args = parser.parse_args(argv)
     target = Path(args.target)
     if any(target.resolve() == Path(ResultStore(s).root).resolve() for s in args.sources):
         print("error: the snapshot must go to another folder than its sources", file=sys.stderr)
         return 2
-    grid_text = None
+    grid_text, trial_ids = None, None
     if args.grid:
         try:
-            grid_text = yaml.safe_dump(load_grid(args.grid).model_dump(), sort_keys=False)
+            grid = load_grid(args.grid, args.set)
         except GridError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2
-    written = snapshot(args.sources, target, grid_text)
+        grid_text, trial_ids = yaml.safe_dump(grid.model_dump(), sort_keys=False), {t.trial_id for t in expand(grid)}
+    written = snapshot(args.sources, target, grid_text, trial_ids)
     print(", ".join(f"{table}: {n} rows" for table, n in written.items()) + f" -> {target}")
     return 0
 

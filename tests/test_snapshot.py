@@ -28,15 +28,30 @@ def test_a_snapshot_holds_every_attempt_and_reads_back_the_same(tmp_path):
     assert main([str(tmp_path / "src"), str(tmp_path / "src")]) == 2
 
 
-def test_a_snapshot_of_several_locations_holds_them_all_with_the_given_grid(tmp_path):
-    from pathlib import Path
-
+def test_a_snapshot_of_several_locations_holds_them_all(tmp_path):
     rows = trial_rows(datasets=("lego", "fern"))
     lego, fern = [r for r in rows if r["dataset"] == "lego"], [r for r in rows if r["dataset"] == "fern"]
     write_results(tmp_path / "a", lego, grid_yaml="name: a\n")
     write_results(tmp_path / "b", fern)
-    grid = Path(__file__).resolve().parents[1] / "experiments" / "quickstart.yaml"
-    assert main([str(tmp_path / "a"), str(tmp_path / "b"), str(tmp_path / "snap"), "--grid", str(grid)]) == 0
+    assert main([str(tmp_path / "a"), str(tmp_path / "b"), str(tmp_path / "snap")]) == 0
     assert len(ResultStore(tmp_path / "snap").trials()) == len(rows)
-    assert "name: quickstart" in (tmp_path / "snap" / "grid.yaml").read_text()
+    assert (tmp_path / "snap" / "grid.yaml").read_text() == "name: a\n"
     assert main([str(tmp_path / "a"), str(tmp_path / "snap2"), "--grid", str(tmp_path / "none.yaml")]) == 2
+
+
+def test_a_snapshot_of_a_grid_holds_only_that_grids_trials(tmp_path):
+    from pathlib import Path
+
+    from orchestrator.grid import expand, load_grid
+
+    grid = Path(__file__).resolve().parents[1] / "experiments" / "quickstart.yaml"
+    specs = expand(load_grid(grid))
+    rows = trial_rows(datasets=("procedural",))
+    rows = [{**r, "trial_id": spec.trial_id} for r, spec in zip(rows, specs)] + rows[len(specs):]
+    write_results(tmp_path / "src", rows)
+    assert main([str(tmp_path / "src"), str(tmp_path / "all")]) == 0
+    assert main([str(tmp_path / "src"), str(tmp_path / "grid"), "--grid", str(grid)]) == 0
+    assert main([str(tmp_path / "src"), str(tmp_path / "fewer"), "--grid", str(grid), "--set", "seeds=[0]"]) == 0
+    assert len(ResultStore(tmp_path / "all").trials()) == len(rows) > len(specs)
+    assert set(ResultStore(tmp_path / "grid").trials()["trial_id"]) == {s.trial_id for s in specs}
+    assert len(ResultStore(tmp_path / "fewer").trials()) == len(specs) // 2
