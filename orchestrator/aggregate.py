@@ -81,8 +81,9 @@ def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Re
         ("The paper's tables", [t for t in ours.values() if not t.data.empty]),  # the notes say why not
         ("Figures", plots),
         ("Comparison with the paper", comparison_tables(ours, n_pixels, n_poses) if ours else []),
-        ("Statistics beyond the paper", [stats.sampler_pairs_table(trials)] if ours and trials["sampler"].nunique() > 1
-         else []),  # pairs need two samplers
+        ("Statistics beyond the paper", [stats.sampler_pairs_table(trials)]
+         + ([stats.against_best_table(trials)] if "MSERrand" in set(trials["sampler"]) else [])
+         if ours and trials["sampler"].nunique() > 1 else []),  # pairs need two samplers
         ("Failed trials", [failed_table(results.failed)] if not results.failed.empty else []),
     ]
     report.sections = [(title, items) for title, items in sections if items]

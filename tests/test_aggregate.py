@@ -282,3 +282,13 @@ def test_an_unreadable_part_is_skipped_and_named(tmp_path):
         in report
     n_left = len(read_results(tmp_path / "results").trials)
     assert 0 < n_left < len(rows) and pd.read_csv(tmp_path / "out" / "tables" / "mean_error.csv")["n_trials"].sum() == n_left
+
+
+def test_mserrand_against_each_sampler_per_dataset(tmp_path):
+    from orchestrator.report.stats import against_best
+
+    rows = trial_rows(datasets=("lego", "fern"))
+    data = against_best(pd.DataFrame(rows)).set_index(["dataset", "sampler"])
+    assert set(data.index.get_level_values(0)) == {"lego", "fern"}
+    assert data.loc[("lego", "ORB"), "n_cells"] == 2 * 2 * 2 * 2 * 3  # modes x n_poses x n_pixels x n_pts x seeds
+    assert data.loc[("lego", "ORB"), "best_lower_share"] == 1.0 and data.loc[("lego", "ORB"), "p_best_lower"] < 1e-6

@@ -77,3 +77,42 @@ def sampler_pairs_table(trials: pd.DataFrame) -> Table:
 
 def _p(p: float) -> str:
     return "n/a" if pd.isna(p) else f"{p:.2g}"
+
+
+def against_best(trials: pd.DataFrame, best: str = "MSERrand") -> pd.DataFrame:
+    """Per dataset, ``best`` against every other sampler on matched cells: the cells, the share
+    where ``best`` errs less, and the one-sided Wilcoxon p-value of ``best`` erring less (the
+    paper's claim that stable features beat corners is MSERrand against ORB)."""
+    cell = [column for column in CELL if column in trials and column != "dataset"]
+    rows = []
+    for dataset, group in ordered(trials).groupby("dataset", observed=True):
+        wide = group.pivot_table(index=cell, columns="sampler", values="error_pct", observed=True)
+        if best not in wide:
+            continue
+        for other in [c for c in wide.columns if c != best]:
+            diff = (wide[best] - wide[other]).dropna()
+            rows.append({"dataset": dataset, "sampler": other, "n_cells": len(diff),
+                         "best_lower_share": (diff < 0).mean() if len(diff) else np.nan,
+                         "p_best_lower": stats.wilcoxon(diff, alternative="less").pvalue if diff.ne(0).any()
+                         else np.nan})  # fmt: skip
+    return pd.DataFrame(rows, columns=["dataset", "sampler", "n_cells", "best_lower_share", "p_best_lower"])
+
+
+def against_best_table(trials: pd.DataFrame, best: str = "MSERrand") -> Table:
+    data = against_best(trials, best)
+    display = pd.DataFrame({
+        "cells": data["n_cells"].astype(str),
+        f"{best} lower in": data["best_lower_share"].map(lambda v: "n/a" if pd.isna(v) else f"{v:.0%}"),
+        "p (one-sided)": data["p_best_lower"].map(_p),
+    })  # fmt: skip
+    display.index = pd.MultiIndex.from_frame(data[["dataset", "sampler"]].astype(str), names=["dataset", "against"])
+    return Table(
+        name="against_mserrand",
+        title=f"{best} against each sampler, per dataset",
+        caption=(f"One-sided Wilcoxon signed-rank test of {best} erring less than the other sampler on matched "
+                 "cells of one dataset (same mode, N_poses, N_pixels, N_pts, seed, query view). Bold: p < 0.01."),
+        data=data,
+        display=display,
+        bold=pd.DataFrame({c: (c == "p (one-sided)") & data["p_best_lower"].lt(0.01).to_numpy() for c in display},
+                          index=display.index),
+    )
