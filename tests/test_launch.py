@@ -232,8 +232,7 @@ def test_sigkill_mid_grid_then_relaunch_gives_every_trial_once_and_a_second_laun
     grid = small_grid(tmp_path, str(results), seeds=[0, 1, 2, 3], iterations=12,
                       resources={"num_cpus": 1, "trials_per_call": 1})
     n_trials = len(expand(load_grid(grid)))
-    driver = start("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--no-mlflow",
-                   log=tmp_path / "driver.log")
+    driver = start("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", log=tmp_path / "driver.log")
     try:
         lock = results / "LOCK"
         wait_for(lambda: lock.exists() and json.loads(lock.read_text() or "{}").get("pid") == driver.pid, 120, "the lock")
@@ -247,11 +246,20 @@ def test_sigkill_mid_grid_then_relaunch_gives_every_trial_once_and_a_second_laun
     written = parquet_rows(results)
     assert 5 <= written < n_trials, (tmp_path / "driver.log").read_text()
 
-    out = run("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--no-mlflow")
+    out = run("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress")
     assert out.returncode == 0, out.stdout + out.stderr
     assert f"{written} already done or skipped, {n_trials - written} to run" in out.stdout
     ids = ResultStore(results).read("trials").to_pandas()["trial_id"]
     assert len(ids) == n_trials and ids.is_unique
+    uri = f"sqlite:///{results / 'mlflow.db'}"
+    logged = [r.data.tags["nerfloc.trial_id"] for r in trial_runs(uri, "quickstart")
+              if r.data.tags.get("nerfloc.complete") == "true"]
+    assert len(logged) == len(set(logged)) and set(logged) <= set(ids)  # MLflow holds what Parquet holds, once
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(uri)
+    runs = client.search_runs([client.get_experiment_by_name("quickstart").experiment_id], max_results=1000)
+    assert not [r for r in runs if r.info.status == "RUNNING"]  # the killed launch's runs were closed
 
 
 @pytest.mark.slow
