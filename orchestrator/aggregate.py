@@ -19,11 +19,10 @@ from functools import cached_property
 from pathlib import Path
 
 import pandas as pd
-import yaml
 from matplotlib.figure import Figure
 
 from dashboards.page import render_page
-from orchestrator.grid import Grid, expand
+from orchestrator.grid import Grid, GridError, expand, parse_yaml
 from orchestrator.report import compare, figures, paper_tables, stats
 from orchestrator.report.order import PAPER_ORDER, ordered
 from orchestrator.report.results import Results, read_results
@@ -170,18 +169,32 @@ def launches(attempts: pd.DataFrame) -> str:
     return f"{attempts['launch_id'].nunique()} (latest {latest})"
 
 
-def grid_name(results: Results) -> str:
+def launched_grid(results: Results) -> dict | None:
+    """The launched grid (grid.yaml) as plain data, read within the grid loader's limits (an alias
+    bomb is refused); None where there is none or it is not a readable mapping."""
     if results.grid_text is None:
-        return "no grid.yaml in the results"
-    return str(yaml.safe_load(results.grid_text).get("name", "unnamed")) + " (grid.yaml)"
+        return None
+    try:
+        grid = parse_yaml(results.grid_text, "grid.yaml: ")
+    except GridError:
+        return None
+    return grid if isinstance(grid, dict) else None
+
+
+def grid_name(results: Results) -> str:
+    grid = launched_grid(results)
+    if grid is None:
+        return "no readable grid.yaml in the results"
+    return str(grid.get("name", "unnamed")) + " (grid.yaml)"
 
 
 def planned_trials(results: Results) -> pd.DataFrame | None:
     """The launched grid's trials (trial_id and settings), if its grid.yaml is readable."""
-    if results.grid_text is None:
+    grid = launched_grid(results)
+    if grid is None:
         return None
     try:
-        grid = Grid.model_validate(yaml.safe_load(results.grid_text))
+        grid = Grid.model_validate(grid)
     except ValueError:
         return None
     return pd.DataFrame([{"trial_id": t.trial_id, **t.params} for t in expand(grid)])

@@ -11,16 +11,16 @@ from __future__ import annotations
 import argparse
 import sys
 
-import yaml
-
+from orchestrator.grid import GridError, parse_yaml
 from orchestrator.storage import LaunchLocked, ResultStore
 from orchestrator.tracking import MlflowLog, local_path, resolve_tracking_uri, sync
 
 
 def grid_settings(store: ResultStore) -> dict:
-    """The launched grid's name and MLflow settings, from the copy a launch keeps in the results."""
+    """The launched grid's name and MLflow settings, from the copy a launch keeps in the results
+    (read within the grid loader's limits)."""
     with store.fs.open_input_stream(store.path("grid.yaml")) as stream:
-        grid = yaml.safe_load(stream.read())
+        grid = parse_yaml(stream.read().decode("utf-8", errors="replace"), f"{store.path('grid.yaml')}: ")
     return {"name": grid["name"], **grid.get("mlflow", {})}
 
 
@@ -31,7 +31,11 @@ def main(argv=None) -> int:
     parser.add_argument("--experiment", help="default: the grid's mlflow.experiment, else its name")
     args = parser.parse_args(argv)
     store = ResultStore(args.results)
-    settings = grid_settings(store)
+    try:
+        settings = grid_settings(store)
+    except (OSError, GridError) as error:
+        print(f"error: cannot read the launched grid of {store.location}: {error}", file=sys.stderr)
+        return 2
     uri = args.tracking_uri or resolve_tracking_uri(store, settings.get("tracking_uri"))
     artifacts = local_path(store.location)
     try:

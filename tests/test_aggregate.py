@@ -282,3 +282,14 @@ def test_an_unreadable_part_is_skipped_and_named(tmp_path):
         in report
     n_left = len(read_results(tmp_path / "results").trials)
     assert 0 < n_left < len(rows) and pd.read_csv(tmp_path / "out" / "tables" / "mean_error.csv")["n_trials"].sum() == n_left
+
+
+def test_a_launched_grid_that_is_an_alias_bomb_is_not_expanded(tmp_path):
+    grid = (REPO / "experiments" / "quickstart.yaml").read_text()
+    bomb = ["  a0: &a0 [lol, lol, lol, lol, lol, lol, lol, lol, lol]"]
+    bomb += [f"  a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 9)}]" for i in range(1, 6)]  # 9**6 strings expanded
+    write_results(tmp_path / "results", trial_rows(datasets=("lego",), samplers=["rand"]),
+                  grid_yaml=grid + "trial:\n" + "\n".join(bomb) + "\n")
+    report = build_report(read_results(tmp_path / "results"))
+    assert report.metadata["grid"] == "no readable grid.yaml in the results"
+    assert not [t for t in report.tables if t.name == "progress"]
