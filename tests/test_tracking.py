@@ -112,6 +112,15 @@ def test_sync_replaces_superseded_and_incomplete_runs_and_logs_missing_ones(tmp_
     assert sync(store, log) == {"trials": 2, "already_logged": 2, "logged": 0, "deleted": 0}
 
 
+def test_sync_of_results_whose_grid_is_an_alias_bomb_is_a_message(tmp_path):
+    (tmp_path / "results").mkdir()
+    lines = ["name: &a0 [lol, lol, lol, lol, lol, lol, lol, lol, lol]"]
+    lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 9)}]" for i in range(1, 7)]
+    (tmp_path / "results" / "grid.yaml").write_text("\n".join(lines) + "\n")
+    out = run("orchestrator.sync_mlflow", str(tmp_path / "results"), timeout=60)
+    assert out.returncode == 2 and "expands to more than 100,000 YAML nodes" in out.stderr, out.stderr
+
+
 def test_a_failed_trial_is_logged_as_a_failed_run_and_logging_goes_on(tmp_path):
     """Rows as the launch makes them: a failed outcome has no metrics (no query_view)."""
     specs = expand(load_grid(small_grid(tmp_path, str(tmp_path / "results"))))[:2]
@@ -177,12 +186,3 @@ def test_a_launch_or_sync_closes_the_runs_a_killed_launch_left_running(tmp_path)
     again = killed.parent_run("launch-3", "grid", 0)  # killed too; then sync
     sync(store, killed)
     assert killed.client.get_run(again).info.status == "FAILED"
-
-
-def test_sync_of_results_whose_grid_is_an_alias_bomb_is_a_message(tmp_path):
-    (tmp_path / "results").mkdir()
-    lines = ["name: &a0 [lol, lol, lol, lol, lol, lol, lol, lol, lol]"]
-    lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 9)}]" for i in range(1, 7)]
-    (tmp_path / "results" / "grid.yaml").write_text("\n".join(lines) + "\n")
-    out = run("orchestrator.sync_mlflow", str(tmp_path / "results"), timeout=60)
-    assert out.returncode == 2 and "expands to more than 100,000 YAML nodes" in out.stderr, out.stderr
