@@ -292,3 +292,14 @@ def test_mserrand_against_each_sampler_per_dataset(tmp_path):
     assert set(data.index.get_level_values(0)) == {"lego", "fern"}
     assert data.loc[("lego", "ORB"), "n_cells"] == 2 * 2 * 2 * 2 * 3  # modes x n_poses x n_pixels x n_pts x seeds
     assert data.loc[("lego", "ORB"), "best_lower_share"] == 1.0 and data.loc[("lego", "ORB"), "p_best_lower"] < 1e-6
+
+
+def test_a_launched_grid_that_is_an_alias_bomb_is_not_expanded(tmp_path):
+    grid = (REPO / "experiments" / "quickstart.yaml").read_text()
+    bomb = ["  a0: &a0 [lol, lol, lol, lol, lol, lol, lol, lol, lol]"]
+    bomb += [f"  a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 9)}]" for i in range(1, 6)]  # 9**6 strings expanded
+    write_results(tmp_path / "results", trial_rows(datasets=("lego",), samplers=["rand"]),
+                  grid_yaml=grid + "trial:\n" + "\n".join(bomb) + "\n")
+    report = build_report(read_results(tmp_path / "results"))
+    assert report.metadata["grid"] == "no readable grid.yaml in the results"
+    assert not [t for t in report.tables if t.name == "progress"]
