@@ -160,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("plan", help="sensitivity YAML file (experiments/sensitivity.yaml)")
     parser.add_argument("--only", nargs="+", help="run only these variants (the report covers every one with results)")
     parser.add_argument("--report-only", action="store_true", help="launch nothing; rebuild the report")
+    parser.add_argument("--results", help="folder of the variants' results (default: the plan's results)")
     parser.add_argument("--data-root", help="passed to orchestrator.launch")
     parser.add_argument("--workers", help="passed to orchestrator.launch")
     args = parser.parse_args(argv)
@@ -168,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     except GridError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    results = Path(plan.get("results", "results/sensitivity"))
+    results = Path(args.results or plan.get("results", "results/sensitivity"))
     base = yaml.safe_load(Path(plan["base"]).read_text())
     extra = [f"--{k.replace('_', '-')}={v}" for k, v in vars(args).items() if k in ("data_root", "workers") and v]
     failed = []

@@ -29,3 +29,15 @@ def test_the_aggregate_of_the_committed_results_is_the_committed_report(tmp_path
     for relative in committed:
         if relative.suffix in (".md", ".csv", ".tex"):
             assert text_lines(tmp_path / relative) == text_lines(REPORT / relative), relative
+
+
+def test_the_committed_sensitivity_report_is_made_from_the_committed_variants(tmp_path):
+    import shutil
+
+    from orchestrator.sensitivity import load_plan, report
+
+    committed = REPO / "reproduction" / "sensitivity"
+    shutil.copytree(committed, tmp_path / "sensitivity")
+    report(load_plan(REPO / "experiments" / "sensitivity.yaml"), tmp_path / "sensitivity")
+    for name in ("report.md", "sensitivity.csv"):
+        assert (tmp_path / "sensitivity" / name).read_text() == (committed / name).read_text(), name

@@ -1,0 +1,62 @@
+name: sensitivity-cem_floor
+description: Table 2 setting, 5 seeds, for the sensitivity variants
+data_root: ../shared/datasets
+datasets:
+- name: lego
+  format: blender
+  path: null
+  options: {}
+  train: {}
+  trial:
+    cem_min_std_deg: 2.0
+    cem_min_std_radius: 0.05
+  image_size:
+  - 200
+  - 200
+samplers:
+- rand
+- randfix
+- ORB
+- ORBrand
+- MSER
+- MSERrand
+modes:
+- pixel
+- patch
+n_poses:
+- 45
+n_pixels:
+- 100
+n_pts:
+- 16
+seeds:
+- 0
+- 1
+- 2
+- 3
+- 4
+iterations: 20
+sigma_e: 2.0
+trial: {}
+field:
+  type: grid
+  train:
+    minutes: 10
+    test_views: 10
+  checkpoint: null
+resources:
+  num_cpus: 1.0
+  num_gpus: 0.25
+  workers: null
+  batch_trials: 1
+  trials_per_call: 4
+  max_retries: 2
+  train_num_gpus: 1.0
+  stall_seconds: 600.0
+results:
+  dir: null
+  models: models
+mlflow:
+  enabled: false
+  tracking_uri: null
+  experiment: null
