@@ -55,7 +55,7 @@ def dense(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu: bool 
     extra passes over the activations); ``weight`` may then be one packed by ``pack_weight``.
     Otherwise ``F.linear``.
     """
-    if uses_onednn(x):
+    if uses_onednn(x) and x.dtype == weight.dtype:  # (autocast can hand it a bf16 x with fp32 weights)
         return torch.ops.mkldnn._linear_pointwise(x, weight, bias, "relu" if relu else "none", [], "")
     y = F.linear(x, weight, bias)
     return F.relu(y) if relu else y
