@@ -1,0 +1,118 @@
+name: reproduction
+description: The paper's grid on the real scenes, one seed per cell
+data_root: ../shared/datasets
+datasets:
+- name: lego
+  format: blender
+  path: null
+  options: {}
+  train: {}
+  trial: {}
+  image_size:
+  - 200
+  - 200
+- name: drums
+  format: blender
+  path: null
+  options: {}
+  train: {}
+  trial: {}
+  image_size: null
+- name: chair
+  format: blender
+  path: null
+  options: {}
+  train: {}
+  trial: {}
+  image_size: null
+- name: fern
+  format: llff
+  path: null
+  options: {}
+  train:
+    batch_rays: 4096
+    step_voxels: 1.0
+    resolutions:
+    - 64
+    - 96
+    - 128
+    stage_starts:
+    - 0.0
+    - 0.2
+    - 0.5
+  trial:
+    init_rotation_deg: 15.0
+    init_translation: 0.3
+  image_size:
+  - 504
+  - 378
+- name: flower
+  format: llff
+  path: null
+  options: {}
+  train:
+    batch_rays: 4096
+    step_voxels: 1.0
+    resolutions:
+    - 64
+    - 96
+    - 128
+    stage_starts:
+    - 0.0
+    - 0.2
+    - 0.5
+  trial:
+    init_rotation_deg: 15.0
+    init_translation: 0.3
+  image_size:
+  - 504
+  - 378
+samplers:
+- rand
+- randfix
+- ORB
+- ORBrand
+- MSER
+- MSERrand
+modes:
+- pixel
+- patch
+n_poses:
+- 5
+- 25
+- 45
+n_pixels:
+- 100
+- 500
+- 1000
+n_pts:
+- 16
+- 32
+- 64
+seeds:
+- 0
+iterations: 20
+sigma_e: 2.0
+trial: {}
+field:
+  type: grid
+  train:
+    minutes: 10
+    test_views: 10
+  checkpoint: null
+resources:
+  num_cpus: 1.0
+  num_gpus: 0.25
+  workers: null
+  batch_trials: 1
+  trials_per_call: 2
+  max_retries: 2
+  train_num_gpus: 1.0
+  stall_seconds: 600.0
+results:
+  dir: results/reproduction
+  models: models
+mlflow:
+  enabled: true
+  tracking_uri: null
+  experiment: null
