@@ -21,6 +21,7 @@ n_poses: [5, 10, 15, 20, 25, 30, 35, 40, 45, 50, 100]
 seeds: [0, 1, 2]
 iterations: 20
 sigma_e: 2.0
+trial: {orb_detector: opencv}   # ORB as cv2.ORB_create(nfeatures=N) with OpenCV's defaults (REPRODUCTION.md)
 field:
   type: grid
 resources:

@@ -18,6 +18,7 @@ n_pts: [16, 64]
 n_poses: [10, 50]
 seeds: [0, 1, 2]
 iterations: 20
+trial: {orb_detector: opencv}   # ORB as cv2.ORB_create(nfeatures=N) with OpenCV's defaults (REPRODUCTION.md)
 field:
   type: grid
   train:

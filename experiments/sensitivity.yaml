@@ -4,7 +4,7 @@
 base: sensitivity_base.yaml
 results: results/sensitivity
 variants:
-  - {name: baseline, note: "the defaults: Eq. 2 as written (mean absolute difference), rank-only resampling, strongest ORB keypoints; forward-facing start 15 deg / 0.3 (the grids' choice, REPRODUCTION.md)"}
+  - {name: baseline, note: "the defaults: Eq. 2 as written (mean absolute difference), rank-only resampling, ORB with OpenCV's defaults; forward-facing start 15 deg / 0.3 (the grids' choice, REPRODUCTION.md)"}
   # forward-facing start: "perturbing the poses in the dataset with various rotation and translations" (Section 4)
   - {name: spread_5deg, datasets: [fern], trial: {init_rotation_deg: 5.0, init_translation: 0.1}, note: "initial particles: training poses perturbed by 5 deg / 0.1 (TrialConfig's default)"}
   - {name: spread_10deg, datasets: [fern], trial: {init_rotation_deg: 10.0, init_translation: 0.2}, note: "10 deg / 0.2"}
@@ -14,8 +14,8 @@ variants:
   - {name: weighted, trial: {resampling: weighted}, note: "CEM statistics weighted by w; pick-and-perturb parents drawn in proportion to w"}
   # Eq. 2 (square root of a square: absolute difference) against the text's "mean square error"
   - {name: mse, trial: {error_metric: mse}, note: "e_ave as the mean squared difference"}
-  # ORB keypoints: OpenCV's ORB_create(nfeatures=N) defaults against the strongest N of a large detection
-  - {name: orb_opencv, samplers: [ORB, ORBrand], trial: {orb_detector: opencv}, note: "cv2.ORB_create(nfeatures=N) with OpenCV's defaults"}
+  # ORB keypoints: the strongest N of a large low-threshold detection against OpenCV's ORB_create(nfeatures=N) defaults
+  - {name: orb_strongest, samplers: [ORB, ORBrand], trial: {orb_detector: strongest}, note: "the strongest N of one 5000-keypoint detection with lower thresholds (edge 8, FAST 10), TrialConfig's default"}
   # CEM's elite and a variance floor (collapse is what fails small N_poses)
   - {name: elite_0.1, datasets: [lego], trial: {cem_elite_fraction: 0.1}, note: "CEM elite: best 10%"}
   - {name: elite_0.4, datasets: [lego], trial: {cem_elite_fraction: 0.4}, note: "CEM elite: best 40%"}

@@ -16,6 +16,7 @@ n_poses: [45]
 seeds: [0, 1, 2, 3, 4]
 iterations: 20
 sigma_e: 2.0
+trial: {orb_detector: opencv}   # ORB as cv2.ORB_create(nfeatures=N) with OpenCV's defaults (REPRODUCTION.md)
 field:
   type: grid
   train:

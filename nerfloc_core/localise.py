@@ -46,7 +46,8 @@ from nerfloc_core.poses import perturb_poses, pose_spherical, spherical_range
 from nerfloc_core.rays import pixel_rays
 from nerfloc_core.renderer import Rendered, render_pixels, render_rays
 from nerfloc_core.resamplers import cem, pick_and_perturb
-from nerfloc_core.samplers import ORB_SETTINGS, SAMPLERS, expand_patches, make_sampler, patch_centres
+from nerfloc_core.samplers import (DEFAULT_ORB_DETECTOR, ORB_SETTINGS, SAMPLERS, expand_patches, make_sampler,
+                                   patch_centres, sampler_settings)
 from nerfloc_core.scene import SceneDataset
 
 MODES = ("pixel", "patch")
@@ -75,7 +76,7 @@ class TrialConfig:
     # The paper's ambiguities, as switches (REPRODUCTION.md measures each):
     error_metric: str = "mae"  # Eq. 2 as written ("mae", mean absolute difference) or the text's "mse"
     resampling: str = "elite"  # "elite": the resamplers use the weights' ranking only; "weighted": their values too
-    orb_detector: str = "strongest"  # "strongest" of a large low-threshold detection, or "opencv" defaults
+    orb_detector: str = DEFAULT_ORB_DETECTOR  # "strongest" of a large low-threshold detection, or "opencv" defaults
     # CEM (object-centric scenes): the elite is the best ceil(fraction * n_poses), at least 2; its
     # deviations are floored at cem_min_std_deg (theta, phi) and cem_min_std_radius (r).
     cem_elite_fraction: float = 0.2
@@ -234,7 +235,7 @@ def pixel_plan(config: TrialConfig, image: torch.Tensor, rng: np.random.Generato
     pixel from the border, each expanded to its 3x3 patch. Returns () -> (k, 2) int64.
     """
     image_u8 = (image.clamp(0, 1) * 255.0).round().to(torch.uint8).numpy()
-    settings = {"orb_detector": config.orb_detector}
+    settings = {name: getattr(config, name) for name in sampler_settings(config.sampler)}
     if config.mode == "pixel":
         return make_sampler(config.sampler, image_u8, config.n_pixels, rng, **settings)
     draw_centres = make_sampler(config.sampler, image_u8, patch_centres(config.n_pixels), rng, margin=1, **settings)

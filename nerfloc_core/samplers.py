@@ -31,10 +31,13 @@ Draw = Callable[[], np.ndarray]
 Sampler = Callable[[np.ndarray, int, np.random.Generator, int], Draw]
 
 SAMPLERS: dict[str, Sampler] = {}
-ORB_POOL_SIZE = 5000  # keypoints asked of ORB (at least n): ORB takes the strongest, ORBrand draws from all
-# ORB detectors (a trial's ``orb_detector``): "strongest" asks for ORB_POOL_SIZE keypoints with
-# lower thresholds than OpenCV's (more keypoints near the border and on weak corners) and keeps
-# the strongest; "opencv" is ``cv2.ORB_create(nfeatures=...)`` with OpenCV's own defaults.
+ORB_POOL_SIZE = 5000  # keypoints asked of ORB by ORBrand ("a large number of initial features")
+# ORB detectors (a trial's ``orb_detector``): "strongest" (the default) asks for ORB_POOL_SIZE
+# keypoints with lower thresholds than OpenCV's (keypoints near the border and on weak corners, so
+# small images have a pool too) and ORB keeps the strongest N; "opencv" is
+# ``cv2.ORB_create(nfeatures=...)`` with OpenCV's own defaults (no keypoint within 31 pixels of the
+# border), N keypoints for ORB. The reproduction grids choose "opencv": REPRODUCTION.md measures both.
+DEFAULT_ORB_DETECTOR = "strongest"
 ORB_SETTINGS = {"strongest": dict(scaleFactor=1.2, nlevels=8, edgeThreshold=8, patchSize=15, fastThreshold=10),
                 "opencv": {}}
 # OpenCV's MSER region-area limits in pixels, meant for images of at least 200x200 (the staged
@@ -50,6 +53,13 @@ def register(name: str):
         SAMPLERS[name] = sampler
         return sampler
     return add
+
+
+def sampler_settings(name: str) -> dict[str, object]:
+    """The trial settings sampler ``name`` takes (its keyword arguments after image, n, rng and
+    margin) with their defaults, e.g. ``{"orb_detector": "opencv"}`` for ORB."""
+    parameters = list(inspect.signature(SAMPLERS[name]).parameters.values())[4:]
+    return {p.name: p.default for p in parameters}
 
 
 def make_sampler(name: str, image: np.ndarray, n: int, rng: np.random.Generator, margin: int = 0,
@@ -117,7 +127,7 @@ def grey(image: np.ndarray) -> np.ndarray:
 
 
 @cached_pool
-def orb_keypoints(image: np.ndarray, max_count: int, margin: int, detector: str = "strongest") -> np.ndarray:
+def orb_keypoints(image: np.ndarray, max_count: int, margin: int, detector: str = DEFAULT_ORB_DETECTOR) -> np.ndarray:
     """Distinct pixels (m, 2) of up to ``max_count`` ORB keypoints, strongest response first
     (keypoints of several pyramid levels can round to one pixel), found with the settings of
     ``detector`` (a key of ORB_SETTINGS)."""
@@ -189,7 +199,7 @@ def randfix(image, n, rng, margin):
 
 
 @register("ORB")
-def orb(image, n, rng, margin, orb_detector="strongest"):
+def orb(image, n, rng, margin, orb_detector=DEFAULT_ORB_DETECTOR):
     """The N strongest distinct ORB keypoint pixels, fixed: of one detection of up to ORB_POOL_SIZE
     ("strongest"), or of OpenCV's ``ORB_create(nfeatures=N)`` ("opencv")."""
     count = max(ORB_POOL_SIZE, n) if orb_detector == "strongest" else n
@@ -197,7 +207,7 @@ def orb(image, n, rng, margin, orb_detector="strongest"):
 
 
 @register("ORBrand")
-def orb_rand(image, n, rng, margin, orb_detector="strongest"):
+def orb_rand(image, n, rng, margin, orb_detector=DEFAULT_ORB_DETECTOR):
     """N drawn each iteration from a pool of up to ORB_POOL_SIZE ORB keypoints detected once."""
     return redrawn(checked(orb_keypoints(image, max(ORB_POOL_SIZE, n), margin, orb_detector), "ORBrand"), n, rng)
 

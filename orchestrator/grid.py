@@ -6,6 +6,9 @@ resources per trial, where results go, MLflow). Every combination of the axes is
 
 A trial's id is a hash of its full configuration as the grid states it (every axis value and
 shared setting, plus the field's identity), so the same trial in a later launch has the same id.
+Sampler settings (``orb_detector``) are the exception: a trial states those its sampler takes,
+at the sampler's default where the grid is silent, and drops the others. So ORB trials name
+the detector they ran, and setting it renames no rand trial.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from nerfloc_core.localise import MODES
 from nerfloc_core.samplers import SAMPLERS as SAMPLER_REGISTRY
+from nerfloc_core.samplers import sampler_settings
 
 SAMPLERS = tuple(SAMPLER_REGISTRY)
 DEFAULT_FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data"}
@@ -379,6 +383,17 @@ def field_key(grid: Grid, dataset: DatasetSpec) -> str:
     return canonical_hash({"dataset": described, "field": field})
 
 
+SAMPLER_SETTING_NAMES = sorted({name for sampler in SAMPLERS for name in sampler_settings(sampler)})
+
+
+def with_sampler_settings(params: dict) -> dict:
+    """``params`` stating every setting its sampler takes (the sampler's default where unset) and
+    none that it ignores: ``orb_detector`` belongs to ORB trials only."""
+    takes = sampler_settings(params["sampler"])
+    kept = {k: v for k, v in params.items() if k not in SAMPLER_SETTING_NAMES or k in takes}
+    return {**takes, **kept}
+
+
 def expand(grid: Grid) -> list[TrialSpec]:
     """Every trial of the grid, grouped by dataset, in a stable order."""
     trials = []
@@ -390,6 +405,7 @@ def expand(grid: Grid) -> list[TrialSpec]:
                 "n_pixels": n_pixels, "n_pts": n_pts, "seed": seed, "iterations": grid.iterations,
                 "sigma_e": grid.sigma_e, **grid.trial, **dataset.trial,
             }
+            params = with_sampler_settings(params)
             trial_id = canonical_hash({"params": params, "field": key})
             trials.append(TrialSpec(trial_id, dataset, key, params))
     return trials

@@ -124,6 +124,20 @@ def test_a_shared_setting_or_the_field_changes_every_id(tmp_path):
     assert not ids & more_iterations and not ids & other_field
 
 
+def test_a_sampler_setting_renames_only_the_trials_of_the_samplers_that_take_it(tmp_path):
+    grid = {**GOOD, "samplers": ["rand", "ORB", "ORBrand", "MSERrand"]}
+    cell = lambda t: tuple(sorted((k, v) for k, v in t.params.items() if k != "orb_detector"))
+    default = {cell(t): t for t in expand(load_grid(write(tmp_path, grid)))}
+    opencv = {cell(t): t for t in expand(load_grid(write(tmp_path, {**grid, "trial": {"orb_detector": "opencv"}})))}
+    assert len(default) == len(opencv) == 32
+    for trial in default.values():
+        takes_it = trial.params["sampler"] in ("ORB", "ORBrand")
+        key = cell(trial)
+        assert ("orb_detector" in trial.params) == takes_it  # stated at its default, or not at all
+        assert (trial.trial_id != opencv[key].trial_id) == takes_it
+        assert opencv[key].params.get("orb_detector") == ("opencv" if takes_it else None)
+
+
 def launch(*args, env=None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "orchestrator.launch", *args], cwd=REPO, capture_output=True,
                           text=True, timeout=120, env=env)
