@@ -7,7 +7,8 @@
 Each round times both trees alternately (each in a fresh process on one thread: the paper's
 Table 2 setting, 45 poses x 100 px x 16 pts x 20 iterations, every sampler in ``--samplers``,
 one seed, so the query view is the same, as in a grid's trials of one seed) and prints the
-median seconds per trial and the ratio baseline / current. It also prints the largest
+median seconds per trial (the trial thread's CPU time unless ``--clock wall``: on a shared
+machine CPU time is far steadier) and the ratio baseline / current. It also prints the largest
 difference in final error between the two trees' trials (the same trial must give the same
 outcome).
 """
@@ -38,9 +39,10 @@ for sampler in args["samplers"]:
     run_trial(config, field, dataset)  # warm-up
     seconds, result = [], None
     for _ in range(args["repeats"]):
-        start = time.perf_counter()
+        clock = time.thread_time if args["clock"] == "cpu" else time.perf_counter
+        start = clock()
         result = run_trial(config, field, dataset)
-        seconds.append(time.perf_counter() - start)
+        seconds.append(clock() - start)
     out[sampler] = {"seconds": seconds, "error_pct": result.error_pct,
                     "points_evaluated": getattr(result, "points_evaluated", result.forward_passes),
                     "forward_passes": result.forward_passes}
@@ -70,8 +72,10 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--clock", choices=["cpu", "wall"], default="cpu",
+                        help="cpu: the trial thread's CPU time (steadier on a loaded machine); wall: elapsed time")
     args = parser.parse_args()
-    settings = {k: getattr(args, k) for k in ("dataset", "samplers", "mode", "poses", "pixels", "pts", "seed",
+    settings = {k: getattr(args, k) for k in ("dataset", "samplers", "mode", "poses", "pixels", "pts", "seed", "clock",
                                               "repeats")}
     settings |= {"data_root": str(Path(args.data_root).resolve()), "checkpoint": str(Path(args.checkpoint).resolve())}
     trees = {"current": str(HERE)} | ({"baseline": str(Path(args.baseline).resolve())} if args.baseline else {})

@@ -9,6 +9,7 @@ driver writes each result to Parquet and queues it for MLflow; summarise; aggreg
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import tempfile
@@ -19,6 +20,7 @@ from pathlib import Path
 
 import yaml
 
+from orchestrator.estimate import cost_from_calibration, estimate_lines
 from orchestrator.grid import Grid, GridError, TrialSpec, expand, load_grid
 
 EXIT_BAD_GRID, EXIT_MISSING_DATA, EXIT_LOCKED, EXIT_ALL_FAILED, EXIT_AGGREGATE_FAILED = 2, 3, 4, 5, 6
@@ -133,14 +135,15 @@ def points_per_second(grid: Grid) -> float | None:
     return 4096 * 64 / elapsed
 
 
-def dry_run(plan: Plan) -> str:
+def dry_run(plan: Plan, workers: int | None = None) -> str:
     from orchestrator.fields_cache import needs_training, scene_for
     from orchestrator.storage import ResultStore
 
     grid, trials = plan.grid, plan.trials
     total_fp = sum(t.forward_passes for t in trials)
-    slots = max(1, int((os.cpu_count() or 1) / grid.resources.num_cpus))
-    done = ResultStore(plan.results).finished_ids() & {t.trial_id for t in trials}
+    slots = workers or grid.resources.workers or max(1, int((os.cpu_count() or 1) / grid.resources.num_cpus))
+    store = ResultStore(plan.results)
+    done = store.finished_ids() & {t.trial_id for t in trials}
     to_train = [d.name for d in grid.datasets if d.name not in plan.missing
                 and needs_training(scene_for(grid, d, plan.data_root, plan.models))]
     fields = "no training (exact)" if grid.field.type == "exact" else \
@@ -151,13 +154,20 @@ def dry_run(plan: Plan) -> str:
              f"  data root: {plan.data_root}",
              f"  missing datasets: {', '.join(plan.missing) if plan.missing else 'none'}",
              f"  results: {plan.results} ({len(done):,} trials already done)"]
-    rate = points_per_second(grid)
-    if rate:
-        hours = total_fp / (rate * slots) / 3600
-        lines.append(f"  estimate: {rate:,.0f} field queries/s per worker (measured now, 1 thread) x {slots} "
-                     f"workers on this machine -> {hours:.2f} h of rendering")
-    else:
-        lines.append(f"  estimate: none without a trained {grid.field.type} field to time")
+    remaining = [t for t in trials if t.trial_id not in done]
+    finished = store.trials()
+    finished = finished[finished["status"] == "ok"] if len(finished) else finished
+
+    def calibrate(spec, dataset_trials):
+        scene = scene_for(grid, spec, plan.data_root, plan.models)
+        if spec.name in plan.missing or needs_training(scene):
+            return None
+        from orchestrator.runner import load_scene_dataset, load_scene_field
+
+        print(f"dry run: timing {spec.name} (calibration trials, one thread) ...", file=sys.stderr, flush=True)
+        return cost_from_calibration(dataset_trials, load_scene_field(scene, "cpu"), load_scene_dataset(scene))
+
+    lines += estimate_lines(grid, remaining, finished, slots, calibrate, functools.cache(lambda: points_per_second(grid)))
     return "\n".join(lines)
 
 
@@ -409,7 +419,7 @@ def main(argv=None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_BAD_GRID
     if args.dry_run:
-        print(dry_run(plan))
+        print(dry_run(plan, args.workers))
         return 0
     if plan.missing and not args.skip_missing:
         print(f"error: dataset(s) not found under the data root {plan.data_root}: {', '.join(plan.missing)} "

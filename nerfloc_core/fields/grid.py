@@ -23,6 +23,7 @@ from nerfloc_core.occupancy import OccupancyGrid
 
 
 WORTH_SKIPPING = 0.9  # occupied share of the cells under which the renderer skips empty ones
+COLOUR_EVERYWHERE = 0.8  # share of samples with sigma > 0 above which colour is computed at all (no gather)
 
 
 def direction_encoding(dirs: torch.Tensor, n_freqs: int) -> torch.Tensor:
@@ -114,13 +115,16 @@ class GridField(Field):
                    ) -> tuple[torch.Tensor, torch.Tensor]:
         """rgb (m, 3), sigma (m,) at points (m, 3) on rays ``rays`` (m,) with unit view directions
         ray_dirs (n_rays, 3). Without grad: density and features in one lookup (:meth:`lookup`),
-        colour only where sigma > 0, the view-direction part of the colour MLP once per ray."""
+        colour only where sigma > 0 (or everywhere, when that is at least COLOUR_EVERYWHERE of the
+        samples: the others have weight 0 in any render, and gathering them costs more), the view-direction part of the colour MLP once per ray."""
         if torch.is_grad_enabled():
             return self(points, ray_dirs[rays])
         coords = self.normalise(points)
         values = self.lookup(coords)  # (m, 1 + C)
         sigma = self.activate(values[:, 0], coords)
         dense = (sigma > 0).nonzero()[:, 0]
+        if dense.numel() >= COLOUR_EVERYWHERE * sigma.numel():  # sigma-0 samples carry weight 0 in any render
+            return self.colour_on_rays(values[:, 1:], rays, ray_dirs), sigma
         rgb = points.new_zeros(points.shape[0], 3)
         return rgb.index_copy_(0, dense, self.colour_on_rays(values[dense, 1:], rays[dense], ray_dirs)), sigma
 

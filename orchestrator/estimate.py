@@ -1,0 +1,128 @@
+"""How long a grid's remaining trials will take: the dry run's estimate.
+
+A trial's time is close to linear in its forward passes, with a per-dataset slope (the scene
+decides how many samples are empty space) and intercept (detection, resampling, bookkeeping)::
+
+    seconds(trial) = a_d + b_d * forward_passes
+
+fitted per dataset by least squares on, in order of preference,
+
+1. the dataset's finished trials in the results location (``wall_seconds`` as the launch measured
+   them, so under a launch's own conditions), when there are at least MIN_FINISHED with two or
+   more distinct sizes;
+2. CALIBRATION_TRIALS of the grid's own trials run now on one thread, with the dataset's trained
+   field: its smallest trial and the one nearest CALIBRATION_POINTS forward passes;
+
+and summed over the trials not yet done, divided by the worker slots. Datasets with neither
+(missing data, a field not trained yet) are timed from a synthetic render (the launch's older
+estimate, ``points_per_second``), and the line says so.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from orchestrator.grid import Grid, TrialSpec
+
+MIN_FINISHED = 10
+CALIBRATION_POINTS = 1.5e7  # forward passes of the larger calibration trial (a few seconds on a CPU)
+
+
+@dataclass(frozen=True)
+class TrialCost:
+    """seconds = intercept + slope * forward_passes, and where the line came from."""
+
+    intercept: float
+    slope: float
+    source: str
+
+    def seconds(self, forward_passes: np.ndarray) -> np.ndarray:
+        return self.intercept + self.slope * np.asarray(forward_passes, float)
+
+
+def fit_cost(forward_passes, seconds, source: str) -> TrialCost:
+    """Least-squares line through (forward_passes, seconds) (n,), both >= 0; the intercept is
+    floored at 0 and the slope at a tiny positive value (a line fitted on noisy times can tilt)."""
+    x, y = np.asarray(forward_passes, float), np.asarray(seconds, float)
+    slope, intercept = np.polyfit(x, y, 1)
+    if slope <= 0:  # times not growing with size: a constant per trial
+        return TrialCost(float(y.mean()), 0.0, source)
+    if intercept < 0:  # through the origin instead
+        return TrialCost(0.0, float((x * y).sum() / (x * x).sum()), source)
+    return TrialCost(float(intercept), float(slope), source)
+
+
+def cost_from_finished(finished: pd.DataFrame, dataset: str) -> TrialCost | None:
+    """The line fitted on a dataset's finished ok trials (columns dataset, forward_passes,
+    wall_seconds), or None with fewer than MIN_FINISHED or a single size."""
+    rows = finished[finished["dataset"] == dataset]
+    if len(rows) < MIN_FINISHED or rows["forward_passes"].nunique() < 2:
+        return None
+    return fit_cost(rows["forward_passes"], rows["wall_seconds"], f"{len(rows):,} finished trials")
+
+
+def calibration_trials(trials: list[TrialSpec]) -> list[TrialSpec]:
+    """A dataset's smallest trial and its trial nearest CALIBRATION_POINTS forward passes (one
+    trial when they are the same)."""
+    by_size = sorted(trials, key=lambda t: t.forward_passes)
+    nearest = min(by_size, key=lambda t: abs(np.log(t.forward_passes / CALIBRATION_POINTS)))
+    return [by_size[0]] if nearest is by_size[0] else [by_size[0], nearest]
+
+
+def cost_from_calibration(trials: list[TrialSpec], field, dataset) -> TrialCost:
+    """Time the calibration trials now, one thread (after one warm-up trial of the smallest)."""
+    import torch
+
+    from nerfloc_core.localise import TrialConfig, run_trial
+
+    chosen = calibration_trials(trials)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        run_trial(TrialConfig(**chosen[0].params), field, dataset)  # warm-up: weight packing, caches
+        seconds = []
+        for trial in chosen:
+            start = time.perf_counter()
+            run_trial(TrialConfig(**trial.params), field, dataset)
+            seconds.append(time.perf_counter() - start)
+    finally:
+        torch.set_num_threads(threads)
+    sizes = [t.forward_passes for t in chosen]
+    if len(chosen) == 1:
+        return TrialCost(0.0, seconds[0] / sizes[0], "1 calibration trial now")
+    return fit_cost(sizes, seconds, f"{len(chosen)} calibration trials now")
+
+
+def estimate_lines(grid: Grid, remaining: list[TrialSpec], finished: pd.DataFrame, slots: int,
+                   calibrate, fallback_rate) -> list[str]:
+    """The dry run's estimate lines for the ``remaining`` trials.
+
+    finished: the results location's ok trials (dataset, forward_passes, wall_seconds);
+    calibrate(dataset_spec, trials) -> TrialCost or None (the dataset cannot be run now);
+    fallback_rate() -> field queries per second of a synthetic render, or None.
+    """
+    if not remaining:
+        return ["  estimate: nothing left to run"]
+    costs, total, parts = {}, 0.0, []
+    for spec in grid.datasets:
+        trials = [t for t in remaining if t.dataset.name == spec.name]
+        if not trials:
+            continue
+        cost = cost_from_finished(finished, spec.name) or calibrate(spec, trials)
+        if cost is None:
+            rate = fallback_rate()
+            if rate is None:
+                return [f"  estimate: none ({spec.name} cannot be timed without a trained {grid.field.type} field)"]
+            cost = TrialCost(0.0, 1.0 / rate, "a synthetic render now: no per-trial cost or empty space counted")
+        costs[spec.name] = cost
+        seconds = float(cost.seconds([t.forward_passes for t in trials]).sum())
+        total += seconds
+        parts.append(f"    {spec.name}: {len(trials):,} trials, {cost.intercept:.2f} s + {cost.slope * 1e6:.3f} s per "
+                     f"million forward passes ({cost.source}) -> {seconds / 3600:.2f} h of one worker")
+    hours = total / slots / 3600
+    return [f"  estimate: {hours:.2f} h on {slots} worker{'s' * (slots > 1)} for the {len(remaining):,} trials "
+            "left (seconds per trial = a + b x forward passes, per dataset):", *parts]

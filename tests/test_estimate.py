@@ -1,0 +1,80 @@
+"""orchestrator.estimate: the dry run's per-dataset line a + b x forward passes, and where it comes from."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from orchestrator.estimate import TrialCost, calibration_trials, cost_from_finished, estimate_lines, fit_cost
+from orchestrator.grid import Grid, expand
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL = {"splits": ["test"], "resolution": 32, "n_test": 2}
+GRID = {"name": "est", "datasets": [{"name": "procedural", "format": "procedural", "options": SMALL},
+                                    {"name": "procedural_forward", "format": "procedural", "options": SMALL}],
+        "samplers": ["rand"], "modes": ["pixel"], "n_poses": [5, 20], "n_pixels": [50, 400], "n_pts": [8],
+        "seeds": [0], "iterations": 3, "field": {"type": "exact"}, "mlflow": {"enabled": False}}
+
+
+def test_the_fitted_line_recovers_a_linear_cost_and_never_goes_negative():
+    x = np.array([1e5, 1e6, 5e6, 1e7])
+    cost = fit_cost(x, 0.3 + 2e-7 * x, "rows")
+    assert cost.intercept == pytest.approx(0.3) and cost.slope == pytest.approx(2e-7)
+    through_origin = fit_cost(x, 2e-7 * x - 0.05 * (x == 1e5), "rows")  # a noisy small trial tilts the intercept below 0
+    assert through_origin.intercept == 0.0 and through_origin.slope > 0
+    flat = fit_cost(x, np.array([2.0, 1.9, 1.8, 1.7]), "rows")
+    assert flat.slope == 0.0 and flat.seconds([1e9])[0] == pytest.approx(1.85)
+
+
+def test_finished_trials_are_used_only_with_enough_rows_of_two_sizes():
+    rows = pd.DataFrame({"dataset": "lego", "forward_passes": [1e6, 2e6] * 6, "wall_seconds": [1.0, 2.0] * 6})
+    assert cost_from_finished(rows, "lego").slope == pytest.approx(1e-6)
+    assert cost_from_finished(rows.head(9), "lego") is None
+    assert cost_from_finished(rows.assign(forward_passes=1e6), "lego") is None
+    assert cost_from_finished(rows, "fern") is None
+
+
+def test_calibration_takes_the_smallest_trial_and_the_one_nearest_the_target_size():
+    trials = expand(Grid.model_validate({**GRID, "n_poses": [5, 45, 100], "n_pixels": [100, 500, 1000],
+                                          "n_pts": [16, 64], "iterations": 20}))
+    sizes = {n_poses * n_pixels * n_pts * 20 for n_poses in (5, 45, 100) for n_pixels in (100, 500, 1000)
+             for n_pts in (16, 64)}
+    chosen = calibration_trials([t for t in trials if t.dataset.name == "procedural"])
+    assert [t.forward_passes for t in chosen] == [min(sizes), min(sizes, key=lambda s: abs(np.log(s / 1.5e7)))]
+
+
+def test_the_estimate_sums_each_datasets_line_over_the_trials_left_per_worker():
+    grid = Grid.model_validate(GRID)
+    trials = expand(grid)
+    rows = pd.DataFrame({"dataset": "procedural", "forward_passes": [1e4, 2e4] * 5, "wall_seconds": [1.0, 2.0] * 5})
+    calls = []
+
+    def calibrate(spec, dataset_trials):
+        calls.append(spec.name)
+        return TrialCost(1.0, 0.0, "calibration")
+
+    lines = estimate_lines(grid, trials, rows, 2, calibrate, lambda: None)
+    per_trial = {"procedural": [t.forward_passes * 1e-4 for t in trials if t.dataset.name == "procedural"]}
+    expected = (sum(per_trial["procedural"]) + 4 * 1.0) / 2 / 3600
+    assert lines[0].startswith(f"  estimate: {expected:.2f} h on 2 workers for the 8 trials left")
+    assert calls == ["procedural_forward"]  # the dataset with finished rows is not run again
+    assert "10 finished trials" in lines[1] and "calibration" in lines[2]
+    assert estimate_lines(grid, [], rows, 2, calibrate, lambda: None) == ["  estimate: nothing left to run"]
+    assert "cannot be timed" in estimate_lines(grid, trials, rows.head(0), 1, lambda s, t: None, lambda: None)[0]
+
+
+def test_a_dry_run_times_calibration_trials_of_the_grid_itself(tmp_path):
+    grid = tmp_path / "est.yaml"
+    grid.write_text(yaml.safe_dump({**GRID, "results": {"dir": str(tmp_path / "results"), "models": str(tmp_path / "m")}}))
+    out = subprocess.run([sys.executable, "-m", "orchestrator.launch", str(grid), "--dry-run", "--workers", "1"],
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "estimate:" in out.stdout and "on 1 worker for the 8 trials left" in out.stdout
+    assert out.stdout.count("2 calibration trials now") == 2
+    assert "timing procedural" in out.stderr
