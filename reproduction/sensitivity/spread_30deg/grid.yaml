@@ -47,7 +47,8 @@ seeds:
 - 4
 iterations: 20
 sigma_e: 2.0
-trial: {}
+trial:
+  orb_detector: opencv
 field:
   type: grid
   train:
@@ -62,6 +63,7 @@ resources:
   trials_per_call: 4
   max_retries: 2
   train_num_gpus: 1.0
+  stall_seconds: 600.0
 results:
   dir: null
   models: models

@@ -58,7 +58,8 @@ seeds:
 - 4
 iterations: 20
 sigma_e: 2.0
-trial: {}
+trial:
+  orb_detector: opencv
 field:
   type: grid
   train:

@@ -1,4 +1,4 @@
-name: sensitivity-orb_opencv
+name: sensitivity-orb_strongest
 description: Table 2 setting, 5 seeds, for the sensitivity variants
 data_root: ../shared/datasets
 datasets:
@@ -8,7 +8,7 @@ datasets:
   options: {}
   train: {}
   trial:
-    orb_detector: opencv
+    orb_detector: strongest
   image_size:
   - 200
   - 200
@@ -30,7 +30,7 @@ datasets:
   trial:
     init_rotation_deg: 15.0
     init_translation: 0.3
-    orb_detector: opencv
+    orb_detector: strongest
   image_size:
   - 504
   - 378
@@ -54,7 +54,8 @@ seeds:
 - 4
 iterations: 20
 sigma_e: 2.0
-trial: {}
+trial:
+  orb_detector: opencv
 field:
   type: grid
   train:
