@@ -9,7 +9,7 @@ error under 3%.
         --samplers MSERrand ORB --poses 45 --pixels 100 --pts 16 --seeds 10
 
 ``--batch K`` instead times the same trials one by one and K at a time in ``run_trials_batched``
-and checks that the results are identical.
+(CPU time, alternating, two rounds) and checks that the outcomes are the same.
 
 Prints one line per trial and a summary per sampler (median and mean final error, TE, RE, forward
 passes, wall time per trial); ``--json`` saves every trial's result.
@@ -88,22 +88,40 @@ def main() -> None:
             json.dump({s: [t.to_dict() for t in trials] for s, trials in results.items()}, handle)
 
 
-def compare_batched(args, field, dataset) -> None:
-    """Wall time of the trials one by one and ``args.batch`` at a time; results must be identical."""
+def compare_batched(args, field, dataset, rounds: int = 2) -> None:
+    """CPU time of the trials one by one and ``args.batch`` at a time, alternately for ``rounds``
+    rounds (CPU time of this thread: steadier than wall time on a shared machine); results must
+    be identical."""
     configs = [TrialConfig(dataset=args.dataset, sampler=sampler, mode=args.mode, n_poses=args.poses,
                            n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, seed=seed)
                for sampler in args.samplers for seed in range(args.seeds)]
-    start = time.perf_counter()
-    alone = [run_trial(config, field, dataset) for config in configs]
-    one_by_one = time.perf_counter() - start
-    start = time.perf_counter()
-    batched = [r for i in range(0, len(configs), args.batch)
-               for r in run_trials_batched(configs[i:i + args.batch], field, dataset)]
-    together = time.perf_counter() - start
-    strip = lambda r: {k: v for k, v in r.to_dict().items() if k != "wall_seconds"}
-    same = all(strip(a) == strip(b) for a, b in zip(alone, batched))
-    print(f"{len(configs)} trials: one by one {one_by_one:.1f} s, {args.batch} per batch {together:.1f} s "
-          f"(x{one_by_one / together:.2f}); identical results: {same}")
+    run_trial(configs[0], field, dataset)  # warm-up: weight packing, detection caches
+    ratios, same = [], True
+    for _ in range(rounds):
+        start = time.thread_time()
+        alone = [run_trial(config, field, dataset) for config in configs]
+        one_by_one = time.thread_time() - start
+        start = time.thread_time()
+        batched = [r for i in range(0, len(configs), args.batch)
+                   for r in run_trials_batched(configs[i:i + args.batch], field, dataset)]
+        together = time.thread_time() - start
+        same = same and all(same_outcome(a, b) for a, b in zip(alone, batched))
+        ratios.append(one_by_one / together)
+        print(f"{len(configs)} trials: one by one {one_by_one:.1f} s, {args.batch} per batch {together:.1f} s "
+              f"(x{ratios[-1]:.2f}) CPU time", flush=True)
+    print(f"median speed-up of batching: x{statistics.median(ratios):.2f}; same outcomes: {same}")
+
+
+def same_outcome(a, b, rtol: float = 1e-5) -> bool:
+    """Equal poses and errors at every iteration; weights equal within ``rtol`` (a batched call's
+    matrix products round differently in the last digits)."""
+    da, db = a.to_dict(), b.to_dict()
+    weight = lambda it: it["best_weight"]
+    strip = lambda d: {k: v for k, v in d.items() if k not in ("wall_seconds", "iterations")}
+    iterations = [({k: v for k, v in x.items() if k != "best_weight"}, {k: v for k, v in y.items() if k != "best_weight"})
+                  for x, y in zip(da["iterations"], db["iterations"])]
+    close = all(abs(weight(x) - weight(y)) <= rtol * abs(weight(x)) for x, y in zip(da["iterations"], db["iterations"]))
+    return strip(da) == strip(db) and all(x == y for x, y in iterations) and close
 
 
 if __name__ == "__main__":
