@@ -135,7 +135,7 @@ def points_per_second(grid: Grid) -> float | None:
     return 4096 * 64 / elapsed
 
 
-def dry_run(plan: Plan, workers: int | None = None) -> str:
+def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False) -> str:
     from orchestrator.fields_cache import needs_training, scene_for
     from orchestrator.storage import ResultStore
 
@@ -154,7 +154,7 @@ def dry_run(plan: Plan, workers: int | None = None) -> str:
              f"  data root: {plan.data_root}",
              f"  missing datasets: {', '.join(plan.missing) if plan.missing else 'none'}",
              f"  results: {plan.results} ({len(done):,} trials already done)"]
-    remaining = [t for t in trials if t.trial_id not in done]
+    remaining = [t for t in trials if t.trial_id not in done and not (skip_missing and t.dataset.name in plan.missing)]
     finished = store.trials()
     finished = finished[finished["status"] == "ok"] if len(finished) else finished
 
@@ -419,7 +419,7 @@ def main(argv=None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_BAD_GRID
     if args.dry_run:
-        print(dry_run(plan, args.workers))
+        print(dry_run(plan, args.workers, args.skip_missing))
         return 0
     if plan.missing and not args.skip_missing:
         print(f"error: dataset(s) not found under the data root {plan.data_root}: {', '.join(plan.missing)} "

@@ -78,3 +78,11 @@ def test_a_dry_run_times_calibration_trials_of_the_grid_itself(tmp_path):
     assert "estimate:" in out.stdout and "on 1 worker for the 8 trials left" in out.stdout
     assert out.stdout.count("2 calibration trials now") == 2
     assert "timing procedural" in out.stderr
+
+
+def test_a_dry_run_with_skip_missing_leaves_the_missing_datasets_out_of_the_estimate():
+    out = subprocess.run([sys.executable, "-m", "orchestrator.launch", "experiments/full_grid.yaml", "--dry-run",
+                          "--skip-missing", "--data-root", str(REPO / "no-such-root")],
+                         cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "estimate: nothing left to run" in out.stdout
