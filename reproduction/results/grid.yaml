@@ -93,7 +93,8 @@ seeds:
 - 0
 iterations: 20
 sigma_e: 2.0
-trial: {}
+trial:
+  orb_detector: opencv
 field:
   type: grid
   train:
