@@ -122,7 +122,7 @@ def estimate_lines(grid: Grid, remaining: list[TrialSpec], finished: pd.DataFram
         seconds = float(cost.seconds([t.forward_passes for t in trials]).sum())
         total += seconds
         parts.append(f"    {spec.name}: {len(trials):,} trials, {cost.intercept:.2f} s + {cost.slope * 1e6:.3f} s per "
-                     f"million forward passes ({cost.source}) -> {seconds / 3600:.2f} h of one worker")
+                     f"million forward passes ({cost.source}) -> {seconds / 3600:.2f} h ({seconds:,.0f} s) of one worker")
     hours = total / slots / 3600
     return [f"  estimate: {hours:.2f} h on {slots} worker{'s' * (slots > 1)} for the {len(remaining):,} trials "
             "left (seconds per trial = a + b x forward passes, per dataset):", *parts]
