@@ -18,7 +18,6 @@ import argparse
 import dataclasses
 import json
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +27,7 @@ from tqdm import tqdm
 
 from nerfloc_core.fields.grid import GridField
 from nerfloc_core.fields.io import save_field
+from nerfloc_core.files import atomic_path
 from nerfloc_core.rays import image_pixels, pixel_rays, render_space
 from nerfloc_core.renderer import render_image
 from nerfloc_core.scene import Camera, SceneDataset
@@ -290,12 +290,11 @@ class TrainState:
     curve: list = field(default_factory=list)  # [{"seconds", "step", "psnr"}]
 
     def save(self, path: Path, config: TrainConfig) -> None:
-        tmp = path.with_suffix(".tmp")
-        torch.save({"config": dataclasses.asdict(config), "field_config": self.field.config(),
-                    "field_state": self.field.state_dict(), "optimizer": self.optimizer.state_dict(),
-                    "generator": self.generator.get_state(), "step": self.step, "seconds": self.seconds,
-                    "wall_seconds": self.wall_seconds, "stage": self.stage, "curve": self.curve}, tmp)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            torch.save({"config": dataclasses.asdict(config), "field_config": self.field.config(),
+                        "field_state": self.field.state_dict(), "optimizer": self.optimizer.state_dict(),
+                        "generator": self.generator.get_state(), "step": self.step, "seconds": self.seconds,
+                        "wall_seconds": self.wall_seconds, "stage": self.stage, "curve": self.curve}, tmp)
 
     @classmethod
     def load(cls, path: Path, config: TrainConfig) -> "TrainState":

@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import argparse
 import io
-import os
-import shutil
+import tempfile
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from functools import cached_property
@@ -22,6 +21,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from dashboards.page import render_page
+from nerfloc_core.files import replace_path
 from orchestrator.grid import Grid, GridError, expand, parse_yaml
 from orchestrator.report import compare, figures, paper_tables, stats
 from orchestrator.report.order import PAPER_ORDER, ordered
@@ -249,19 +249,10 @@ def write_report(report: Report, out: Path) -> None:
     never half a report (other files in ``out`` are left alone)."""
     out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)
-    staging, old = (out.parent / f".{out.name}.{what}-{os.getpid()}" for what in ("partial", "old"))
-    for folder in (staging, old):
-        shutil.rmtree(folder, ignore_errors=True)
-        folder.mkdir()
-    try:
-        write_files(report, staging)
+    with tempfile.TemporaryDirectory(prefix=f".{out.name}.partial-", dir=out.parent) as staging:
+        write_files(report, Path(staging))
         for name in REPORT_ENTRIES:
-            if (out / name).exists():
-                (out / name).replace(old / name)
-            (staging / name).replace(out / name)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-        shutil.rmtree(old, ignore_errors=True)
+            replace_path(Path(staging) / name, out / name)
 
 
 def write_files(report: Report, out: Path) -> None:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import io
 import math
-import os
 import tempfile
 import traceback
 from pathlib import Path
@@ -22,7 +21,7 @@ from pathlib import Path
 import torch
 
 from orchestrator.grid import DatasetSpec
-from orchestrator.storage import is_local, open_location
+from orchestrator.storage import is_local, open_location, published, read_file
 
 METRICS = ("query_view", "error_pct", "translation_error_pct", "rotation_error_pct", "rotation_error_deg",
            "forward_passes", "points_evaluated", "forward_passes_to_10pct", "n_pixels_rendered", "wall_seconds")
@@ -31,20 +30,15 @@ ITERATION_FIELDS = ("iteration", "error_pct", "translation_error_pct", "rotation
 
 
 def read_bytes(location: str) -> bytes:
-    fs, path = open_location(location)
-    with fs.open_input_stream(path) as stream:
-        return stream.read()
+    """The whole file at a path or URI."""
+    return read_file(*open_location(location))
 
 
 def write_bytes(location: str, data: bytes) -> None:
-    """Write a whole file, made visible only when complete (rename locally; object stores are atomic)."""
+    """Write a whole file at a path or URI, made visible only when complete (``storage.published``)."""
     fs, path = open_location(location)
-    fs.create_dir(path.rsplit("/", 1)[0], recursive=True)
-    target = path if not is_local(fs) else f"{path}.partial-{os.getpid()}"
-    with fs.open_output_stream(target) as stream:
+    with published(fs, path) as target, fs.open_output_stream(target) as stream:
         stream.write(data)
-    if target != path:
-        fs.move(target, path)
 
 
 def exists(location: str) -> bool:

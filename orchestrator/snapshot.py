@@ -16,7 +16,6 @@ MLflow's database and the launch lock are left out.
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 from pathlib import Path
 
@@ -25,8 +24,9 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import yaml
 
+from nerfloc_core.files import atomic_path
 from orchestrator.grid import GridError, expand, load_grid
-from orchestrator.storage import TABLES, ResultStore
+from orchestrator.storage import TABLES, ResultStore, read_file
 
 
 def snapshot(sources: list[str], target: Path, grid_text: str | None = None,
@@ -42,17 +42,13 @@ def snapshot(sources: list[str], target: Path, grid_text: str | None = None,
             rows = rows.filter(pc.is_in(rows["trial_id"], pa.array(sorted(trial_ids))))
         rows = rows.sort_by([("trial_id", "ascending"), ("attempt_id", "ascending")] +
                             ([("iteration", "ascending")] if table == "iterations" else []))
-        folder = target / table
-        staging = target / f".{table}.new"
-        shutil.rmtree(staging, ignore_errors=True)
-        staging.mkdir(parents=True)
-        pq.write_table(rows, staging / "part-snapshot.parquet", compression="zstd")
-        shutil.rmtree(folder, ignore_errors=True)
-        staging.rename(folder)
+        with atomic_path(target / table) as staging:
+            staging.mkdir()
+            pq.write_table(rows, staging / "part-snapshot.parquet", compression="zstd")
         written[table] = rows.num_rows
-    grid = Path(stores[0].path("grid.yaml"))
-    if grid_text is None and grid.is_file():
-        grid_text = grid.read_text()
+    if grid_text is None:
+        grid = read_file(stores[0].fs, stores[0].path("grid.yaml"), missing_ok=True)
+        grid_text = None if grid is None else grid.decode()
     if grid_text is not None:
         (target / "grid.yaml").write_text(grid_text)
     return written

@@ -9,7 +9,7 @@ Layout under a results location (a local path, or a URI pyarrow understands: ``f
 
 Single writer: workers return results as values and only the driver writes. Each write is one
 new part file, made visible whole: on a local filesystem it is written under a hidden
-``.part-*.partial`` name and renamed; on an object store an object appears only once its upload
+``.part-*.partial-<pid>`` name and renamed; on an object store an object appears only once its upload
 completes. Readers (pandas, pyarrow, DuckDB on ``*.parquet``) skip the hidden names, so results
 are readable while a grid runs. A trial that appears more than once (a retried failure, or a
 crash between a write and the driver's bookkeeping) is deduplicated on read: per trial_id the
@@ -25,12 +25,16 @@ import socket
 import threading
 import time
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.fs as pafs
 import pyarrow.parquet as pq
+
+from nerfloc_core.files import atomic_path
 
 TRIALS_SCHEMA = pa.schema([
     ("trial_id", pa.string()), ("dataset", pa.string()), ("sampler", pa.string()), ("mode", pa.string()),
@@ -74,6 +78,28 @@ def open_location(location: str | Path) -> tuple[pafs.FileSystem, str]:
 
 def is_local(fs: pafs.FileSystem) -> bool:
     return isinstance(fs, pafs.LocalFileSystem)
+
+
+@contextmanager
+def published(fs: pafs.FileSystem, path: str) -> Iterator[str]:
+    """The path to write the file ``path`` of ``fs`` under, so that it appears whole when the block
+    ends: locally a hidden temporary name renamed at the end (``nerfloc_core.files.atomic_path``);
+    elsewhere ``path`` itself (object stores publish an object only once its upload completes)."""
+    if not is_local(fs):
+        fs.create_dir(path.rsplit("/", 1)[0], recursive=True)
+        yield path
+        return
+    with atomic_path(path) as tmp:
+        yield str(tmp)
+
+
+def read_file(fs: pafs.FileSystem, path: str, missing_ok: bool = False) -> bytes | None:
+    """The bytes of the file ``path`` of ``fs``; None where there is none and ``missing_ok``
+    (else pyarrow's FileNotFoundError/OSError, naming the path)."""
+    if missing_ok and fs.get_file_info(path).type == pafs.FileType.NotFound:
+        return None
+    with fs.open_input_stream(path) as stream:
+        return stream.read()
 
 
 def local_path(location: str | Path) -> Path | None:
@@ -130,13 +156,8 @@ class ResultStore:
 
     def _write_table(self, table: str, name: str, rows: list[dict]) -> None:
         data = pa.Table.from_pylist(rows, schema=TABLES[table])
-        final = self.path(table, name)
-        if not is_local(self.fs):  # object stores publish an object only when its upload is complete
-            pq.write_table(data, final, filesystem=self.fs, write_page_checksum=True)
-            return
-        partial = self.path(table, f".{name}.partial")
-        pq.write_table(data, partial, filesystem=self.fs, write_page_checksum=True)  # read() verifies them
-        self.fs.move(partial, final)
+        with published(self.fs, self.path(table, name)) as target:
+            pq.write_table(data, target, filesystem=self.fs, write_page_checksum=True)  # read() verifies them
 
     def parts(self, table: str) -> list[str]:
         """The part files of a table (hidden partial files and any other file left out)."""
@@ -285,10 +306,8 @@ class HeartbeatLock:
         self._thread = None
 
     def read(self) -> dict | None:
-        if self.fs.get_file_info(self.path).type == pafs.FileType.NotFound:
-            return None
-        with self.fs.open_input_stream(self.path) as stream:
-            return read_owner(stream.read())
+        data = read_file(self.fs, self.path, missing_ok=True)
+        return None if data is None else read_owner(data)
 
     def _write(self, record: dict) -> None:
         with self.fs.open_output_stream(self.path) as stream:

@@ -12,15 +12,15 @@ import argparse
 import sys
 
 from orchestrator.grid import GridError, parse_yaml
-from orchestrator.storage import LaunchLocked, ResultStore
+from orchestrator.storage import LaunchLocked, ResultStore, read_file
 from orchestrator.tracking import MlflowLog, local_path, resolve_tracking_uri, sync
 
 
 def grid_settings(store: ResultStore) -> dict:
     """The launched grid's name and MLflow settings, from the copy a launch keeps in the results
     (read within the grid loader's limits)."""
-    with store.fs.open_input_stream(store.path("grid.yaml")) as stream:
-        grid = parse_yaml(stream.read().decode("utf-8", errors="replace"), f"{store.path('grid.yaml')}: ")
+    text = read_file(store.fs, store.path("grid.yaml")).decode("utf-8", errors="replace")
+    grid = parse_yaml(text, f"{store.path('grid.yaml')}: ")
     return {"name": grid["name"], **grid.get("mlflow", {})}
 
 

@@ -8,7 +8,6 @@ A project checkpoint is a ``torch.save`` dict ``{"format", "field_type", "config
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import torch
@@ -16,6 +15,7 @@ import torch
 from nerfloc_core.fields.base import Field
 from nerfloc_core.fields.grid import GridField
 from nerfloc_core.fields.nerf_mlp import NeRFMLP, load_nerf_pytorch
+from nerfloc_core.files import atomic_path
 
 FORMAT = "nerfloc-field/1"
 FIELD_TYPES = {GridField.field_type: GridField, NeRFMLP.field_type: NeRFMLP}
@@ -34,10 +34,9 @@ def save_field(field: Field, path: str | Path, metadata: dict | None = None) -> 
     path.parent.mkdir(parents=True, exist_ok=True)
     metadata = dict(metadata or {})
     state = {name: tensor.detach().cpu() for name, tensor in field.state_dict().items()}
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save({"format": FORMAT, "field_type": field.field_type, "config": field.config(), "state_dict": state,
-                "metadata": metadata}, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save({"format": FORMAT, "field_type": field.field_type, "config": field.config(),
+                    "state_dict": state, "metadata": metadata}, tmp)
     path.with_suffix(".json").write_text(json.dumps(metadata, indent=2) + "\n")
     return path
 

@@ -10,9 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
-from pyarrow.fs import FileType
-
-from orchestrator.storage import ResultStore, local_path
+from orchestrator.storage import ResultStore, local_path, read_file
 
 
 @dataclass
@@ -47,11 +45,8 @@ def read_results(location: str | Path) -> Results:
 
 def read_text(store: ResultStore, name: str) -> str | None:
     """A text file at the top of the results location, or None where there is none."""
-    path = store.path(name)
-    if store.fs.get_file_info(path).type == FileType.NotFound:
-        return None
-    with store.fs.open_input_stream(path) as stream:
-        return stream.read().decode()
+    data = read_file(store.fs, store.path(name), missing_ok=True)
+    return None if data is None else data.decode()
 
 
 def read_likelihood(directory: Path) -> pd.DataFrame:
