@@ -34,7 +34,7 @@ KEYS = ["mode", "sampler", "dataset"]
 def chromium(page: Path, *args: str, timeout: float = 60) -> tuple[str, str]:
     """(stdout, console messages) of headless Chromium on `page`; its process group is killed after."""
     if shutil.which("chromium") is None:
-        pytest.fail("chromium not installed: apt-get install -y chromium chromium-driver")
+        pytest.fail("chromium not installed: run `bash scripts/system-packages.sh` (the README's test command does)")
     with tempfile.TemporaryDirectory() as profile:
         process = subprocess.Popen(
             ["chromium", *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args, page.resolve().as_uri()],
