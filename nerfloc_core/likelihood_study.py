@@ -23,11 +23,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from nerfloc_core.fields.base import Field
 from nerfloc_core.likelihood import average_error, weights
 from nerfloc_core.localise import QUERY_SPLIT, field_device, load_trial_dataset, load_trial_field
-from nerfloc_core.poses import axis_angle_matrix
 from nerfloc_core.renderer import render_pixels
 from nerfloc_core.samplers import SAMPLERS, make_sampler
 from nerfloc_core.scene import SceneDataset
@@ -42,7 +42,7 @@ def turned_poses(pose: np.ndarray, axis: str, angles_deg: np.ndarray) -> np.ndar
     rotvecs = np.zeros((len(angles_deg), 3))
     rotvecs[:, AXES[axis]] = np.radians(angles_deg)
     poses = np.repeat(pose[None].astype(np.float64), len(angles_deg), axis=0)
-    poses[:, :3, :3] = poses[:, :3, :3] @ axis_angle_matrix(rotvecs)
+    poses[:, :3, :3] = poses[:, :3, :3] @ Rotation.from_rotvec(rotvecs).as_matrix()
     return poses
 
 

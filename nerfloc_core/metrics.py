@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 TEST_POINT = np.array([1.0, 1.0, 1.0])
 
@@ -36,14 +37,14 @@ def pose_errors(truth: np.ndarray, estimates: np.ndarray, max_distance: float) -
     error: ``|T_gt p - T_i p|`` for p = [1, 1, 1]; translation: ``|t_gt - t_i|``; both as % of
     ``max_distance`` (12 for object scenes, 2 for forward-facing ones). Rotation: the angle between
     the viewing directions (camera -z axes) as % of 180 degrees, and the geodesic angle
-    ``arccos((tr(R_gt^T R_i) - 1) / 2)`` in degrees.
+    ``arccos((tr(R_i^T R_gt) - 1) / 2)`` in degrees (the magnitude of ``R_i^T R_gt``, scipy's ``Rotation``).
     """
     truth, estimates = np.asarray(truth, np.float64), np.asarray(estimates, np.float64)
     point_distance = np.linalg.norm(transform(estimates, TEST_POINT) - transform(truth, TEST_POINT), axis=-1)
     translation = np.linalg.norm(estimates[:, :3, 3] - truth[:3, 3], axis=-1)
     view_angle = angle_deg(estimates[:, :3, 2] @ truth[:3, 2])  # the -z axes' angle equals the z axes'
-    relative = np.swapaxes(estimates[:, :3, :3], -1, -2) @ truth[:3, :3]
-    geodesic = angle_deg((np.trace(relative, axis1=-2, axis2=-1) - 1.0) / 2.0)
+    relative = Rotation.from_matrix(np.swapaxes(estimates[:, :3, :3], -1, -2) @ truth[:3, :3])
+    geodesic = np.degrees(relative.magnitude())
     return PoseErrors(error_pct=float(point_distance.mean() / max_distance * 100.0),
                       translation_error_pct=float(translation.mean() / max_distance * 100.0),
                       rotation_error_pct=float(view_angle.mean() / 180.0 * 100.0),

@@ -1,5 +1,7 @@
 """Pose particles: nerf-pytorch's spherical parametrisation, its range over a dataset, SE(3) noise.
 
+Rotations (rotation vectors, matrices, angles) are ``scipy.spatial.transform.Rotation``'s.
+
 Object-centric particles are ``(theta, phi, r)`` in degrees and scene units, mapped to
 camera-to-world poses by :func:`pose_spherical` exactly as nerf-pytorch's ``pose_spherical``:
 the camera sits at ``r * (sin(theta) cos(phi), cos(theta) cos(phi), -sin(phi))`` (so ``phi`` is
@@ -14,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 # Azimuths of the training views leaving no gap wider than this are taken to cover the full circle.
 FULL_CIRCLE_GAP_DEG = 45.0
@@ -100,18 +103,6 @@ def spherical_range(poses: np.ndarray) -> SphericalRange:
                           r_min=float(spherical[:, 2].min()), r_max=float(spherical[:, 2].max()))
 
 
-def axis_angle_matrix(rotvec: np.ndarray) -> np.ndarray:
-    """Rodrigues: rotation vectors (..., 3) in radians -> rotation matrices (..., 3, 3)."""
-    rotvec = np.asarray(rotvec, dtype=np.float64)
-    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
-    axis = rotvec / np.where(angle > 0, angle, 1.0)
-    x, y, z = np.moveaxis(axis, -1, 0)
-    zero = np.zeros_like(x)
-    k = np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1), np.stack([-y, x, zero], -1)], -2)
-    a = angle[..., None]
-    return np.eye(3) + np.sin(a) * k + (1.0 - np.cos(a)) * (k @ k)
-
-
 def perturb_poses(poses: np.ndarray, rotation_deg: float, translation: float, rng: np.random.Generator) -> np.ndarray:
     """Randomly perturbed copies of ``poses`` (n, 4, 4).
 
@@ -120,7 +111,7 @@ def perturb_poses(poses: np.ndarray, rotation_deg: float, translation: float, rn
     """
     poses = np.array(poses, dtype=np.float64)
     n = poses.shape[0]
-    turn = axis_angle_matrix(np.radians(rng.normal(0.0, rotation_deg, (n, 3))))
+    turn = Rotation.from_rotvec(rng.normal(0.0, rotation_deg, (n, 3)), degrees=True).as_matrix()
     poses[:, :3, :3] = poses[:, :3, :3] @ turn
     poses[:, :3, 3] += rng.normal(0.0, translation, (n, 3))
     return poses

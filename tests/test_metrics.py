@@ -2,10 +2,10 @@ import math
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from nerfloc_core.likelihood import average_error, weights
 from nerfloc_core.metrics import pose_errors, top_indices
-from nerfloc_core.poses import axis_angle_matrix
 
 
 def test_pure_translation_and_rotation_errors():
@@ -17,7 +17,7 @@ def test_pure_translation_and_rotation_errors():
     assert errors.rotation_error_pct == 0.0 and errors.rotation_error_deg == 0.0
 
     turned = np.eye(4)
-    turned[:3, :3] = axis_angle_matrix(np.array([0.0, math.radians(9.0), 0.0]))  # yaw: view direction turns 9 deg
+    turned[:3, :3] = Rotation.from_rotvec([0.0, 9.0, 0.0], degrees=True).as_matrix()  # yaw: view direction turns 9 deg
     errors = pose_errors(truth, turned[None], max_distance=2.0)
     assert math.isclose(errors.rotation_error_pct, 5.0) and math.isclose(errors.rotation_error_deg, 9.0)
     assert errors.translation_error_pct == 0.0
@@ -26,7 +26,7 @@ def test_pure_translation_and_rotation_errors():
     assert math.isclose(errors.error_pct, moved / 2.0 * 100.0)
 
     rolled = np.eye(4)
-    rolled[:3, :3] = axis_angle_matrix(np.array([0.0, 0.0, math.radians(30.0)]))  # roll: view direction unchanged
+    rolled[:3, :3] = Rotation.from_rotvec([0.0, 0.0, 30.0], degrees=True).as_matrix()  # roll: view direction unchanged
     errors = pose_errors(truth, rolled[None], 12.0)
     assert errors.rotation_error_pct < 1e-6 and math.isclose(errors.rotation_error_deg, 30.0)
 

@@ -2,7 +2,7 @@ import math
 
 import numpy as np
 
-from nerfloc_core.poses import (BLENDER_AXES, axis_angle_matrix, perturb_poses, pose_spherical, spherical_from_pose,
+from nerfloc_core.poses import (BLENDER_AXES, perturb_poses, pose_spherical, spherical_from_pose,
                                 spherical_range, wrap_degrees)
 
 
@@ -50,9 +50,7 @@ def test_spherical_range_full_circle_and_arc():
     assert np.all(np.abs(wrap_degrees(theta - 180.0)) <= 30.0 + 1e-9)
 
 
-def test_axis_angle_and_perturbation_sizes():
-    np.testing.assert_allclose(axis_angle_matrix(np.array([0, 0, math.pi / 2])),
-                               [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
+def test_perturbation_sizes():
     poses = np.repeat(np.eye(4)[None], 2000, axis=0)
     moved = perturb_poses(poses, rotation_deg=2.0, translation=0.05, rng=np.random.default_rng(1))
     rotations = moved[:, :3, :3]
