@@ -19,6 +19,7 @@ import dataclasses
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -392,9 +393,21 @@ class TrainSummary:
     metadata: dict
 
 
-def train_field(dataset: SceneDataset, config: TrainConfig, out_dir: str | Path, progress_bar: bool = True
-                ) -> TrainSummary:
-    """Train (or resume training, from ``out_dir/train_state.pt``) a grid field; evaluate; save."""
+@dataclass(frozen=True)
+class TrainProgress:
+    """Where a run stands after a step (what ``train_field`` passes to ``on_progress``)."""
+
+    step: int
+    fraction: float  # of the run's steps (or minutes) done, in [0, 1]
+    wall_seconds: float  # training wall time so far, resumed runs included
+    batch_psnr: float  # dB, on the last step's batch of rays
+    test_psnr: float | None  # dB, the PSNR curve's last point (test subset); None before the first
+
+
+def train_field(dataset: SceneDataset, config: TrainConfig, out_dir: str | Path, progress_bar: bool = True,
+                on_progress: Callable[[TrainProgress], None] | None = None) -> TrainSummary:
+    """Train (or resume training, from ``out_dir/train_state.pt``) a grid field; evaluate; save.
+    ``on_progress``, if given, is called after every step (the caller throttles what it reports)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     state_path = out_dir / STATE_FILE
@@ -427,6 +440,9 @@ def train_field(dataset: SceneDataset, config: TrainConfig, out_dir: str | Path,
         if state.seconds - last_save >= config.checkpoint_every_s:
             last_save = state.seconds
             state.save(state_path, config)
+        if on_progress:
+            on_progress(TrainProgress(state.step, min(progress_of(state, config), 1.0), state.wall_seconds, batch_psnr,
+                                      state.curve[-1]["psnr"] if state.curve else None))
     bar.close()
     state.save(state_path, config)
     return finish(state, dataset, config, out_dir)

@@ -11,13 +11,18 @@ render them.
 from __future__ import annotations
 
 import hashlib
+import math
 import tempfile
+import time
+from dataclasses import asdict
 from pathlib import Path
 
 import ray
 
 from orchestrator.grid import DatasetSpec, Grid, field_key, train_settings
 from orchestrator.runner import exists, load_scene_dataset, write_bytes
+
+REPORT_SECONDS = 2.0  # a training task sends its progress to the driver at most this often
 
 
 def join(location: str, *parts: str) -> str:
@@ -60,23 +65,40 @@ def train_config(settings: dict):
 
 
 @ray.remote(max_retries=1)
-def train_scene(scene: dict) -> dict:
-    """Train a scene's field and store it at its location; returns the training metadata."""
+def train_scene(scene: dict, progress=None) -> dict:
+    """Train a scene's field and store it at its location; returns the training metadata.
+    ``progress``: a ``ray.util.queue.Queue`` that receives ``(dataset name, TrainProgress as a
+    dict)`` at most every ``REPORT_SECONDS`` (and after the last step), or None."""
     import torch
 
     from nerfloc_core.train import train_field
 
     torch.set_num_threads(max(1, int(ray.get_runtime_context().get_assigned_resources().get("CPU", 1))))
     dataset = load_scene_dataset(scene)
+    config = train_config(scene["field"]["train"])
+    report = throttled(lambda p: progress.put_nowait((dataset.name, asdict(p)))) if progress else None
     location = scene["field"]["location"]
     if "://" not in location:  # local (or a shared mount): train in place, so training can resume
-        return train_field(dataset, train_config(scene["field"]["train"]), Path(location).parent, False).metadata
+        return train_field(dataset, config, Path(location).parent, False, report).metadata
     with tempfile.TemporaryDirectory() as tmp:
-        summary = train_field(dataset, train_config(scene["field"]["train"]), tmp, False)
+        summary = train_field(dataset, config, tmp, False, report)
         for path in Path(tmp).iterdir():
             if path.is_file():
                 write_bytes(location.rsplit("/", 1)[0] + "/" + path.name, path.read_bytes())
         return summary.metadata
+
+
+def throttled(send, seconds: float = REPORT_SECONDS, clock=time.monotonic):
+    """``send`` called with a run's progress at most every ``seconds``, and always at its end
+    (``fraction`` 1)."""
+    last = [-math.inf]
+
+    def report(progress) -> None:
+        if progress.fraction >= 1.0 or clock() - last[0] >= seconds:
+            last[0] = clock()
+            send(progress)
+
+    return report
 
 
 @ray.remote(max_retries=1)
@@ -90,9 +112,12 @@ def cache_dataset(scene: dict) -> None:
     load_scene_dataset(scene)
 
 
-def prepare(scenes: list[dict], num_cpus: float, num_gpus: float) -> tuple[int, int]:
+def prepare(scenes: list[dict], num_cpus: float, num_gpus: float, progress_bar: bool = True) -> tuple[int, int]:
     """Train missing fields and render uncached procedural datasets, all in parallel, before any
-    trial runs. Returns (fields trained, datasets cached)."""
+    trial runs, showing each field's training progress (``FieldsProgress``). Returns (fields
+    trained, datasets cached)."""
+    from ray.util.queue import Queue
+
     train = [s for s in scenes if needs_training(s)]
     render = [s for s in scenes if s not in train and s["dataset_cache"] and not exists(s["dataset_cache"])]
     if train or render:
@@ -100,6 +125,74 @@ def prepare(scenes: list[dict], num_cpus: float, num_gpus: float) -> tuple[int, 
               f"rendering {', '.join(s['dataset']['name'] for s in render) or 'nothing'} into the cache", flush=True)
     has_gpus = ray.cluster_resources().get("GPU", 0) > 0
     options = {"num_cpus": num_cpus, "num_gpus": num_gpus if has_gpus else 0}
-    ray.get([train_scene.options(**options).remote(s) for s in train] + [cache_dataset.remote(s) for s in render])
+    queue = Queue(actor_options={"num_cpus": 0}) if train else None
+    board = FieldsProgress([s["dataset"]["name"] for s in train], progress_bar)
+    trained = {train_scene.options(**options).remote(s, queue): s["dataset"]["name"] for s in train}
+    try:
+        pending = list(trained) + [cache_dataset.remote(s) for s in render]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=len(pending), timeout=1.0)
+            for update in queue.get_nowait_batch(queue.qsize()) if queue else []:
+                board.update(*update)
+            for ref in done:
+                result = ray.get(ref)  # a failed task raises here, as before any trial runs
+                if ref in trained:
+                    board.finished(trained[ref], result)
+            board.tick()
+    finally:
+        board.close()
+        if queue:
+            queue.shutdown()
     return len(train), len(render)
 
+
+class FieldsProgress:
+    """The fields stage's progress, per field being trained: one bar each (step, PSNR so far, time
+    left), or without bars a line for all of them every ``every`` seconds; a line when each ends.
+    ``update(name, progress)`` takes a ``TrainProgress`` as a dict; ``write`` prints a line."""
+
+    def __init__(self, names: list[str], bar: bool, every: float = 30.0, clock=time.monotonic, write=None):
+        from tqdm import tqdm
+
+        self.latest: dict[str, dict] = {}
+        self.bars = {name: tqdm(total=100, desc=f"train {name}", unit="%", position=i, leave=False,
+                                dynamic_ncols=True, bar_format="{desc}: {percentage:3.0f}%|{bar}| {postfix}")
+                     for i, name in enumerate(names)} if bar else {}
+        self.every, self.clock, self.last_line = every, clock, clock()
+        self.write = write or (lambda line: tqdm.write(line) if bar else print(line, flush=True))
+
+    def update(self, name: str, progress: dict) -> None:
+        self.latest[name] = progress
+        if name in self.bars:
+            self.bars[name].n = round(100 * progress["fraction"], 1)
+            self.bars[name].set_postfix_str(describe(progress))  # refreshes the bar
+
+    def tick(self) -> None:
+        if not self.bars and self.latest and self.clock() - self.last_line >= self.every:
+            self.last_line = self.clock()
+            self.write("fields stage: " + "; ".join(f"{name} {100 * p['fraction']:.0f}% ({describe(p)})"
+                                                    for name, p in self.latest.items()))
+
+    def finished(self, name: str, metadata: dict) -> None:
+        self.latest.pop(name, None)
+        psnr = ", ".join(f"{k} {v:.2f}" for k, v in metadata.get("test_psnr", {}).items())
+        self.write(f"fields stage: {name} trained: {metadata.get('steps')} steps in "
+                   f"{metadata.get('train_wall_seconds', 0):.0f} s, test PSNR (dB) {psnr}")
+
+    def close(self) -> None:
+        for bar in self.bars.values():
+            bar.close()
+
+
+def describe(progress: dict) -> str:
+    """``step 1200, test PSNR 24.10 dB, batch PSNR 25.02 dB, about 12 min left`` from a
+    TrainProgress dict; the time left is the wall time so far scaled by the fraction still to do
+    (the final evaluation not included)."""
+    fraction, seconds = progress["fraction"], progress["wall_seconds"]
+    left = seconds * (1 - fraction) / fraction if fraction > 0 else math.inf
+    parts = [f"step {progress['step']}",
+             *([f"test PSNR {progress['test_psnr']:.2f} dB"] if progress["test_psnr"] is not None else []),
+             f"batch PSNR {progress['batch_psnr']:.2f} dB",
+             "evaluating" if fraction >= 1 else "starting" if not math.isfinite(left) else
+             f"about {left / 60:.0f} min left" if left >= 90 else f"about {left:.0f} s left"]
+    return ", ".join(parts)

@@ -329,7 +329,7 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
             scenes = {d.name: fields_cache.scene_for(grid, d, plan.data_root, plan.models)
                       for d in grid.datasets if d.name not in missing}
             trained, rendered = fields_cache.prepare(list(scenes.values()), grid.resources.num_cpus,
-                                                     grid.resources.train_num_gpus)
+                                                     grid.resources.train_num_gpus, not args.no_progress)
             if trained or rendered:
                 print(f"fields stage done: trained {trained} field(s), rendered {rendered} dataset(s)", flush=True)
             by_key = {s["key"]: s for s in scenes.values()}

@@ -273,6 +273,7 @@ def test_real_data_grid_trains_each_field_once_and_later_launches_find_them(tmp_
     first = run(*args, "--results", str(tmp_path / "first"), timeout=600)
     assert first.returncode == 0, first.stdout + first.stderr
     assert "fields stage: training lego, fern" in first.stdout and "trained 2 field(s)" in first.stdout
+    assert "fields stage: lego trained: 10 steps" in first.stdout and "fields stage: fern trained: 10 steps" in first.stdout
     assert sorted(p.parent.name.split("-")[0] for p in (tmp_path / "models").glob("*/field.pt")) == ["fern", "lego"]
     trials = ResultStore(tmp_path / "first").trials()
     assert sorted(trials["dataset"]) == ["fern", "lego"] and (trials["status"] == "ok").all()

@@ -38,8 +38,12 @@ def assert_same_state(a: dict, b: dict) -> None:
 
 def test_same_seed_gives_the_same_checkpoint(small_scene, tmp_path):
     config = TrainConfig(steps=8, seed=3, **QUICK)
-    runs = [trained_state(train_field(small_scene, config, tmp_path / f"run{i}", False).out_dir) for i in range(2)]
+    reports = []
+    runs = [trained_state(train_field(small_scene, config, tmp_path / f"run{i}", False, reports.append).out_dir)
+            for i in range(2)]
     assert_same_state(*runs)
+    assert [(r.step, r.fraction) for r in reports[:8]] == [(step, step / 8) for step in range(1, 9)]
+    assert all(r.test_psnr is None and r.batch_psnr > 0 for r in reports)  # no curve point at eval_every_s 1e9
     other = trained_state(train_field(small_scene, TrainConfig(steps=8, seed=4, **QUICK), tmp_path / "other",
                                       False).out_dir)
     assert not torch.equal(other["state"]["features"], runs[0]["state"]["features"])

@@ -1,0 +1,67 @@
+"""The fields stage's progress: what a training task sends (throttled) and what the driver shows."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+from nerfloc_core.train import TrainProgress
+from orchestrator.fields_cache import FieldsProgress, describe, throttled
+
+
+class Clock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def progress(step: int, fraction: float, seconds: float, test_psnr=None) -> TrainProgress:
+    return TrainProgress(step=step, fraction=fraction, wall_seconds=seconds, batch_psnr=21.5, test_psnr=test_psnr)
+
+
+def test_a_task_reports_at_most_every_few_seconds_and_always_its_last_step():
+    clock, sent = Clock(), []
+    report = throttled(sent.append, seconds=2.0, clock=clock)
+    for step in range(1, 11):  # a step every 0.5 s
+        clock.now = 0.5 * step
+        report(progress(step, step / 10, clock.now))
+    assert [p.step for p in sent] == [1, 5, 9, 10]
+
+
+def test_the_time_left_scales_the_time_so_far_by_what_is_still_to_do():
+    assert describe(asdict(progress(300, 0.25, 240.0, 24.1))) == \
+        "step 300, test PSNR 24.10 dB, batch PSNR 21.50 dB, about 12 min left"
+    assert describe(asdict(progress(30, 0.5, 40.0))) == "step 30, batch PSNR 21.50 dB, about 40 s left"
+    assert describe(asdict(progress(0, 0.0, 0.0))).endswith("starting")
+    assert describe(asdict(progress(60, 1.0, 80.0))).endswith("evaluating")
+
+
+def test_without_bars_one_line_for_every_field_every_30_s_and_one_when_each_is_trained():
+    clock, lines = Clock(), []
+    board = FieldsProgress(["lego", "fern"], bar=False, clock=clock, write=lines.append)
+    board.update("lego", asdict(progress(100, 0.1, 20.0)))
+    clock.now = 29.0
+    board.tick()
+    assert lines == []
+    board.update("fern", asdict(progress(50, 0.2, 20.0, 19.0)))
+    clock.now = 31.0
+    board.tick()
+    clock.now = 40.0
+    board.tick()
+    assert lines == ["fields stage: lego 10% (step 100, batch PSNR 21.50 dB, about 3 min left); "
+                     "fern 20% (step 50, test PSNR 19.00 dB, batch PSNR 21.50 dB, about 80 s left)"]
+    board.finished("lego", {"steps": 1000, "train_wall_seconds": 200.4, "test_psnr": {"n_pts_64": 27.912}})
+    assert lines[-1] == "fields stage: lego trained: 1000 steps in 200 s, test PSNR (dB) n_pts_64 27.91"
+    clock.now = 75.0
+    board.tick()
+    assert lines[-1].startswith("fields stage: fern 20%") and "lego" not in lines[-1]
+    board.close()
+
+
+def test_with_bars_each_field_has_its_own_showing_its_last_report(capsys):
+    board = FieldsProgress(["lego", "fern"], bar=True)
+    board.update("fern", asdict(progress(50, 0.4, 30.0, 19.0)))
+    assert board.bars["fern"].n == 40.0 and "test PSNR 19.00 dB" in board.bars["fern"].postfix
+    assert board.bars["lego"].n == 0
+    board.close()
