@@ -68,9 +68,39 @@ class Slot:
     in_flight: int = 0
 
 
-def worker_options(num_cpus: float, num_gpus: float) -> dict:
-    """Actor resources: the GPU fraction only where the cluster has GPUs."""
-    has_gpus = ray.cluster_resources().get("GPU", 0) > 0
+class RayCalls:
+    """The Ray calls a ``Scheduler`` makes, one method each (tests pass fakes with the same methods).
+    A worker is an actor; a call's ``get`` raises ``ray.exceptions.RayError`` when its worker died."""
+
+    def resources(self) -> dict[str, float]:
+        return ray.cluster_resources()
+
+    def available(self) -> dict[str, float]:
+        return ray.available_resources()
+
+    def start(self, runner, options: dict, threads: int) -> tuple[object, object]:
+        """A new worker and the ref of its ``ready()`` call (it resolves once Ray has placed it)."""
+        actor = TrialWorker.options(**options).remote(runner, threads)
+        return actor, actor.ready.remote()
+
+    def call(self, worker, scene: dict, trials: list[tuple[str, dict]]):
+        """The ref of ``worker.run(scene, trials)``: a list of outcomes (orchestrator.runner)."""
+        return worker.run.remote(scene, trials)
+
+    def wait(self, refs: list, timeout: float) -> list:
+        """Those of ``refs`` that are ready (at most one), after at most ``timeout`` seconds."""
+        return ray.wait(refs, num_returns=1, timeout=timeout)[0]
+
+    def get(self, ref):
+        return ray.get(ref)
+
+    def kill(self, worker) -> None:
+        ray.kill(worker)
+
+
+def worker_options(num_cpus: float, num_gpus: float, resources: dict[str, float]) -> dict:
+    """Actor resources: the GPU fraction only where the cluster (its ``resources``) has GPUs."""
+    has_gpus = resources.get("GPU", 0) > 0
     return {"num_cpus": num_cpus, "num_gpus": num_gpus if has_gpus else 0,
             "scheduling_strategy": "SPREAD", "max_restarts": 0, "max_task_retries": 0}
 
@@ -92,23 +122,24 @@ def unfit_resources(num_cpus: float, num_gpus: float, train_num_gpus: float) -> 
             for name, value, kind in asks if value > node[kind] + 1e-9]
 
 
-def default_workers(options: dict) -> int:
-    """As many worker slots as the cluster's resources fit."""
-    total = ray.cluster_resources()
+def default_workers(options: dict, total: dict[str, float]) -> int:
+    """As many worker slots as the cluster's resources (``total``) fit."""
     if options["num_gpus"] > 0:
         return max(1, int(total.get("GPU", 0) / options["num_gpus"] + 1e-9))
     return max(1, int(total.get("CPU", 1) / options["num_cpus"] + 1e-9))
 
 
 class Scheduler:
-    """Runs trials on a pool of TrialWorker actors until every trial has an outcome."""
+    """Runs trials on a pool of TrialWorker actors until every trial has an outcome; ``ray`` makes
+    its Ray calls (``RayCalls``, or a fake in tests)."""
 
     def __init__(self, runner, scenes: dict[str, dict], num_cpus: float = 1.0, num_gpus: float = 0.0,
                  workers: int | None = None, trials_per_call: int = 4, max_retries: int = 2,
-                 stall_seconds: float = STALL_SECONDS):
+                 stall_seconds: float = STALL_SECONDS, ray: RayCalls | None = None):
         self.runner, self.scenes, self.stall_seconds = runner, scenes, stall_seconds
-        self.options = worker_options(num_cpus, num_gpus)
-        self.n_workers = workers or default_workers(self.options)
+        self.ray = ray or RayCalls()
+        self.options = worker_options(num_cpus, num_gpus, self.ray.resources())
+        self.n_workers = workers or default_workers(self.options, self.ray.resources())
         self.trials_per_call, self.max_retries = trials_per_call, max_retries
         self.queues: dict[str, deque[Pending]] = {}
         self.starting: dict = {}  # ready() ref -> actor not yet placed
@@ -117,8 +148,8 @@ class Scheduler:
         self.failed_starts = 0
 
     def start_worker(self) -> None:
-        actor = TrialWorker.options(**self.options).remote(self.runner, int(max(1, self.options["num_cpus"])))
-        self.starting[actor.ready.remote()] = actor
+        actor, ready = self.ray.start(self.runner, self.options, int(max(1, self.options["num_cpus"])))
+        self.starting[ready] = actor
 
     def run(self, trials: list[Pending], on_outcome, on_tick=lambda: None, on_stall=print) -> None:
         """Run ``trials``; ``on_outcome(pending, outcome)`` gets each final outcome as it arrives,
@@ -133,7 +164,7 @@ class Scheduler:
         try:
             while self.calls or any(self.queues.values()):
                 self.dispatch()
-                ready, _ = ray.wait([*self.calls, *self.starting], num_returns=1, timeout=1.0)
+                ready = self.ray.wait([*self.calls, *self.starting], timeout=1.0)
                 for ref in ready:
                     self.settle(ref, on_outcome)
                 if ready:
@@ -144,11 +175,11 @@ class Scheduler:
                 on_tick()
         finally:
             for actor in [*self.starting.values(), *(s.actor for s in self.slots)]:
-                ray.kill(actor)
+                self.ray.kill(actor)
 
     def stall_message(self, seconds: float) -> str:
         """Why nothing has happened for ``seconds``: the workers Ray has not placed, the calls running."""
-        free = ray.available_resources()
+        free = self.ray.available()
         queued = sum(len(q) for q in self.queues.values())
         lines = [f"no progress for {seconds:.0f} s: {len(self.slots)} of {self.n_workers} workers running, "
                  f"{len(self.calls)} calls of up to {self.trials_per_call} trials running, {queued} trials queued"]
@@ -166,7 +197,7 @@ class Scheduler:
         for slot in self.slots:
             while slot.in_flight < IN_FLIGHT_PER_WORKER and (batch := self.take(slot)):
                 key = batch[0].key
-                ref = slot.actor.run.remote(self.scenes[key], [(t.trial_id, t.params) for t in batch])
+                ref = self.ray.call(slot.actor, self.scenes[key], [(t.trial_id, t.params) for t in batch])
                 slot.loaded.add(key)
                 slot.in_flight += 1
                 self.calls[ref] = (slot, batch)
@@ -184,7 +215,7 @@ class Scheduler:
         if ref in self.starting:
             actor = self.starting.pop(ref)
             try:
-                ray.get(ref)
+                self.ray.get(ref)
                 self.slots.append(Slot(actor))
             except ray.exceptions.RayError as error:
                 self.failed_starts += 1
@@ -195,7 +226,7 @@ class Scheduler:
         slot, batch = self.calls.pop(ref)
         slot.in_flight -= 1
         try:
-            outcomes = ray.get(ref)
+            outcomes = self.ray.get(ref)
         except ray.exceptions.RayError as error:  # the worker (or its node) died: every trial failed
             self.drop(slot)
             outcomes = [{"trial_id": t.trial_id, "status": "failed", "metrics": {}, "iterations": [],
@@ -213,7 +244,7 @@ class Scheduler:
     def drop(self, slot: Slot) -> None:
         if slot in self.slots:
             self.slots.remove(slot)
-            ray.kill(slot.actor)
+            self.ray.kill(slot.actor)
             self.replace_worker()
 
     def replace_worker(self) -> None:
