@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
 import time
 import uuid
 from dataclasses import dataclass
@@ -20,10 +19,10 @@ from pathlib import Path
 import yaml
 
 from orchestrator.grid import Grid, GridError, TrialSpec, expand, load_grid
+from orchestrator.recorder import Recorder
 
 EXIT_BAD_GRID, EXIT_MISSING_DATA, EXIT_LOCKED, EXIT_ALL_FAILED, EXIT_AGGREGATE_FAILED = 2, 3, 4, 5, 6
 EXIT_RESULTS_UNWRITABLE = 7
-FLUSH_SECONDS, FLUSH_ROWS = 2.0, 256
 # Ray 2.61's servers (GCS, raylet, object manager, workers' gRPC, agents) listen on loopback only when
 # the node's address is 127.0.0.1, but ray.init turns _node_ip_address="127.0.0.1" into the machine's
 # external address (resolve_ip_for_localhost, ray/_private/services.py:782) unless this variable is
@@ -161,81 +160,6 @@ def dry_run(plan: Plan) -> str:
     return "\n".join(lines)
 
 
-class Recorder:
-    """The driver's side of every finished trial: Parquet (buffered, flushed every few seconds),
-    MLflow (queued once its Parquet part is written: MLflow holds only what Parquet holds), and
-    the progress bar."""
-
-    def __init__(self, store, tracker, launch_id: str, field_name: str, total: int, progress: bool):
-        from tqdm import tqdm
-
-        self.store, self.tracker, self.launch_id, self.field_name = store, tracker, launch_id, field_name
-        self.trials, self.iterations, self.unlogged = [], [], []
-        self.fallback = None  # where results went when the results location could not be written
-        self.last_flush = time.monotonic()
-        self.ok = self.failed = self.forward_passes = 0
-        self.started = time.monotonic()
-        self.bar = tqdm(total=total, unit="trial", disable=not progress, dynamic_ncols=True, mininterval=0.5)
-
-    def add(self, spec: TrialSpec, pending, outcome: dict) -> None:
-        from orchestrator.storage import trial_rows
-
-        row, iterations = trial_rows(spec, outcome, pending.attempts, self.launch_id, self.field_name)
-        self.trials.append(row)
-        self.iterations += iterations
-        self.unlogged.append((row, iterations))
-        if row["status"] == "ok":
-            self.ok += 1
-            self.forward_passes += row["forward_passes"] or 0
-        else:
-            self.failed += 1
-            self.bar.write(f"trial {row['trial_id']} failed after {row['attempts']} attempts: "
-                           f"{(row['error_message'] or '').splitlines()[0]}")
-        elapsed = max(time.monotonic() - self.started, 1e-9)
-        self.bar.set_postfix(failed=self.failed, fp_per_s=f"{self.forward_passes / elapsed:.3g}", refresh=False)
-        self.bar.update(1)
-        self.tick()
-
-    def warn(self, message: str) -> None:
-        self.bar.write(f"warning: {message}", file=sys.stderr)
-
-    def tick(self) -> None:
-        if self.trials and (len(self.trials) >= FLUSH_ROWS or time.monotonic() - self.last_flush >= FLUSH_SECONDS):
-            self.flush()
-
-    def flush(self) -> None:
-        try:
-            self.store.write(self.trials, self.iterations)
-        except OSError as error:  # keep this launch's results: write them elsewhere from now on
-            self.store = self.fallback_store(error)
-            self.store.write(self.trials, self.iterations)
-        for row, iterations in self.unlogged if self.tracker else []:
-            self.tracker.log(row, iterations)
-        self.trials, self.iterations, self.unlogged = [], [], []
-        self.last_flush = time.monotonic()
-
-    def fallback_store(self, error: OSError):
-        """A results location in the working directory (else the temporary one) for the rest of the launch."""
-        from orchestrator.storage import ResultStore
-
-        for folder in (Path.cwd(), Path(tempfile.gettempdir())):
-            store = ResultStore(folder / f"nerfloc-unsaved-{self.launch_id}")
-            try:
-                store.check_writable()
-            except OSError:
-                continue
-            self.warn(f"cannot write results to {self.store.location} ({error}); this launch's results go to "
-                      f"{store.location} from now on: move its trials/ and iterations/ part files there once it works")
-            self.fallback = store.location
-            return store
-        raise error
-
-    def close(self) -> None:
-        if self.trials:
-            self.flush()
-        self.bar.close()
-
-
 def check_cluster_auth(allow_no_auth: bool) -> None:
     """A cluster launch needs Ray's token authentication on, unless the user says otherwise."""
     from ray._private.authentication.authentication_utils import is_token_auth_enabled
@@ -295,51 +219,17 @@ def run(plan: Plan, args: argparse.Namespace) -> int:
 
 
 def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> int:
-    import ray
-
-    from orchestrator import fields_cache, tracking
-    from orchestrator.placement import Pending, Scheduler
-    from orchestrator.runner import LocaliseRunner
-
+    """The launch once it holds the results lock: the trials still to do, run and recorded; the
+    exit code."""
     started = time.monotonic()
-    grid = plan.grid
-    store.makedirs()
-    for line in store.quarantine():
-        print(f"warning: unreadable part file set aside in quarantine/, its trials run again: {line}", file=sys.stderr)
-    store.write_text("grid.yaml", plan.grid_text)
-    done = store.finished_ids(args.retry_failed)
-    missing = set(plan.missing)
-    todo = [t for t in plan.trials if t.trial_id not in done and t.dataset.name not in missing]
-    print(f"grid {grid.name}: {len(plan.trials)} trials, {len(plan.trials) - len(todo)} already done or skipped, "
-          f"{len(todo)} to run; results in {store.location}", flush=True)
-    tracker = uri = None
-    if todo and grid.mlflow.enabled and not args.no_mlflow:
-        uri = tracking.resolve_tracking_uri(store, grid.mlflow.tracking_uri)
-        artifacts = tracking.local_path(store.location)
-        tracker = tracking.BackgroundTracker(
-            lambda: tracking.MlflowLog(uri, grid.mlflow.experiment or grid.name, store.canonical,
-                                       str(artifacts / "mlartifacts") if artifacts else None),
-            launch_id, grid.name, len(todo))
-    recorder = None
-    status = "FINISHED"
+    todo = trials_to_run(plan, args, store)
+    tracker, uri = start_tracker(plan, args, store, launch_id, len(todo))
+    recorder, status = None, "FINISHED"
     try:
         if todo:
-            start_ray(args.address)
-            check_resources(grid)
-            scenes = {d.name: fields_cache.scene_for(grid, d, plan.data_root, plan.models)
-                      for d in grid.datasets if d.name not in missing}
-            trained, rendered = fields_cache.prepare(list(scenes.values()), grid.resources.num_cpus,
-                                                     grid.resources.train_num_gpus, not args.no_progress)
-            if trained or rendered:
-                print(f"fields stage done: trained {trained} field(s), rendered {rendered} dataset(s)", flush=True)
-            by_key = {s["key"]: s for s in scenes.values()}
-            specs = {t.trial_id: t for t in todo}
-            recorder = Recorder(store, tracker, launch_id, grid.field.type, len(todo), not args.no_progress)
-            res = grid.resources
-            scheduler = Scheduler(LocaliseRunner(res.batch_trials), by_key, res.num_cpus, res.num_gpus,
-                                  args.workers or res.workers, res.trials_per_call, res.max_retries, res.stall_seconds)
-            scheduler.run([Pending(t.trial_id, t.field_key, t.params) for t in todo],
-                          lambda p, o: recorder.add(specs[p.trial_id], p, o), recorder.tick, recorder.warn)
+            scenes = start_cluster(plan, args)
+            recorder = Recorder(store, tracker, launch_id, plan.grid.field.type, len(todo), not args.no_progress)
+            run_trials(plan, args, todo, scenes, recorder)
     except KeyboardInterrupt:
         status = "KILLED"
         print("\ninterrupted: the finished trials are saved; relaunch the same command to resume", file=sys.stderr)
@@ -347,12 +237,7 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
         status = "FAILED"  # the launch's MLflow run too
         raise
     finally:
-        if recorder:
-            recorder.close()
-        if tracker:
-            tracker.close(timeout=60.0, status=status)
-        if ray.is_initialized():
-            ray.shutdown()
+        stop(recorder, tracker, status)
     if recorder and recorder.fallback:
         print(f"error: this launch's results from the first failed write on are in {recorder.fallback}, not in "
               f"{store.location}: move its trials/ and iterations/ part files there", file=sys.stderr)
@@ -364,6 +249,79 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
         print(f"error: every trial of this launch failed ({recorder.failed})", file=sys.stderr)
         return EXIT_ALL_FAILED
     return 0
+
+
+def trials_to_run(plan: Plan, args: argparse.Namespace, store) -> list[TrialSpec]:
+    """Prepare the results location (folders, quarantine, grid.yaml) and say what is left to run:
+    the plan's trials less those done (and failed ones, unless --retry-failed) and missing datasets'."""
+    store.makedirs()
+    for line in store.quarantine():
+        print(f"warning: unreadable part file set aside in quarantine/, its trials run again: {line}", file=sys.stderr)
+    store.write_text("grid.yaml", plan.grid_text)
+    done = store.finished_ids(args.retry_failed)
+    todo = [t for t in plan.trials if t.trial_id not in done and t.dataset.name not in set(plan.missing)]
+    print(f"grid {plan.grid.name}: {len(plan.trials)} trials, {len(plan.trials) - len(todo)} already done or skipped, "
+          f"{len(todo)} to run; results in {store.location}", flush=True)
+    return todo
+
+
+def start_tracker(plan: Plan, args: argparse.Namespace, store, launch_id: str, n_trials: int):
+    """(the background MLflow tracker, its tracking URI), or (None, None) with nothing to log."""
+    from orchestrator import tracking
+
+    grid = plan.grid
+    if not n_trials or not grid.mlflow.enabled or args.no_mlflow:
+        return None, None
+    uri = tracking.resolve_tracking_uri(store, grid.mlflow.tracking_uri)
+    artifacts = tracking.local_path(store.location)
+    tracker = tracking.BackgroundTracker(
+        lambda: tracking.MlflowLog(uri, grid.mlflow.experiment or grid.name, store.canonical,
+                                   str(artifacts / "mlartifacts") if artifacts else None),
+        launch_id, grid.name, n_trials)
+    return tracker, uri
+
+
+def start_cluster(plan: Plan, args: argparse.Namespace) -> list[dict]:
+    """Start (or join) Ray, check the grid fits it, and make the missing fields (the fields stage);
+    returns the scenes (orchestrator.runner) of the datasets present."""
+    from orchestrator import fields_cache
+
+    grid, res = plan.grid, plan.grid.resources
+    start_ray(args.address)
+    check_resources(grid)
+    scenes = [fields_cache.scene_for(grid, d, plan.data_root, plan.models)
+              for d in grid.datasets if d.name not in set(plan.missing)]
+    trained, rendered = fields_cache.prepare(scenes, res.num_cpus, res.train_num_gpus, not args.no_progress)
+    if trained or rendered:
+        print(f"fields stage done: trained {trained} field(s), rendered {rendered} dataset(s)", flush=True)
+    return scenes
+
+
+def run_trials(plan: Plan, args: argparse.Namespace, todo: list[TrialSpec], scenes: list[dict],
+               recorder: Recorder) -> None:
+    """Run ``todo`` on worker actors (orchestrator.placement), each outcome going to ``recorder``."""
+    from orchestrator.placement import Pending, Scheduler
+    from orchestrator.runner import LocaliseRunner
+
+    res = plan.grid.resources
+    specs = {t.trial_id: t for t in todo}
+    scheduler = Scheduler(LocaliseRunner(res.batch_trials), {s["key"]: s for s in scenes}, res.num_cpus,
+                          res.num_gpus, args.workers or res.workers, res.trials_per_call, res.max_retries,
+                          res.stall_seconds)
+    scheduler.run([Pending(t.trial_id, t.field_key, t.params) for t in todo],
+                  lambda p, o: recorder.add(specs[p.trial_id], p, o), recorder.tick, recorder.warn)
+
+
+def stop(recorder: Recorder | None, tracker, status: str) -> None:
+    """Write what the recorder holds, close the MLflow run with ``status``, stop Ray."""
+    import ray
+
+    if recorder:
+        recorder.close()
+    if tracker:
+        tracker.close(timeout=60.0, status=status)
+    if ray.is_initialized():
+        ray.shutdown()
 
 
 def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: float) -> None:

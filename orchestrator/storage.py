@@ -217,23 +217,6 @@ class ResultStore:
         return HeartbeatLock(self.fs, self.path("LOCK.json"), launch_id, self.location)
 
 
-TRIAL_COLUMNS_FROM_PARAMS = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed",
-                             "iterations", "sigma_e")
-
-
-def trial_rows(spec, outcome: dict, attempts: int, launch_id: str, field: str) -> tuple[dict, list[dict]]:
-    """The trials row and iterations rows of one finished trial attempt (a grid TrialSpec and a
-    worker outcome, see orchestrator.runner)."""
-    attempt_id = uuid.uuid4().hex
-    row = {**{k: spec.params[k] for k in TRIAL_COLUMNS_FROM_PARAMS}, **outcome["metrics"],
-           "trial_id": spec.trial_id, "field": f"{field}:{spec.field_key}", "status": outcome["status"],
-           "error_message": outcome["error_message"], "attempts": attempts,
-           "params_json": json.dumps(spec.params, sort_keys=True), "launch_id": launch_id,
-           "attempt_id": attempt_id, "worker": outcome.get("worker"), "finished_at": utc_now()}
-    iterations = [{**it, "trial_id": spec.trial_id, "attempt_id": attempt_id} for it in outcome["iterations"]]
-    return row, iterations
-
-
 def latest_attempts(frame):
     """Per trial_id the last ok row, else the last row (rows ordered by finished_at)."""
     if frame.empty:

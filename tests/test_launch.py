@@ -55,7 +55,7 @@ def test_more_pixels_than_the_image_has_fail_the_trial_naming_both(loaded):
 
 
 def test_results_that_become_unwritable_mid_launch_are_written_elsewhere_and_said_so(tmp_path, monkeypatch, capsys):
-    from orchestrator.launch import Recorder
+    from orchestrator.recorder import Recorder
     from orchestrator.placement import Pending
 
     monkeypatch.chdir(tmp_path)

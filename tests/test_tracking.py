@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from orchestrator.grid import expand, load_grid
-from orchestrator.storage import ResultStore, trial_rows, utc_now
+from orchestrator.recorder import trial_rows
+from orchestrator.storage import ResultStore, utc_now
 from orchestrator.runner import failure
 from orchestrator.tracking import BackgroundTracker, MlflowLog, sync
 from orchestrator_support import parquet_rows, run, small_grid, start, stop_group, trial_runs, wait_for
@@ -143,7 +144,7 @@ def test_a_failed_trial_is_logged_as_a_failed_run_and_logging_goes_on(tmp_path):
 
 
 def test_mlflow_gets_a_trial_only_once_its_parquet_part_is_written(tmp_path):
-    from orchestrator.launch import Recorder
+    from orchestrator.recorder import Recorder
     from orchestrator.placement import Pending
 
     events = []

@@ -1,0 +1,108 @@
+"""The driver's record of finished trials: Parquet rows (``trial_rows``), MLflow, the progress bar.
+
+Every outcome a worker returns becomes one trials row and its iterations rows (the columns of
+``orchestrator.storage.TRIALS_SCHEMA`` / ``ITERATIONS_SCHEMA``), buffered and written as one part
+file every ``FLUSH_SECONDS`` (or ``FLUSH_ROWS`` rows); a row goes to MLflow only once its part
+file is written, so MLflow holds only what Parquet holds.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+from tqdm import tqdm
+
+from orchestrator.grid import TrialSpec
+from orchestrator.storage import ResultStore, utc_now
+
+FLUSH_SECONDS, FLUSH_ROWS = 2.0, 256
+
+TRIAL_COLUMNS_FROM_PARAMS = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed",
+                             "iterations", "sigma_e")
+
+
+def trial_rows(spec, outcome: dict, attempts: int, launch_id: str, field: str) -> tuple[dict, list[dict]]:
+    """The trials row and iterations rows of one finished trial attempt (a grid TrialSpec and a
+    worker outcome, see orchestrator.runner)."""
+    attempt_id = uuid.uuid4().hex
+    row = {**{k: spec.params[k] for k in TRIAL_COLUMNS_FROM_PARAMS}, **outcome["metrics"],
+           "trial_id": spec.trial_id, "field": f"{field}:{spec.field_key}", "status": outcome["status"],
+           "error_message": outcome["error_message"], "attempts": attempts,
+           "params_json": json.dumps(spec.params, sort_keys=True), "launch_id": launch_id,
+           "attempt_id": attempt_id, "worker": outcome.get("worker"), "finished_at": utc_now()}
+    iterations = [{**it, "trial_id": spec.trial_id, "attempt_id": attempt_id} for it in outcome["iterations"]]
+    return row, iterations
+
+
+class Recorder:
+    """The driver's side of every finished trial: Parquet (buffered, flushed every few seconds),
+    MLflow (queued once its Parquet part is written: MLflow holds only what Parquet holds), and
+    the progress bar."""
+
+    def __init__(self, store, tracker, launch_id: str, field_name: str, total: int, progress: bool):
+        self.store, self.tracker, self.launch_id, self.field_name = store, tracker, launch_id, field_name
+        self.trials, self.iterations, self.unlogged = [], [], []
+        self.fallback = None  # where results went when the results location could not be written
+        self.last_flush = time.monotonic()
+        self.ok = self.failed = self.forward_passes = 0
+        self.started = time.monotonic()
+        self.bar = tqdm(total=total, unit="trial", disable=not progress, dynamic_ncols=True, mininterval=0.5)
+
+    def add(self, spec: TrialSpec, pending, outcome: dict) -> None:
+        row, iterations = trial_rows(spec, outcome, pending.attempts, self.launch_id, self.field_name)
+        self.trials.append(row)
+        self.iterations += iterations
+        self.unlogged.append((row, iterations))
+        if row["status"] == "ok":
+            self.ok += 1
+            self.forward_passes += row["forward_passes"] or 0
+        else:
+            self.failed += 1
+            self.bar.write(f"trial {row['trial_id']} failed after {row['attempts']} attempts: "
+                           f"{(row['error_message'] or '').splitlines()[0]}")
+        elapsed = max(time.monotonic() - self.started, 1e-9)
+        self.bar.set_postfix(failed=self.failed, fp_per_s=f"{self.forward_passes / elapsed:.3g}", refresh=False)
+        self.bar.update(1)
+        self.tick()
+
+    def warn(self, message: str) -> None:
+        self.bar.write(f"warning: {message}", file=sys.stderr)
+
+    def tick(self) -> None:
+        if self.trials and (len(self.trials) >= FLUSH_ROWS or time.monotonic() - self.last_flush >= FLUSH_SECONDS):
+            self.flush()
+
+    def flush(self) -> None:
+        try:
+            self.store.write(self.trials, self.iterations)
+        except OSError as error:  # keep this launch's results: write them elsewhere from now on
+            self.store = self.fallback_store(error)
+            self.store.write(self.trials, self.iterations)
+        for row, iterations in self.unlogged if self.tracker else []:
+            self.tracker.log(row, iterations)
+        self.trials, self.iterations, self.unlogged = [], [], []
+        self.last_flush = time.monotonic()
+
+    def fallback_store(self, error: OSError):
+        """A results location in the working directory (else the temporary one) for the rest of the launch."""
+        for folder in (Path.cwd(), Path(tempfile.gettempdir())):
+            store = ResultStore(folder / f"nerfloc-unsaved-{self.launch_id}")
+            try:
+                store.check_writable()
+            except OSError:
+                continue
+            self.warn(f"cannot write results to {self.store.location} ({error}); this launch's results go to "
+                      f"{store.location} from now on: move its trials/ and iterations/ part files there once it works")
+            self.fallback = store.location
+            return store
+        raise error
+
+    def close(self) -> None:
+        if self.trials:
+            self.flush()
+        self.bar.close()
