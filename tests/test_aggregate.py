@@ -153,6 +153,7 @@ def test_wilcoxon_on_matched_cells(synthetic):
     assert result["median_difference_pct"] > 0  # MSERrand is better
 
 
+@pytest.mark.slow
 def test_partial_results_aggregate_and_say_what_is_missing(tmp_path):
     rows = trial_rows(datasets=("drums", "fern"), samplers=["ORB", "MSER"], modes=("pixel",))
     rows = [r for r in rows if not (r["dataset"] == "fern" and r["sampler"] == "ORB")]
@@ -235,6 +236,7 @@ SHAPES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", sorted(SHAPES))
 def test_any_grid_shape_aggregates(tmp_path, shape):
     rows = trial_rows(**SHAPES[shape])
@@ -246,6 +248,7 @@ def test_any_grid_shape_aggregates(tmp_path, shape):
     assert (tmp_path / "out" / "tables" / "sampler_pairs.csv").exists() == (len(SHAPES[shape]["samplers"]) > 1)
 
 
+@pytest.mark.slow
 def test_a_failed_aggregate_leaves_the_previous_report_whole(tmp_path, monkeypatch):
     import orchestrator.aggregate as aggregate
 

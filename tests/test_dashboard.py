@@ -29,6 +29,7 @@ CHROMIUM_FLAGS = [
     "--enable-logging=stderr", "--v=0", "--hide-scrollbars", "--window-size=1400,3000",
 ]  # fmt: skip
 KEYS = ["mode", "sampler", "dataset"]
+pytestmark = pytest.mark.slow  # a real browser; the plain `python -m pytest` (CI) runs these
 
 
 def chromium(page: Path, *args: str, timeout: float = 60) -> tuple[str, str]:

@@ -256,6 +256,7 @@ def test_compose_takes_the_ray_token_from_the_environment_and_stores_none():
     assert set(variables) == {"RAY_AUTH_TOKEN", "NERFLOC_BIND_ADDRESS"}
 
 
+@pytest.mark.slow
 def test_compose_commands_use_options_the_installed_tools_have(compose):
     """Every option compose passes to `ray start` and `mlflow server` exists in the installed
     (pinned) Ray and MLflow: read from their click commands, in process."""

@@ -68,6 +68,7 @@ def test_full_grid_workload_matches_the_paper_grid():
     assert forward_passes == 20 * 375 * 1600 * 112 * 5 * 6 * 2 * 3  # about 2.4e11
 
 
+@pytest.mark.slow
 def test_gpu_check_script_smoke_on_cpu():
     run = subprocess.run(["bash", str(REPO / "benchmarks" / "gpu_check.sh"), "--cpu", "--pixels", "8", "--pts", "8"],
                          capture_output=True, text=True, timeout=120)

@@ -143,6 +143,7 @@ def launch(*args, env=None) -> subprocess.CompletedProcess:
                           text=True, timeout=120, env=env)
 
 
+@pytest.mark.slow
 def test_dry_run_of_the_full_grid_reports_17820_trials():
     out = launch("experiments/full_grid.yaml", "--dry-run", "--data-root", str(REPO / "no-such-root"))
     assert out.returncode == 0, out.stderr
@@ -152,6 +153,7 @@ def test_dry_run_of_the_full_grid_reports_17820_trials():
     assert "estimate:" in out.stdout
 
 
+@pytest.mark.slow
 def test_launch_of_a_malformed_grid_exits_2_before_ray(tmp_path):
     out = launch(str(write(tmp_path, changed(n_pose=[5]))))
     assert out.returncode == 2
@@ -222,6 +224,7 @@ def test_fewer_than_one_worker_is_refused(tmp_path, workers):
     assert not (tmp_path / "results").exists()
 
 
+@pytest.mark.slow
 def test_a_cluster_launch_without_token_auth_is_refused_unless_asked_for(tmp_path):
     grid = str(write(tmp_path, {**GOOD, "results": {"dir": str(tmp_path / "results")}}))
     env = {**os.environ, "RAY_AUTH_MODE": "disabled"}

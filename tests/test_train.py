@@ -80,6 +80,7 @@ def test_a_changed_config_does_not_resume_silently(small_scene, tmp_path):
         train_field(small_scene, TrainConfig(steps=3, **QUICK), tmp_path, False)
 
 
+@pytest.mark.slow
 def test_a_short_lego_run_beats_its_psnr_floor(data_root, tmp_path):
     lego = load_dataset("lego", "blender", data_root)
     config = TrainConfig(steps=60, batch_rays=4096, resolutions=(64,), stage_starts=(0.0,), lr_final_factor=1.0,
