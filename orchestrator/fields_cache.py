@@ -76,7 +76,8 @@ def train_scene(scene: dict, progress=None) -> dict:
     torch.set_num_threads(max(1, int(ray.get_runtime_context().get_assigned_resources().get("CPU", 1))))
     dataset = load_scene_dataset(scene)
     config = train_config(scene["field"]["train"])
-    report = throttled(lambda p: progress.put_nowait((dataset.name, asdict(p)))) if progress else None
+    name = scene["dataset"]["name"]  # the grid's name for it, as the driver knows it
+    report = throttled(lambda p: progress.put_nowait((name, asdict(p)))) if progress else None
     location = scene["field"]["location"]
     if "://" not in location:  # local (or a shared mount): train in place, so training can resume
         return train_field(dataset, config, Path(location).parent, False, report).metadata
