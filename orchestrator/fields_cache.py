@@ -76,8 +76,7 @@ def train_scene(scene: dict, progress=None) -> dict:
     torch.set_num_threads(max(1, int(ray.get_runtime_context().get_assigned_resources().get("CPU", 1))))
     dataset = load_scene_dataset(scene)
     config = train_config(scene["field"]["train"])
-    name = scene["dataset"]["name"]  # the grid's name for it, as the driver knows it
-    report = throttled(lambda p: progress.put_nowait((name, asdict(p)))) if progress else None
+    report = reporter(progress, scene["dataset"]["name"])
     location = scene["field"]["location"]
     if "://" not in location:  # local (or a shared mount): train in place, so training can resume
         return train_field(dataset, config, Path(location).parent, False, report).metadata
@@ -87,6 +86,15 @@ def train_scene(scene: dict, progress=None) -> dict:
             if path.is_file():
                 write_bytes(location.rsplit("/", 1)[0] + "/" + path.name, path.read_bytes())
         return summary.metadata
+
+
+def reporter(progress, name: str):
+    """The ``on_progress`` of a training run that puts ``(name, TrainProgress as a dict)`` on the
+    ``progress`` queue (throttled), or None without a queue. ``name``: the grid's name of the
+    dataset, the one the driver knows. (A Ray ``Queue`` is falsy while empty: test for None.)"""
+    if progress is None:
+        return None
+    return throttled(lambda p: progress.put_nowait((name, asdict(p))))
 
 
 def throttled(send, seconds: float = REPORT_SECONDS, clock=time.monotonic):
@@ -133,7 +141,7 @@ def prepare(scenes: list[dict], num_cpus: float, num_gpus: float, progress_bar: 
         pending = list(trained) + [cache_dataset.remote(s) for s in render]
         while pending:
             done, pending = ray.wait(pending, num_returns=len(pending), timeout=1.0)
-            for update in queue.get_nowait_batch(queue.qsize()) if queue else []:
+            for update in queue.get_nowait_batch(queue.qsize()) if queue is not None else []:
                 board.update(*update)
             for ref in done:
                 result = ray.get(ref)  # a failed task raises here, as before any trial runs
@@ -142,7 +150,7 @@ def prepare(scenes: list[dict], num_cpus: float, num_gpus: float, progress_bar: 
             board.tick()
     finally:
         board.close()
-        if queue:
+        if queue is not None:
             queue.shutdown()
     return len(train), len(render)
 
@@ -157,7 +165,7 @@ class FieldsProgress:
 
         self.latest: dict[str, dict] = {}
         self.bars = {name: tqdm(total=100, desc=f"train {name}", unit="%", position=i, leave=False,
-                                dynamic_ncols=True, bar_format="{desc}: {percentage:3.0f}%|{bar}| {postfix}")
+                                dynamic_ncols=True, bar_format="{desc}: {bar} {percentage:3.0f}%{postfix}")
                      for i, name in enumerate(names)} if bar else {}
         self.every, self.clock, self.last_line = every, clock, clock()
         self.write = write or (lambda line: tqdm.write(line) if bar else print(line, flush=True))

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict
 
 from nerfloc_core.train import TrainProgress
-from orchestrator.fields_cache import FieldsProgress, describe, throttled
+from orchestrator.fields_cache import FieldsProgress, describe, reporter, throttled
 
 
 class Clock:
@@ -27,6 +27,18 @@ def test_a_task_reports_at_most_every_few_seconds_and_always_its_last_step():
         clock.now = 0.5 * step
         report(progress(step, step / 10, clock.now))
     assert [p.step for p in sent] == [1, 5, 9, 10]
+
+
+def test_a_task_puts_its_reports_on_the_queue_even_while_the_queue_is_empty():
+    class Queue(list):  # like ray.util.queue.Queue: len() is its size, so an empty one is falsy
+        def put_nowait(self, item):
+            self.append(item)
+
+    queue = Queue()
+    report = reporter(queue, "lego")
+    report(progress(1, 0.1, 1.0))
+    assert queue == [("lego", asdict(progress(1, 0.1, 1.0)))]
+    assert reporter(None, "lego") is None
 
 
 def test_the_time_left_scales_the_time_so_far_by_what_is_still_to_do():
