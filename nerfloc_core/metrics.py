@@ -37,7 +37,8 @@ def pose_errors(truth: np.ndarray, estimates: np.ndarray, max_distance: float) -
     error: ``|T_gt p - T_i p|`` for p = [1, 1, 1]; translation: ``|t_gt - t_i|``; both as % of
     ``max_distance`` (12 for object scenes, 2 for forward-facing ones). Rotation: the angle between
     the viewing directions (camera -z axes) as % of 180 degrees, and the geodesic angle
-    ``arccos((tr(R_i^T R_gt) - 1) / 2)`` in degrees (the magnitude of ``R_i^T R_gt``, scipy's ``Rotation``).
+    ``arccos((tr(R_i^T R_gt) - 1) / 2)`` in degrees, as scipy's ``Rotation.magnitude`` of the rotation
+    nearest ``R_i^T R_gt`` (on float32-rounded poses it and the arccos differ by under 1e-4 degrees).
     """
     truth, estimates = np.asarray(truth, np.float64), np.asarray(estimates, np.float64)
     point_distance = np.linalg.norm(transform(estimates, TEST_POINT) - transform(truth, TEST_POINT), axis=-1)
