@@ -29,12 +29,13 @@ CHROMIUM_FLAGS = [
     "--enable-logging=stderr", "--v=0", "--hide-scrollbars", "--window-size=1400,3000",
 ]  # fmt: skip
 KEYS = ["mode", "sampler", "dataset"]
+pytestmark = pytest.mark.slow  # a real browser; the plain `python -m pytest` (CI) runs these
 
 
 def chromium(page: Path, *args: str, timeout: float = 60) -> tuple[str, str]:
     """(stdout, console messages) of headless Chromium on `page`; its process group is killed after."""
     if shutil.which("chromium") is None:
-        pytest.fail("chromium not installed: apt-get install -y chromium chromium-driver")
+        pytest.fail("chromium not installed: run `bash scripts/system-packages.sh` (the README's test command does)")
     with tempfile.TemporaryDirectory() as profile:
         process = subprocess.Popen(
             ["chromium", *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args, page.resolve().as_uri()],
