@@ -12,7 +12,10 @@ observed patch pixel by pixel, i.e. Eq. 2 over every pixel of every patch. By de
 (``resampling="elite"``) CEM and pick-and-perturb use only the ranking of the weights, so
 ``sigma_e`` and ``colour_scale`` change the reported ``best_weight`` but not the particles; with
 ``resampling="weighted"`` they use the values. ``error_metric`` and ``orb_detector`` select the
-readings of the paper's other ambiguities (REPRODUCTION.md).
+readings of the paper's other ambiguities (REPRODUCTION.md). ``resampler`` chooses the
+resampling scheme: "paper" (CEM on object scenes, pick-and-perturb on forward-facing ones), or,
+beyond the paper, "mcl" (Loc-NeRF's Monte Carlo localisation, both kinds) and "cem_smoothed"
+(CEM with a smoothed update, object scenes).
 
 Randomness: a trial's query view, pixels and particles come from three ``numpy`` generators
 spawned from ``SeedSequence([seed, crc32(dataset)])`` (see :func:`trial_generators`). The same
@@ -45,13 +48,19 @@ from nerfloc_core.metrics import pose_errors, top_indices
 from nerfloc_core.poses import perturb_poses, pose_spherical, spherical_range
 from nerfloc_core.rays import pixel_rays
 from nerfloc_core.renderer import Rendered, render_pixels, render_rays
-from nerfloc_core.resamplers import cem, pick_and_perturb
+from nerfloc_core.resamplers import (annealed, cem, cem_smoothed, mcl, perturb_spherical, pick_and_perturb,
+                                     population_gaussian)
 from nerfloc_core.samplers import (DEFAULT_ORB_DETECTOR, ORB_SETTINGS, SAMPLERS, expand_patches, make_sampler,
                                    patch_centres, sampler_settings)
 from nerfloc_core.scene import SceneDataset
 
 MODES = ("pixel", "patch")
 RESAMPLING = ("elite", "weighted")
+# Resamplers and the TrialConfig settings each one takes beyond the paper's (a grid states those of
+# its trials' resampler only, so adding a setting renames no trial of another resampler).
+RESAMPLER_SETTINGS = {"paper": (), "mcl": ("mcl_rotation_deg", "mcl_translation", "mcl_anneal"),
+                      "cem_smoothed": ("cem_smoothing",)}
+OBJECT_ONLY_RESAMPLERS = ("cem_smoothed",)  # CEM's Gaussian is over spherical particles
 QUERY_SPLIT = "test"
 TEN_PERCENT = 10.0
 DEFAULT_MAX_POINTS_PER_CALL = 1 << 22  # points per batched render call in run_trials_batched
@@ -90,6 +99,17 @@ class TrialConfig:
     keep_fraction: float = 1.0 / 3.0
     perturb_rotation_deg: float = 2.0
     perturb_translation: float = 0.02
+    # Beyond the paper: the resampler ("paper", "mcl" or "cem_smoothed"; RESAMPLER_SETTINGS) ...
+    resampler: str = "paper"
+    # ... MCL's motion noise at the first resampling (object scenes: degrees on theta and phi and
+    # units on r; forward-facing: degrees of camera rotation and world translation), multiplied by
+    # mcl_anneal at every later one ...
+    mcl_rotation_deg: float = 5.0
+    mcl_translation: float = 0.1
+    mcl_anneal: float = 0.85
+    # ... and the smoothed CEM's alpha: the new mean and variance are alpha x the elite's plus
+    # (1 - alpha) x the previous ones.
+    cem_smoothing: float = 0.7
 
     def validate(self, dataset: SceneDataset | None = None) -> None:
         """Raise ``ValueError`` naming the bad setting; with a dataset, also check the query view."""
@@ -98,7 +118,8 @@ class TrialConfig:
             raise ValueError(f"unknown sampler {self.sampler!r}; did you mean {near[0]!r}? known: {sorted(SAMPLERS)}")
         for name, value, known in [("mode", self.mode, MODES), ("error_metric", self.error_metric, ERROR_METRICS),
                                    ("resampling", self.resampling, RESAMPLING), ("orb_detector", self.orb_detector,
-                                                                                 tuple(ORB_SETTINGS))]:
+                                                                                 tuple(ORB_SETTINGS)),
+                                   ("resampler", self.resampler, tuple(RESAMPLER_SETTINGS))]:
             if value not in known:
                 raise ValueError(f"unknown {name} {value!r}; known: {list(known)}")
         if self.cem_min_std_deg < 0 or self.cem_min_std_radius < 0:
@@ -116,9 +137,16 @@ class TrialConfig:
             raise ValueError(f"patch mode renders 3x3 patches: n_pixels must be at least 9, got {self.n_pixels}")
         if not 0.0 < self.cem_elite_fraction <= 1.0 or not 0.0 < self.keep_fraction <= 1.0:
             raise ValueError("cem_elite_fraction and keep_fraction must be in (0, 1]")
+        if not 0.0 < self.cem_smoothing <= 1.0 or not 0.0 < self.mcl_anneal <= 1.0:
+            raise ValueError("cem_smoothing and mcl_anneal must be in (0, 1]")
+        if self.mcl_rotation_deg < 0 or self.mcl_translation < 0:
+            raise ValueError("mcl_rotation_deg and mcl_translation must be at least 0")
         if dataset is not None:
             if "train" not in dataset.poses:
                 raise ValueError(f"dataset {dataset.name!r} has no train poses: the particles' range comes from them")
+            if self.resampler in OBJECT_ONLY_RESAMPLERS and dataset.kind != "object":
+                raise ValueError(f"resampler {self.resampler!r} works on object scenes only; {dataset.name!r} is "
+                                 f"{dataset.kind}-facing (use 'paper' or 'mcl')")
             n_views = dataset.split(QUERY_SPLIT)[0].shape[0]
             if self.query_view is not None and not 0 <= self.query_view < n_views:
                 raise ValueError(f"query_view {self.query_view} is outside the {QUERY_SPLIT} split of "
@@ -196,36 +224,83 @@ def resolve_query_view(config: TrialConfig, dataset: SceneDataset) -> int:
 
 # ---- the pieces Algorithm 1 calls -------------------------------------------------------------
 
+Resample = Callable[[np.ndarray, np.ndarray, int, np.random.Generator], np.ndarray]
+
+
 @dataclass(frozen=True)
 class ParticleSearch:
-    """How a scene kind's particles start, are resampled and become (P, 4, 4) poses."""
+    """How a scene kind's particles start, are resampled and become (P, 4, 4) poses.
+
+    ``resample(particles, weights, iteration, rng)`` gives the particles of ``iteration`` (2, 3, ...).
+    """
 
     initial: Callable[[np.random.Generator], np.ndarray]
-    resample: Callable[[np.ndarray, np.ndarray, np.random.Generator], np.ndarray]
+    resample: Resample
     to_poses: Callable[[np.ndarray], np.ndarray]
 
 
 def particle_search(config: TrialConfig, dataset: SceneDataset) -> ParticleSearch:
-    """Object scenes: spherical particles in the training poses' range, CEM. Forward-facing
-    scenes: perturbed training poses, pick-and-perturb."""
+    """Object scenes: spherical particles in the training poses' range. Forward-facing scenes:
+    perturbed training poses. Resampled by the configured resampler (:func:`resampler`)."""
     train = dataset.poses["train"].double().numpy()
-    weighted = config.resampling == "weighted"
     if dataset.kind == "object":
         region = spherical_range(train)
-        min_std = (config.cem_min_std_deg, config.cem_min_std_deg, config.cem_min_std_radius)
         return ParticleSearch(initial=lambda rng: region.sample(config.n_poses, rng),
-                              resample=lambda p, w, rng: cem(p, w, config.cem_elite_fraction, rng, weighted, min_std),
+                              resample=resampler(config, "object"),
                               to_poses=lambda p: pose_spherical(p[:, 0], p[:, 1], p[:, 2]))
 
     def initial(rng):
         starts = train[rng.integers(len(train), size=config.n_poses)]
         return perturb_poses(starts, config.init_rotation_deg, config.init_translation, rng)
 
-    return ParticleSearch(initial=initial,
-                          resample=lambda p, w, rng: pick_and_perturb(
-                              p, w, config.keep_fraction, config.perturb_rotation_deg, config.perturb_translation, rng,
-                              weighted),
-                          to_poses=lambda p: p)
+    return ParticleSearch(initial=initial, resample=resampler(config, "forward"), to_poses=lambda p: p)
+
+
+def resampler(config: TrialConfig, kind: str) -> Resample:
+    """``(particles, weights, iteration, rng) -> particles`` of the configured resampler on a
+    scene ``kind``'s particles (object: spherical (n, 3); forward: poses (n, 4, 4))."""
+    return {"paper": paper_resampler, "mcl": mcl_resampler, "cem_smoothed": smoothed_cem_resampler}[
+        config.resampler](config, kind)
+
+
+def cem_min_std(config: TrialConfig) -> tuple[float, float, float]:
+    return config.cem_min_std_deg, config.cem_min_std_deg, config.cem_min_std_radius
+
+
+def paper_resampler(config: TrialConfig, kind: str) -> Resample:
+    """CEM on object scenes, pick-and-perturb on forward-facing ones."""
+    weighted = config.resampling == "weighted"
+    if kind == "object":
+        return lambda p, w, iteration, rng: cem(p, w, config.cem_elite_fraction, rng, weighted, cem_min_std(config))
+    return lambda p, w, iteration, rng: pick_and_perturb(p, w, config.keep_fraction, config.perturb_rotation_deg,
+                                                         config.perturb_translation, rng, weighted)
+
+
+def mcl_resampler(config: TrialConfig, kind: str) -> Resample:
+    """Systematic resampling, then motion noise annealed by ``mcl_anneal`` per iteration:
+    spherical on object scenes, about each camera's axes and in world translation on forward-facing ones."""
+    move = perturb_spherical if kind == "object" else perturb_poses
+
+    def step(particles, weights, iteration, rng):
+        angle, shift = (annealed(start, config.mcl_anneal, iteration)
+                        for start in (config.mcl_rotation_deg, config.mcl_translation))
+        return mcl(particles, weights, lambda chosen, g: move(chosen, angle, shift, g), rng)
+
+    return step
+
+
+def smoothed_cem_resampler(config: TrialConfig, kind: str) -> Resample:
+    """CEM with the smoothed update, remembering the Gaussian of the last draw (the first update
+    blends with the initial particles' own mean and deviation)."""
+    weighted, last = config.resampling == "weighted", {}
+
+    def step(particles, weights, iteration, rng):
+        previous = last.get("gaussian") or population_gaussian(particles)
+        new, last["gaussian"] = cem_smoothed(particles, weights, previous, config.cem_smoothing,
+                                             config.cem_elite_fraction, rng, weighted, cem_min_std(config))
+        return new
+
+    return step
 
 
 def pixel_plan(config: TrialConfig, image: torch.Tensor, rng: np.random.Generator) -> Callable[[], np.ndarray]:
@@ -268,7 +343,7 @@ def localisation_steps(config: TrialConfig, dataset: SceneDataset, query_image: 
     particles = search.initial(particle_rng)
     for iteration in range(1, config.iterations + 1):
         if iteration > 1:
-            particles = search.resample(particles, relative, particle_rng)
+            particles = search.resample(particles, relative, iteration, particle_rng)
         poses, pixels = search.to_poses(particles), draw_pixels()
         rendered = yield RenderRequest(torch.as_tensor(poses, dtype=torch.float32), torch.as_tensor(pixels),
                                        config.n_pts)

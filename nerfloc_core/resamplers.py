@@ -10,6 +10,15 @@ weights", Algorithm 1, where ``sigma_e`` "controls the weighting"):
 - :func:`pick_and_perturb`: keep the best fraction of pose particles and fill the rest with
   small random perturbations of the kept ones (taken in turn; weighted: drawn in proportion to
   their weights).
+
+Beyond the paper:
+
+- :func:`mcl`: Monte Carlo localisation as Loc-NeRF (Maggio et al. 2023) runs it without
+  odometry: systematic resampling in proportion to the weights (:func:`systematic_indices`), then
+  motion noise on every particle, its scale annealed from iteration to iteration
+  (:func:`annealed`). It always uses the weights' values.
+- :func:`cem_smoothed`: CEM with de Boer et al.'s smoothed update: the new mean and variance are
+  ``alpha`` times the elite's plus ``1 - alpha`` times the previous ones.
 """
 
 from __future__ import annotations
@@ -56,28 +65,104 @@ def normalised(weights: np.ndarray) -> np.ndarray:
     return weights / total if total > 0 else np.full(len(weights), 1.0 / len(weights))
 
 
+Gaussian = tuple[np.ndarray, np.ndarray]  # (mean (3,), std (3,)) of spherical particles (theta, phi, r)
+
+
+def elite_gaussian(particles: np.ndarray, weights: np.ndarray, elite_fraction: float,
+                   weighted: bool = False) -> Gaussian:
+    """Mean and deviation per coordinate (theta's on the circle) of the elite (the
+    ``elite_count`` highest weights) of spherical particles (n, 3), equally weighted or, with
+    ``weighted``, by their weights (n,)."""
+    best = top_indices(weights, elite_count(len(particles), elite_fraction))
+    elite, share = particles[best], normalised(weights[best]) if weighted else None
+    (theta_mean, theta_std), (phi_mean, phi_std), (r_mean, r_std) = (
+        circular_mean_std(elite[:, 0], share), mean_std(elite[:, 1], share), mean_std(elite[:, 2], share))
+    return np.array([theta_mean, phi_mean, r_mean]), np.array([theta_std, phi_std, r_std])
+
+
+def spherical_particles(values: np.ndarray) -> np.ndarray:
+    """Spherical particles (n, 3) made valid: theta wrapped to [-180, 180), phi clipped to
+    [-90, 90], r kept positive."""
+    values = values.copy()
+    values[:, 0] = wrap_degrees(values[:, 0])
+    values[:, 1] = np.clip(values[:, 1], -90.0, 90.0)
+    values[:, 2] = np.maximum(values[:, 2], 1e-6)
+    return values
+
+
+def drawn(gaussian: Gaussian, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n spherical particles (n, 3) drawn from a diagonal Gaussian."""
+    mean, std = gaussian
+    return spherical_particles(mean + std * rng.standard_normal((n, 3)))
+
+
 def cem(particles: np.ndarray, weights: np.ndarray, elite_fraction: float, rng: np.random.Generator,
         weighted: bool = False, min_std: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
     """One cross-entropy step on spherical particles (n, 3) = (theta, phi, r), degrees and units.
 
-    The elite (the ``elite_count`` highest weights) gives a mean and a variance per coordinate
-    (theta's on the circle), equally weighted or, with ``weighted``, weighted by their weights
-    (n,); the deviations are at least ``min_std`` (theta, phi, r). n new particles are drawn
-    from that diagonal Gaussian. theta is wrapped to [-180, 180), phi clipped to [-90, 90], r
-    kept positive.
+    The elite's Gaussian (:func:`elite_gaussian`), its deviations at least ``min_std`` (theta,
+    phi, r), gives n new particles.
     """
-    best = top_indices(weights, elite_count(len(particles), elite_fraction))
-    elite, share = particles[best], normalised(weights[best]) if weighted else None
-    theta_mean, theta_std = circular_mean_std(elite[:, 0], share)
-    phi_mean, phi_std = mean_std(elite[:, 1], share)
-    r_mean, r_std = mean_std(elite[:, 2], share)
-    mean = np.array([theta_mean, phi_mean, r_mean])
-    std = np.maximum(np.array([theta_std, phi_std, r_std]), min_std)
-    new = mean + std * rng.standard_normal((len(particles), 3))
-    new[:, 0] = wrap_degrees(new[:, 0])
-    new[:, 1] = np.clip(new[:, 1], -90.0, 90.0)
-    new[:, 2] = np.maximum(new[:, 2], 1e-6)
-    return new
+    mean, std = elite_gaussian(particles, weights, elite_fraction, weighted)
+    return drawn((mean, np.maximum(std, min_std)), len(particles), rng)
+
+
+def population_gaussian(particles: np.ndarray) -> Gaussian:
+    """Mean and deviation (theta's on the circle) of every particle (n, 3), equally weighted:
+    the Gaussian that the first smoothed update starts from."""
+    return elite_gaussian(particles, np.zeros(len(particles)), 1.0)
+
+
+def cem_smoothed(particles: np.ndarray, weights: np.ndarray, previous: Gaussian, smoothing: float,
+                 elite_fraction: float, rng: np.random.Generator, weighted: bool = False,
+                 min_std: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[np.ndarray, Gaussian]:
+    """One smoothed cross-entropy step (de Boer et al. 2005, section 3.2) on spherical particles
+    (n, 3): with the elite's Gaussian (mean m, variance v) and the previous one (m', v'),
+
+        mean = m' + alpha * (m - m')  (theta's difference wrapped to +-180),
+        variance = alpha * v + (1 - alpha) * v',   alpha = ``smoothing`` in (0, 1],
+
+    deviations floored at ``min_std``. Returns the n new particles and the Gaussian they were
+    drawn from (the next step's ``previous``). ``smoothing=1`` is :func:`cem`.
+    """
+    (mean, std), (previous_mean, previous_std) = elite_gaussian(particles, weights, elite_fraction, weighted), previous
+    step = mean - previous_mean
+    step[0] = wrap_degrees(step[0])
+    blended_mean = previous_mean + smoothing * step
+    blended_mean[0] = wrap_degrees(blended_mean[0])
+    blended_std = np.sqrt(smoothing * std ** 2 + (1.0 - smoothing) * previous_std ** 2)
+    gaussian = (blended_mean, np.maximum(blended_std, min_std))
+    return drawn(gaussian, len(particles), rng), gaussian
+
+
+def systematic_indices(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Systematic resampling (FilterPy's ``systematic_resample``; Kitagawa 1996): n indices (n,)
+    into weights (n,) >= 0, particle i chosen about ``n * w_i / sum(w)`` times, from one uniform
+    offset and n evenly spaced positions."""
+    n = len(weights)
+    positions = (rng.random() + np.arange(n)) / n
+    cumulative = np.cumsum(normalised(weights))
+    cumulative[-1] = 1.0  # against rounding: every position falls inside
+    return np.searchsorted(cumulative, positions, side="right")
+
+
+def annealed(start: float, anneal: float, iteration: int) -> float:
+    """Motion noise at the resampling before ``iteration`` (2, 3, ...): ``start * anneal ** (iteration - 2)``."""
+    return start * anneal ** (iteration - 2)
+
+
+def mcl(particles: np.ndarray, weights: np.ndarray, perturb, rng: np.random.Generator) -> np.ndarray:
+    """One Monte Carlo localisation step: particles (n, ...) resampled in proportion to their
+    weights (n,) by :func:`systematic_indices`, then moved by ``perturb(particles, rng)``, the
+    scene kind's motion noise (same shape out)."""
+    return perturb(particles[systematic_indices(weights, rng)], rng)
+
+
+def perturb_spherical(particles: np.ndarray, angle_deg: float, radius: float, rng: np.random.Generator) -> np.ndarray:
+    """Spherical particles (n, 3) plus Gaussian noise: deviation ``angle_deg`` on theta and phi,
+    ``radius`` on r."""
+    noise = rng.standard_normal(particles.shape) * np.array([angle_deg, angle_deg, radius])
+    return spherical_particles(particles + noise)
 
 
 def pick_and_perturb(poses: np.ndarray, weights: np.ndarray, keep_fraction: float, rotation_deg: float,

@@ -126,28 +126,53 @@ def grey(image: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
 
 
-@cached_pool
-def orb_keypoints(image: np.ndarray, max_count: int, margin: int, detector: str = DEFAULT_ORB_DETECTOR) -> np.ndarray:
-    """Distinct pixels (m, 2) of up to ``max_count`` ORB keypoints, strongest response first
-    (keypoints of several pyramid levels can round to one pixel), found with the settings of
-    ``detector`` (a key of ORB_SETTINGS)."""
-    keypoints = cv2.ORB_create(nfeatures=max_count, **ORB_SETTINGS[detector]).detect(grey(image), None)
+def keypoint_pixels(keypoints, shape: tuple[int, ...], margin: int) -> np.ndarray:
+    """Distinct pixels (m, 2) of OpenCV keypoints at least ``margin`` from the border, strongest
+    response first (a stable sort: detectors that report no response keep their own order;
+    keypoints of several pyramid levels can round to one pixel)."""
     keypoints = sorted(keypoints, key=lambda kp: -kp.response)
     if not keypoints:
         return np.zeros((0, 2), np.int64)
     pixels = np.array([[round(kp.pt[1]), round(kp.pt[0])] for kp in keypoints], np.int64)
-    return unique_in_order(inside(pixels, image.shape, margin))
+    return unique_in_order(inside(pixels, shape, margin))
 
 
 @cached_pool
-def sift_keypoints(image: np.ndarray, max_count: int, margin: int) -> np.ndarray:
-    """Distinct pixels (m, 2) of up to ``max_count`` SIFT keypoints (OpenCV's defaults), strongest
-    response first."""
-    keypoints = sorted(cv2.SIFT_create(nfeatures=max_count).detect(grey(image), None), key=lambda kp: -kp.response)
-    if not keypoints:
-        return np.zeros((0, 2), np.int64)
-    pixels = np.array([[round(kp.pt[1]), round(kp.pt[0])] for kp in keypoints], np.int64)
-    return unique_in_order(inside(pixels, image.shape, margin))
+def orb_keypoints(image: np.ndarray, max_count: int, margin: int, detector: str = DEFAULT_ORB_DETECTOR) -> np.ndarray:
+    """Distinct pixels (m, 2) of up to ``max_count`` ORB keypoints, strongest response first,
+    found with the settings of ``detector`` (a key of ORB_SETTINGS)."""
+    keypoints = cv2.ORB_create(nfeatures=max_count, **ORB_SETTINGS[detector]).detect(grey(image), None)
+    return keypoint_pixels(keypoints, image.shape, margin)
+
+
+# Keypoint detectors beyond ORB, OpenCV's defaults, each made for a largest keypoint count:
+# SIFT, GFTT (Shi-Tomasi corners, cv2.goodFeaturesToTrack's strongest corners with quality at
+# least 1% of the best) and FAST (FAST-9 corners with non-maximum suppression). AKAZE is not in
+# OpenCV 5's main modules (it moved to opencv_contrib), so it is not offered.
+DETECTORS = {
+    "SIFT": lambda count: cv2.SIFT_create(nfeatures=count),
+    "GFTT": lambda count: cv2.GFTTDetector_create(maxCorners=count),
+    "FAST": lambda count: cv2.FastFeatureDetector_create(),
+}
+
+
+@cached_pool
+def detector_keypoints(image: np.ndarray, detector: str, max_count: int, margin: int) -> np.ndarray:
+    """Distinct pixels (m, 2) of up to ``max_count`` keypoints of ``detector`` (a key of
+    DETECTORS), strongest response first."""
+    keypoints = DETECTORS[detector](max_count).detect(grey(image), None)
+    return keypoint_pixels(keypoints, image.shape, margin)[:max_count]
+
+
+# Canny's hysteresis thresholds on 8-bit grey levels (the values of OpenCV's tutorial).
+CANNY_LOW, CANNY_HIGH = 50, 150
+
+
+@cached_pool
+def edge_pixels(image: np.ndarray, margin: int) -> np.ndarray:
+    """Every pixel on a Canny edge, row-major: (m, 2)."""
+    edges = cv2.Canny(grey(image), CANNY_LOW, CANNY_HIGH)
+    return inside(np.argwhere(edges > 0).astype(np.int64), image.shape, margin)
 
 
 @cached_pool
@@ -212,17 +237,28 @@ def orb_rand(image, n, rng, margin, orb_detector=DEFAULT_ORB_DETECTOR):
     return redrawn(checked(orb_keypoints(image, max(ORB_POOL_SIZE, n), margin, orb_detector), "ORBrand"), n, rng)
 
 
+def strongest_keypoints(detector: str, image, n, margin) -> Draw:
+    """The N strongest distinct keypoint pixels of one detection of up to ORB_POOL_SIZE, fixed."""
+    return fixed(checked(detector_keypoints(image, detector, max(ORB_POOL_SIZE, n), margin), detector)[:n].copy())
+
+
+def redrawn_keypoints(detector: str, image, n, rng, margin) -> Draw:
+    """N drawn each iteration from a pool of up to ORB_POOL_SIZE keypoints detected once."""
+    pool = detector_keypoints(image, detector, max(ORB_POOL_SIZE, n), margin)
+    return redrawn(checked(pool, f"{detector}rand"), n, rng)
+
+
 @register("SIFT")
 def sift(image, n, rng, margin):
-    """The N strongest distinct SIFT keypoint pixels of one detection of up to ORB_POOL_SIZE, fixed
-    (the paper draws SIFT in its likelihood figure)."""
-    return fixed(checked(sift_keypoints(image, max(ORB_POOL_SIZE, n), margin), "SIFT")[:n].copy())
+    """The N strongest distinct SIFT keypoint pixels, fixed (the paper draws SIFT in its
+    likelihood figure)."""
+    return strongest_keypoints("SIFT", image, n, margin)
 
 
 @register("SIFTrand")
 def sift_rand(image, n, rng, margin):
-    """N drawn each iteration from a pool of up to ORB_POOL_SIZE SIFT keypoints detected once."""
-    return redrawn(checked(sift_keypoints(image, max(ORB_POOL_SIZE, n), margin), "SIFTrand"), n, rng)
+    """N drawn each iteration from a pool of up to ORB_POOL_SIZE SIFT keypoints."""
+    return redrawn_keypoints("SIFT", image, n, rng, margin)
 
 
 @register("MSER")
@@ -235,6 +271,42 @@ def mser(image, n, rng, margin):
 def mser_rand(image, n, rng, margin):
     """N pixels drawn each iteration from the pixels inside MSER regions."""
     return redrawn(checked(mser_pixels(image, margin), "MSERrand"), n, rng)
+
+
+@register("GFTT")
+def gftt(image, n, rng, margin):
+    """The N strongest distinct Shi-Tomasi corners (GFTT), fixed."""
+    return strongest_keypoints("GFTT", image, n, margin)
+
+
+@register("GFTTrand")
+def gftt_rand(image, n, rng, margin):
+    """N drawn each iteration from a pool of up to ORB_POOL_SIZE Shi-Tomasi corners."""
+    return redrawn_keypoints("GFTT", image, n, rng, margin)
+
+
+@register("FAST")
+def fast(image, n, rng, margin):
+    """The N strongest distinct FAST corners, fixed."""
+    return strongest_keypoints("FAST", image, n, margin)
+
+
+@register("FASTrand")
+def fast_rand(image, n, rng, margin):
+    """N drawn each iteration from a pool of up to ORB_POOL_SIZE FAST corners."""
+    return redrawn_keypoints("FAST", image, n, rng, margin)
+
+
+@register("Canny")
+def canny(image, n, rng, margin):
+    """N pixels drawn once from the Canny edge pixels, fixed."""
+    return fixed(choose(checked(edge_pixels(image, margin), "Canny"), n, rng))
+
+
+@register("Cannyrand")
+def canny_rand(image, n, rng, margin):
+    """N pixels drawn each iteration from the Canny edge pixels."""
+    return redrawn(checked(edge_pixels(image, margin), "Cannyrand"), n, rng)
 
 
 # ---- patches ----------------------------------------------------------------------------------

@@ -13,7 +13,7 @@ import argparse
 import io
 import os
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from functools import cached_property
 from pathlib import Path
@@ -24,7 +24,7 @@ from matplotlib.figure import Figure
 from dashboards.page import render_page
 from orchestrator.grid import Grid, GridError, expand, parse_yaml
 from orchestrator.report import compare, figures, paper_tables, stats
-from orchestrator.report.order import PAPER_ORDER, ordered
+from orchestrator.report.order import PAPER_ORDER, by_resampler, ordered
 from orchestrator.report.results import Results, read_results
 from orchestrator.report.table import Table
 from orchestrator.tracking import git_commit
@@ -68,6 +68,7 @@ class Report:
 def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Report:
     planned = planned_trials(results)
     report = Report(run_metadata(results, planned), coverage_notes(results, n_pixels, n_poses), results.grid_text)
+    results = replace(results, trials=by_resampler(results.trials))  # rows per resampler where there are several
     trials = results.trials
     ours = {} if trials.empty else {
         "mean_error": paper_tables.mean_error_table(trials),

@@ -8,7 +8,10 @@ A trial's id is a hash of its full configuration as the grid states it (every ax
 shared setting, plus the field's identity), so the same trial in a later launch has the same id.
 Sampler settings (``orb_detector``) are the exception: a trial states those its sampler takes,
 at the sampler's default where the grid is silent, and drops the others. So ORB trials name
-the detector they ran, and setting it renames no rand trial.
+the detector they ran, and setting it renames no rand trial. Resamplers likewise: a grid's
+optional ``resamplers`` axis (or a dataset's own) gives each trial a ``resampler``; a trial states
+the settings of its resampler only (``mcl_*`` for "mcl"), and the paper's resampler is never
+stated, so grids written before the axis keep their trial ids.
 """
 
 from __future__ import annotations
@@ -26,11 +29,12 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from nerfloc_core.localise import MODES
+from nerfloc_core.localise import MODES, OBJECT_ONLY_RESAMPLERS, RESAMPLER_SETTINGS, TrialConfig
 from nerfloc_core.samplers import SAMPLERS as SAMPLER_REGISTRY
 from nerfloc_core.samplers import sampler_settings
 
 SAMPLERS = tuple(SAMPLER_REGISTRY)
+RESAMPLERS = tuple(RESAMPLER_SETTINGS)
 DEFAULT_FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data"}
 AXES = ("samplers", "modes", "n_poses", "n_pixels", "n_pts", "seeds")
 # TrialConfig keys that come from the grid's own axes and settings (never from `trial:`).
@@ -74,6 +78,7 @@ class DatasetSpec(Strict):
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
     format: Literal["blender", "llff", "procedural"]
     path: str | None = None
+    resamplers: Annotated[list[Literal[RESAMPLERS]], Field(min_length=1)] | None = None  # over the grid's
     options: dict[str, Any] = {}  # passed to the format's loader (downscale, factor, resolution...)
     train: dict[str, Any] = {}  # TrainConfig settings for this dataset's grid field, over field.train
     trial: dict[str, Any] = {}  # TrialConfig settings for this dataset's trials, over the grid's trial
@@ -98,6 +103,11 @@ class DatasetSpec(Strict):
         if self.format == "procedural":
             return None
         return self.path or f"{DEFAULT_FOLDERS[self.format]}/{self.name}"
+
+    @property
+    def forward_facing(self) -> bool:
+        """Whether the scene is forward-facing (LLFF, the forward procedural scene), as its loader says."""
+        return self.format == "llff" or (self.format == "procedural" and self.name.endswith("_forward"))
 
 
 class FieldSpec(Strict):
@@ -162,6 +172,7 @@ class Grid(Strict):
     n_pixels: Annotated[list[PositiveInt], Field(min_length=1)]
     n_pts: Annotated[list[PositiveInt], Field(min_length=1)]
     seeds: Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=1)]
+    resamplers: Annotated[list[Literal[RESAMPLERS]], Field(min_length=1)] | None = None  # default: the paper's
     iterations: PositiveInt = 20
     sigma_e: Annotated[float, Field(gt=0)] = 2.0
     trial: dict[str, Any] = {}  # further TrialConfig settings shared by every trial
@@ -170,9 +181,11 @@ class Grid(Strict):
     results: ResultsSpec = ResultsSpec()
     mlflow: MlflowSpec = MlflowSpec()
 
-    @field_validator("datasets", *AXES)
+    @field_validator("datasets", "resamplers", *AXES)
     @classmethod
     def _no_repeats(cls, values):
+        if values is None:
+            return values
         keys = [v.name if isinstance(v, DatasetSpec) else v for v in values]
         repeated = sorted({str(k) for k in keys if keys.count(k) > 1})
         if repeated:
@@ -193,6 +206,23 @@ class Grid(Strict):
             if real:
                 raise ValueError(f"field type 'exact' exists only for procedural scenes, not {real}")
         return self
+
+    @model_validator(mode="after")
+    def _resamplers_fit_their_scenes(self):
+        for dataset in self.datasets:
+            stated = set(dataset_resamplers(self, dataset)) - {None}
+            if stated and "resampler" in {**self.trial, **dataset.trial}:
+                raise ValueError(f"dataset {dataset.name!r}: the resampler is set by 'resamplers', not under 'trial'")
+            wrong = sorted(stated & set(OBJECT_ONLY_RESAMPLERS)) if dataset.forward_facing else []
+            if wrong:
+                raise ValueError(f"dataset {dataset.name!r} is forward-facing: resamplers {wrong} work on object "
+                                 "scenes only (give it 'resamplers' of its own)")
+        return self
+
+
+def dataset_resamplers(grid: Grid, dataset: DatasetSpec) -> list[str | None]:
+    """The resamplers a dataset's trials run: its own, else the grid's, else [None] (unstated: the paper's)."""
+    return dataset.resamplers or grid.resamplers or [None]
 
 
 @dataclass(frozen=True)
@@ -303,7 +333,6 @@ def parse_yaml(text: str, where: str):
 def check_settings(grid: Grid, path: Path) -> None:
     """Keys under ``trial`` and ``field.train`` must be TrialConfig and TrainConfig settings, and
     every trial configuration must pass TrialConfig.validate()."""
-    from nerfloc_core.localise import TrialConfig
     from nerfloc_core.train import TrainConfig
 
     known_keys = {"trial": dataclass_keys(TrialConfig), "field.train": dataclass_keys(TrainConfig)}
@@ -378,7 +407,7 @@ def train_settings(grid: Grid, dataset: DatasetSpec) -> dict[str, Any]:
 
 def field_key(grid: Grid, dataset: DatasetSpec) -> str:
     """The identity of the field a dataset's trials run in: the dataset and the field settings."""
-    described = dataset.model_dump(exclude={"train", "trial", "image_size"})  # the same keys as before datasets had settings
+    described = dataset.model_dump(exclude={"train", "trial", "image_size", "resamplers"})  # the same keys as before datasets had settings
     field = grid.field.model_dump() | {"train": train_settings(grid, dataset)}
     return canonical_hash({"dataset": described, "field": field})
 
@@ -394,18 +423,35 @@ def with_sampler_settings(params: dict) -> dict:
     return {**takes, **kept}
 
 
+RESAMPLER_SETTING_NAMES = sorted({name for names in RESAMPLER_SETTINGS.values() for name in names})
+TRIAL_DEFAULTS = {f.name: f.default for f in dataclasses.fields(TrialConfig)}
+
+
+def with_resampler_settings(params: dict) -> dict:
+    """``params`` stating every setting its resampler takes (TrialConfig's default where unset)
+    and no other resampler's; the paper's resampler is left unstated."""
+    name = params.get("resampler", TRIAL_DEFAULTS["resampler"])
+    takes = {k: TRIAL_DEFAULTS[k] for k in RESAMPLER_SETTINGS.get(name, ())}  # unknown: validate() says so
+    kept = {k: v for k, v in params.items() if k not in RESAMPLER_SETTING_NAMES or k in takes}
+    if name == TRIAL_DEFAULTS["resampler"]:
+        kept.pop("resampler", None)
+    return {**takes, **kept}
+
+
 def expand(grid: Grid) -> list[TrialSpec]:
     """Every trial of the grid, grouped by dataset, in a stable order."""
     trials = []
     for dataset in grid.datasets:
         key = field_key(grid, dataset)
-        for sampler, mode, n_poses, n_pixels, n_pts, seed in itertools.product(*(getattr(grid, a) for a in AXES)):
+        axes = [getattr(grid, a) for a in AXES] + [dataset_resamplers(grid, dataset)]
+        for sampler, mode, n_poses, n_pixels, n_pts, seed, resampler in itertools.product(*axes):
             params = {
                 "dataset": dataset.name, "sampler": sampler, "mode": mode, "n_poses": n_poses,
                 "n_pixels": n_pixels, "n_pts": n_pts, "seed": seed, "iterations": grid.iterations,
                 "sigma_e": grid.sigma_e, **grid.trial, **dataset.trial,
+                **({} if resampler is None else {"resampler": resampler}),
             }
-            params = with_sampler_settings(params)
+            params = with_resampler_settings(with_sampler_settings(params))
             trial_id = canonical_hash({"params": params, "field": key})
             trials.append(TrialSpec(trial_id, dataset, key, params))
     return trials

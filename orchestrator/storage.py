@@ -43,6 +43,7 @@ TRIALS_SCHEMA = pa.schema([
     ("status", pa.string()), ("error_message", pa.string()), ("attempts", pa.int64()),
     ("params_json", pa.string()), ("launch_id", pa.string()), ("attempt_id", pa.string()),
     ("worker", pa.string()), ("finished_at", pa.timestamp("us", tz="UTC")),
+    ("resampler", pa.string()),  # null in rows written before it existed: the paper's
 ])
 ITERATIONS_SCHEMA = pa.schema([
     ("trial_id", pa.string()), ("iteration", pa.int64()), ("error_pct", pa.float64()),
@@ -208,7 +209,8 @@ def trial_rows(spec, outcome: dict, attempts: int, launch_id: str, field: str) -
            "trial_id": spec.trial_id, "field": f"{field}:{spec.field_key}", "status": outcome["status"],
            "error_message": outcome["error_message"], "attempts": attempts,
            "params_json": json.dumps(spec.params, sort_keys=True), "launch_id": launch_id,
-           "attempt_id": attempt_id, "worker": outcome.get("worker"), "finished_at": utc_now()}
+           "attempt_id": attempt_id, "worker": outcome.get("worker"), "finished_at": utc_now(),
+           "resampler": spec.params.get("resampler", "paper")}
     iterations = [{**it, "trial_id": spec.trial_id, "attempt_id": attempt_id} for it in outcome["iterations"]]
     return row, iterations
 

@@ -191,7 +191,7 @@ def test_a_datasets_own_training_settings_override_the_shared_ones_for_that_data
     assert field_key(special, special.datasets[1]) != field_key(plain, plain.datasets[1])
     # a dataset without settings keeps the key it had before datasets could have them
     dataset = plain.datasets[0]
-    assert field_key(plain, dataset) == canonical_hash({"dataset": dataset.model_dump(exclude={"train", "trial", "image_size"}),
+    assert field_key(plain, dataset) == canonical_hash({"dataset": dataset.model_dump(exclude={"train", "trial", "image_size", "resamplers"}),
                                                         "field": plain.field.model_dump()})
 
 

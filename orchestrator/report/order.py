@@ -1,8 +1,16 @@
-"""The order rows and columns appear in: the paper's, with anything else appended."""
+"""The order rows and columns appear in: the paper's, with anything else appended.
+
+Samplers beyond the paper's six follow them in the order the sampler registry names them, then
+any others sorted. A results set with more than one resampler is shown grouped by it: each
+sampler row becomes "<sampler> / <resampler>" (:func:`by_resampler`).
+"""
 
 from __future__ import annotations
 
 import pandas as pd
+
+from nerfloc_core.localise import RESAMPLER_SETTINGS
+from nerfloc_core.samplers import SAMPLERS
 
 PAPER_ORDER = {
     "mode": ["patch", "pixel"],
@@ -10,14 +18,52 @@ PAPER_ORDER = {
     "dataset": ["lego", "drums", "chair", "fern", "flower"],
 }
 KEYS = ["mode", "sampler", "dataset"]
+PAPER_RESAMPLER = "paper"  # what rows written before the resampler column ran
+RESAMPLER_SEPARATOR = " / "
+SAMPLER_ORDER = PAPER_ORDER["sampler"] + [name for name in SAMPLERS if name not in PAPER_ORDER["sampler"]]
+RESAMPLER_ORDER = list(RESAMPLER_SETTINGS)
+
+
+def rank(value: str, known: list[str]) -> tuple[int, str]:
+    """Sort key: a known value's position, an unknown value after every known one (alphabetical)."""
+    return (known.index(value), "") if value in known else (len(known), value)
+
+
+def sampler_rank(label: str) -> tuple:
+    """Sort key of a sampler row, "<sampler>" or "<sampler> / <resampler>"."""
+    sampler, _, resampler = label.partition(RESAMPLER_SEPARATOR)
+    return rank(sampler, SAMPLER_ORDER) + rank(resampler or PAPER_RESAMPLER, RESAMPLER_ORDER)
+
+
+def categories(column: str, values: set[str]) -> list[str]:
+    if column == "sampler":
+        return sorted(values, key=sampler_rank)
+    known = PAPER_ORDER[column]
+    return known + sorted(values - set(known))
 
 
 def ordered(frame: pd.DataFrame) -> pd.DataFrame:
-    """`frame` with mode, sampler and dataset as ordered categoricals (paper order, then others sorted)."""
+    """`frame` with mode, sampler and dataset as ordered categoricals (paper order, then others)."""
     frame = frame.copy()
-    for column, known in PAPER_ORDER.items():
+    for column in PAPER_ORDER:
         if column in frame:
             values = frame[column].astype(str)
-            others = sorted(set(values) - set(known))
-            frame[column] = pd.Categorical(values, categories=known + others, ordered=True)
+            present = set(values) | set(PAPER_ORDER[column])
+            frame[column] = pd.Categorical(values, categories=categories(column, present), ordered=True)
     return frame
+
+
+def resamplers(trials: pd.DataFrame) -> pd.Series:
+    """Each trial's resampler (n,), the paper's where the row has none (written before the column)."""
+    if "resampler" not in trials:
+        return pd.Series(PAPER_RESAMPLER, index=trials.index)
+    return trials["resampler"].fillna(PAPER_RESAMPLER).astype(str)
+
+
+def by_resampler(trials: pd.DataFrame) -> pd.DataFrame:
+    """Trials whose sampler reads "<sampler> / <resampler>" where they ran more than one resampler,
+    so every table and figure groups by both; unchanged otherwise."""
+    resampler = resamplers(trials)
+    if resampler.nunique() <= 1:
+        return trials
+    return trials.assign(sampler=trials["sampler"].astype(str) + RESAMPLER_SEPARATOR + resampler)
