@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 import pytest
 from scipy import stats
 from synthetic_results import failed_row, trial_rows, write_results
@@ -303,3 +304,26 @@ def test_a_launched_grid_that_is_an_alias_bomb_is_not_expanded(tmp_path):
     report = build_report(read_results(tmp_path / "results"))
     assert report.metadata["grid"] == "no readable grid.yaml in the results"
     assert not [t for t in report.tables if t.name == "progress"]
+
+
+def test_samplers_beyond_the_paper_follow_its_six_in_registry_order(tmp_path):
+    write_results(tmp_path, trial_rows(datasets=("lego",), samplers=["Cannyrand", "GFTT", "MSERrand", "rand"],
+                                       modes=("pixel",)))
+    shown = table(build_report(read_results(tmp_path)), "mean_error").display
+    assert [sampler for _, sampler in shown.index] == ["rand", "MSERrand", "GFTT", "Cannyrand"]
+
+
+def test_several_resamplers_are_shown_apart_and_rows_without_one_count_as_the_papers(tmp_path):
+    old = trial_rows(datasets=("lego",), samplers=["MSERrand", "Cannyrand"], modes=("pixel",))  # no resampler
+    mcl = [{**row, "trial_id": f"m{row['trial_id']}", "attempt_id": f"m{row['attempt_id']}", "resampler": "mcl",
+            "error_pct": 1.0} for row in old if row["sampler"] == "MSERrand"]
+    write_results(tmp_path, old)
+    for part in (tmp_path / "trials").glob("part-*.parquet"):  # as written before the column existed
+        pq.write_table(pq.read_table(part).drop_columns("resampler"), part)
+    write_results(tmp_path, mcl)
+    results = read_results(tmp_path)
+    assert results.trials["resampler"].isna().sum() == len(old) and set(results.trials["resampler"].dropna()) == {"mcl"}
+    data = table(build_report(results), "mean_error").data.set_index("sampler")
+    assert list(data.index) == ["MSERrand / paper", "MSERrand / mcl", "Cannyrand / paper"]
+    assert data.loc["MSERrand / mcl", "mean_error_pct"] == 1.0
+    assert data.loc["MSERrand / paper", "n_trials"] == len(mcl)

@@ -240,3 +240,43 @@ def test_a_results_location_that_cannot_be_written_is_a_message(tmp_path):
     out = launch(str(write(tmp_path, {**GOOD, "results": {"dir": str(tmp_path / "results")}})))
     assert out.returncode == 7 and f"error: cannot write results to {tmp_path / 'results'}" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_a_resamplers_axis_multiplies_the_trials_and_the_paper_resampler_keeps_the_old_ids(tmp_path):
+    plain = {t.trial_id: t for t in expand(load_grid(write(tmp_path, GOOD)))}
+    grid = {**GOOD, "resamplers": ["paper", "mcl", "cem_smoothed"], "trial": {"mcl_anneal": 0.9}}
+    trials = expand(load_grid(write(tmp_path, grid)))
+    assert len(trials) == 3 * len(plain) and len({t.trial_id for t in trials}) == len(trials)
+    by_resampler = {r: [t for t in trials if t.params.get("resampler", "paper") == r] for r in grid["resamplers"]}
+    assert {t.trial_id for t in by_resampler["paper"]} == set(plain)  # unstated, as before the axis
+    assert all("resampler" not in t.params and "mcl_anneal" not in t.params for t in by_resampler["paper"])
+    # each trial states its own resampler's settings (the grid's value, or the default) and no other's
+    assert all(t.params["mcl_anneal"] == 0.9 and t.params["mcl_translation"] == 0.1 and "cem_smoothing" not in t.params
+               for t in by_resampler["mcl"])
+    assert all(t.params["cem_smoothing"] == 0.7 and "mcl_anneal" not in t.params for t in by_resampler["cem_smoothed"])
+    # the resampler can also be a shared trial setting
+    shared = expand(load_grid(write(tmp_path, {**GOOD, "trial": {"resampler": "mcl"}})))
+    assert all(t.params["resampler"] == "mcl" and "mcl_rotation_deg" in t.params for t in shared)
+
+
+@pytest.mark.parametrize(("change", "fault"), [
+    ({"resamplers": ["pf"]}, "resamplers.0"),
+    ({"resamplers": ["mcl", "mcl"]}, "repeated values"),
+    ({"resamplers": ["mcl"], "trial": {"resampler": "mcl"}}, "set by 'resamplers'"),
+    ({"trial": {"resampler": "pf"}}, "unknown resampler 'pf'"),
+    ({"datasets": [{"name": "procedural_forward", "format": "procedural"}], "resamplers": ["cem_smoothed"]},
+     "forward-facing: resamplers \\['cem_smoothed'\\] work on object scenes only"),
+])
+def test_bad_resamplers_are_refused_naming_them(tmp_path, change, fault):
+    with pytest.raises(GridError, match=fault):
+        load_grid(write(tmp_path, {**GOOD, **change}))
+
+
+def test_a_dataset_may_run_resamplers_of_its_own(tmp_path):
+    grid = {**GOOD, "datasets": [{"name": "procedural", "format": "procedural"},
+                                 {"name": "procedural_forward", "format": "procedural", "resamplers": ["paper", "mcl"]}],
+            "resamplers": ["paper", "cem_smoothed"]}
+    trials = expand(load_grid(write(tmp_path, grid)))
+    ran = {(t.params["dataset"], t.params.get("resampler", "paper")) for t in trials}
+    assert ran == {("procedural", "paper"), ("procedural", "cem_smoothed"), ("procedural_forward", "paper"),
+                   ("procedural_forward", "mcl")}

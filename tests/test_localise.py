@@ -199,3 +199,36 @@ def test_weights_that_underflow_still_rank_the_particles(scene, field):
     result = run_trial(config, field, scene)
     assert result.iterations[0].best_weight == 0.0  # every absolute weight underflowed
     assert result.error_pct < 0.5 * result.iterations[0].error_pct
+
+
+def test_the_paper_resampler_is_the_default_and_changes_nothing(scene, field):
+    base = TrialConfig(dataset="procedural", sampler="rand", n_poses=12, n_pixels=50, n_pts=8, iterations=4, seed=3)
+    assert comparable(run_trial(replace(base, resampler="paper"), field, scene))["top_poses"] == \
+        comparable(run_trial(base, field, scene))["top_poses"]
+
+
+@pytest.mark.parametrize("resampler", ["mcl", "cem_smoothed"])
+def test_the_resamplers_beyond_the_paper_localise_an_object_scene(scene, field, resampler):
+    results = [run_trial(TrialConfig(dataset="procedural", sampler="MSERrand", n_poses=40, n_pixels=200, n_pts=16,
+                                     iterations=10, seed=seed, resampler=resampler), field, scene) for seed in range(3)]
+    assert statistics.median(r.error_pct for r in results) < 5.0, [r.error_pct for r in results]
+    assert all(r.error_pct < r.iterations[0].error_pct for r in results)
+
+
+def test_mcl_localises_a_forward_facing_scene_and_smoothed_cem_is_refused_there(field):
+    scene = small_procedural(48, 2, kind="forward")
+    config = TrialConfig(dataset="procedural", sampler="rand", n_poses=30, n_pixels=100, n_pts=16, iterations=8,
+                         init_rotation_deg=3.0, init_translation=0.1, query_view=0, resampler="mcl",
+                         mcl_rotation_deg=1.0, mcl_translation=0.03)
+    result = run_trial(config, field, scene)
+    assert result.error_pct < 0.5 * result.iterations[0].error_pct
+    assert all(np.allclose(np.array(p)[:3, :3] @ np.array(p)[:3, :3].T, np.eye(3), atol=1e-5) for p in result.top_poses)
+    with pytest.raises(ValueError, match="'cem_smoothed' works on object scenes only"):
+        run_trial(replace(config, resampler="cem_smoothed"), field, scene)
+
+
+@pytest.mark.parametrize(("setting", "value"), [("resampler", "pf"), ("cem_smoothing", 0.0), ("mcl_anneal", 1.5),
+                                                ("mcl_rotation_deg", -1.0)])
+def test_bad_resampler_settings_are_refused_naming_them(setting, value):
+    with pytest.raises(ValueError, match=setting):
+        TrialConfig(dataset="procedural", **{setting: value}).validate()

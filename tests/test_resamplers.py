@@ -1,6 +1,7 @@
 import numpy as np
 
-from nerfloc_core.resamplers import cem, circular_mean_std, elite_count, pick_and_perturb
+from nerfloc_core.resamplers import (annealed, cem, cem_smoothed, circular_mean_std, elite_count, elite_gaussian, mcl,
+                                     perturb_spherical, pick_and_perturb, population_gaussian, systematic_indices)
 
 
 def test_circular_mean_across_the_wrap():
@@ -66,3 +67,45 @@ def test_weighted_pick_and_perturb_draws_parents_in_proportion_to_their_weights(
     children = new[100:, 0, 3]
     assert set(np.unique(children)) <= {0.0, 1.0}
     assert 0.8 < np.mean(children == 0.0) < 0.97
+
+
+def test_systematic_resampling_copies_each_particle_in_proportion_to_its_weight():
+    weights = np.array([0.5, 0.0, 0.25, 0.125, 0.125])
+    for seed in range(20):
+        counts = np.bincount(systematic_indices(weights, np.random.default_rng(seed)), minlength=5)
+        # systematic resampling: each count is floor or ceil of n * w_i
+        assert (np.abs(counts - 5 * weights) < 1).all() and counts.sum() == 5 and counts[1] == 0
+    counts = np.bincount(systematic_indices(np.arange(100.0), np.random.default_rng(0)), minlength=100)
+    assert counts[0] == 0 and (np.abs(counts - 100 * np.arange(100) / 4950) < 1).all()
+    # weights that all underflow to 0 count equally
+    assert sorted(systematic_indices(np.zeros(4), np.random.default_rng(0))) == [0, 1, 2, 3]
+
+
+def test_mcl_resamples_by_weight_then_moves_every_particle():
+    particles = np.array([[10.0, -20.0, 4.0], [100.0, -40.0, 4.0], [-100.0, -60.0, 4.0]])
+    moved = mcl(particles, np.array([0.0, 1.0, 0.0]), lambda chosen, rng: chosen + 1.0, np.random.default_rng(0))
+    np.testing.assert_array_equal(moved, [[101.0, -39.0, 5.0]] * 3)
+    noisy = perturb_spherical(np.repeat(particles[1:2], 4000, 0), 2.0, 0.1, np.random.default_rng(0))
+    np.testing.assert_allclose(noisy.std(0), [2.0, 2.0, 0.1], rtol=0.05)
+    np.testing.assert_allclose(noisy.mean(0), particles[1], atol=0.1)
+    assert annealed(5.0, 0.5, 2) == 5.0 and annealed(5.0, 0.5, 4) == 1.25
+
+
+def test_smoothed_cem_blends_the_elites_gaussian_with_the_previous_one():
+    rng = np.random.default_rng(3)
+    particles = np.stack([rng.uniform(-180, 180, 60), rng.uniform(-80, -10, 60), rng.uniform(3, 5, 60)], -1)
+    weights = rng.random(60)
+    # alpha = 1 is plain CEM, draw for draw
+    plain = cem(particles, weights, 0.2, np.random.default_rng(1))
+    smoothed, gaussian = cem_smoothed(particles, weights, population_gaussian(particles), 1.0, 0.2,
+                                      np.random.default_rng(1))
+    np.testing.assert_allclose(smoothed, plain)
+    np.testing.assert_allclose(gaussian[0], elite_gaussian(particles, weights, 0.2)[0])
+    # alpha = 0.25: a quarter of the way from the previous mean (theta across +-180), variances blended
+    previous = (np.array([170.0, -30.0, 4.0]), np.array([10.0, 20.0, 1.0]))
+    elite_mean, elite_std = elite_gaussian(particles, weights, 0.2)
+    _, (mean, std) = cem_smoothed(particles, weights, previous, 0.25, 0.2, np.random.default_rng(1))
+    theta_step = (elite_mean[0] - 170.0 + 180.0) % 360.0 - 180.0
+    np.testing.assert_allclose(mean, [(170.0 + 0.25 * theta_step + 180.0) % 360.0 - 180.0,
+                                      -30.0 + 0.25 * (elite_mean[1] + 30.0), 4.0 + 0.25 * (elite_mean[2] - 4.0)])
+    np.testing.assert_allclose(std ** 2, 0.25 * elite_std ** 2 + 0.75 * previous[1] ** 2)

@@ -2,8 +2,8 @@ import cv2
 import numpy as np
 import pytest
 
-from nerfloc_core.samplers import (ORB_POOL_SIZE, SAMPLERS, expand_patches, make_sampler, mser_pixels, orb_keypoints, patch_centres,
-                                   register)
+from nerfloc_core.samplers import (ORB_POOL_SIZE, SAMPLERS, detector_keypoints, edge_pixels, expand_patches, make_sampler,
+                                   mser_pixels, orb_keypoints, patch_centres, register)
 
 
 def checker_and_disc(size: int = 96, cell: int = 8) -> np.ndarray:
@@ -35,7 +35,8 @@ def test_every_sampler_gives_distinct_pixels_in_bounds(name):
 
 
 @pytest.mark.parametrize("name, redrawn", [("rand", True), ("randfix", False), ("ORB", False), ("ORBrand", True),
-                                           ("MSER", False), ("MSERrand", True)])
+                                           ("MSER", False), ("MSERrand", True),
+                                           ("GFTT", False), ("GFTTrand", True), ("Canny", False), ("Cannyrand", True)])
 def test_fixed_and_redrawn_samplers(name, redrawn):
     first, second, _ = draws(name, checker_and_disc(), 30)
     assert len(first) == 30
@@ -152,3 +153,49 @@ def test_the_orb_detector_setting_chooses_opencvs_defaults_or_the_strongest_of_a
     # OpenCV's defaults keep 31 pixels from the border; the low-threshold detection comes closer
     assert opencv.min() >= 15 and strongest.min() < 15
     assert make_sampler("rand", image, 5, np.random.default_rng(0), orb_detector="opencv")().shape == (5, 2)
+
+
+def corners_and_edges(size: int = 96) -> np.ndarray:
+    """Dark squares on white (sixteen sharp L corners, straight edges between them)."""
+    image = np.full((size, size, 3), 255, np.uint8)
+    for top in (12, 56):
+        for left in (12, 56):
+            image[top:top + 28, left:left + 28] = 30
+    return image
+
+
+@pytest.mark.parametrize("detector", ["SIFT", "GFTT", "FAST"])
+def test_keypoint_samplers_take_the_strongest_distinct_pixels_of_their_detector(detector):
+    image = checker_and_disc()
+    pool = detector_keypoints(image, detector, ORB_POOL_SIZE, 0)
+    assert len(pool) >= 8 and distinct(pool)
+    n = min(20, len(pool) - 2)
+    np.testing.assert_array_equal(draws(detector, image, n, times=1)[0], pool[:n])
+    drawn = {tuple(p) for pixels in draws(f"{detector}rand", image, n) for p in pixels}
+    assert drawn <= {tuple(p) for p in pool} and len(drawn) > n  # redrawn from the whole pool
+
+
+@pytest.mark.parametrize("detector", ["GFTT", "FAST"])
+def test_corner_detectors_find_the_squares_corners(detector):
+    # slightly blurred as a camera would (FAST's non-maximum suppression keeps none of a tie of
+    # equal scores, and a perfectly sharp synthetic corner is one)
+    image = cv2.GaussianBlur(corners_and_edges(), (5, 5), 1.0)
+    pool = detector_keypoints(image, detector, ORB_POOL_SIZE, 0)
+    corners = np.array([(r, c) for top in (12, 56) for left in (12, 56)
+                        for r in (top, top + 27) for c in (left, left + 27)])
+    distance = np.abs(pool[:, None, :] - corners[None]).max(-1)  # (pool, corner) chessboard distance
+    assert (distance.min(1) <= 3).all()  # every keypoint at a corner ...
+    assert (distance.min(0) <= 3).sum() >= 12  # ... and most corners found
+
+
+def test_the_edge_sampler_draws_edge_pixels_only():
+    image = corners_and_edges()
+    grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(int)
+    pool = edge_pixels(image, 1)
+    assert len(pool) > 4 * 4 * 20 and distinct(pool) and pool.min() >= 1 and pool.max() <= 94
+    window = np.array([np.ptp(grey[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2]) for r, c in pool])
+    assert (window > 100).all()  # each beside a dark/white step
+    for pixels in draws("Cannyrand", image, 50):
+        assert {tuple(p) for p in pixels} <= {tuple(p) for p in pool}
+    with pytest.raises(ValueError, match="'Canny' found no candidate pixels"):
+        make_sampler("Canny", np.full((32, 32, 3), 90, np.uint8), 10, np.random.default_rng(0))
