@@ -545,7 +545,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m nerfloc_core.localise", description="Run one localisation trial.")
     parser.add_argument("--data-root", default=None, help="data root (else $NERFLOC_DATA_ROOT, else ./data)")
     parser.add_argument("--dataset", required=True, help="scene name: lego, fern, procedural, ...")
-    parser.add_argument("--format", default=None, help="blender, llff or procedural (default: from the name)")
+    parser.add_argument("--format", default=None, help="blender, llff, nerfstudio or procedural (default: from the name)")
     parser.add_argument("--checkpoint", default=None, help="trained field checkpoint")
     parser.add_argument("--field", choices=["exact"], default=None, help="the procedural scene's exact field")
     parser.add_argument("--device", default="cpu")

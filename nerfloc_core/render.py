@@ -45,7 +45,7 @@ def main(argv=None) -> None:
     parser.add_argument("--network", default="coarse", choices=["coarse", "fine"], help="network of a .tar")
     parser.add_argument("--data-root", default=None, help="data root (else $NERFLOC_DATA_ROOT, else ./data)")
     parser.add_argument("--dataset", required=True)
-    parser.add_argument("--format", default=None, help="blender, llff or procedural (default: from the name)")
+    parser.add_argument("--format", default=None, help="blender, llff, nerfstudio or procedural (default: from the name)")
     parser.add_argument("--split", default="test")
     view = parser.add_mutually_exclusive_group(required=True)
     view.add_argument("--view", type=int, help="index of the view in the split")

@@ -475,7 +475,7 @@ def parse_args(argv=None) -> tuple[argparse.Namespace, TrainConfig]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data-root", default=None, help="data root (else $NERFLOC_DATA_ROOT, else ./data)")
     parser.add_argument("--dataset", required=True, help="scene name, e.g. lego, fern, procedural")
-    parser.add_argument("--format", default=None, help="blender, llff or procedural (default: from the name)")
+    parser.add_argument("--format", default=None, help="blender, llff, nerfstudio or procedural (default: from the name)")
     parser.add_argument("--out", required=True, help="output directory (rerun with it to resume)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")

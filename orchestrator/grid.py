@@ -35,7 +35,7 @@ from nerfloc_core.samplers import sampler_settings
 
 SAMPLERS = tuple(SAMPLER_REGISTRY)
 RESAMPLERS = tuple(RESAMPLER_SETTINGS)
-DEFAULT_FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data"}
+DEFAULT_FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data", "nerfstudio": "nerfstudio"}
 AXES = ("samplers", "modes", "n_poses", "n_pixels", "n_pts", "seeds")
 # TrialConfig keys that come from the grid's own axes and settings (never from `trial:`).
 TRIAL_KEYS_FROM_GRID = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed", "iterations", "sigma_e")
@@ -76,7 +76,7 @@ class DatasetSpec(Strict):
     """One scene: its name, format, and folder relative to the data root (default per format)."""
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
-    format: Literal["blender", "llff", "procedural"]
+    format: Literal["blender", "llff", "nerfstudio", "procedural"]
     path: str | None = None
     resamplers: Annotated[list[Literal[RESAMPLERS]], Field(min_length=1)] | None = None  # over the grid's
     options: dict[str, Any] = {}  # passed to the format's loader (downscale, factor, resolution...)
@@ -373,10 +373,10 @@ def check_size(params: dict) -> None:
 
 def loader_options(format: str) -> set[str]:
     """The options a dataset entry may pass to its format's loader (its keyword arguments)."""
-    from nerfloc_core.datasets import load_blender, load_llff
+    from nerfloc_core.datasets import LOADERS
     from nerfloc_core.datasets.procedural import load_procedural
 
-    loader = {"blender": load_blender, "llff": load_llff, "procedural": load_procedural}[format]
+    loader = {**LOADERS, "procedural": load_procedural}[format]
     return set(inspect.signature(loader).parameters) - {"path", "forward"}  # given by the loader's caller
 
 

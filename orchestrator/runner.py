@@ -63,8 +63,7 @@ def load_dataset_spec(spec: DatasetSpec, data_root: str):
     folder = Path(data_root) / spec.folder
     if not folder.is_dir():
         raise datasets.DatasetError(f"dataset {spec.name!r} not found at {folder} (data root {data_root})")
-    loader = datasets.load_blender if spec.format == "blender" else datasets.load_llff
-    return check_image_size(spec, loader(folder, **spec.options))
+    return check_image_size(spec, datasets.LOADERS[spec.format](folder, **spec.options))
 
 
 def check_image_size(spec: DatasetSpec, dataset):

@@ -295,18 +295,26 @@ def write_blender(dataset: SceneDataset, out_dir: str | Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``python -m nerfloc_core.datasets.procedural --out DIR``: write the object-centric scene in Blender format."""
+    """``python -m nerfloc_core.datasets.procedural --out DIR [--format nerfstudio]``: write the
+    object-centric scene in Blender format (or nerfstudio's)."""
     import argparse
 
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("--out", required=True, help="folder to write (transforms_{train,test}.json, train/, test/)")
+    parser.add_argument("--format", choices=["blender", "nerfstudio"], default="blender",
+                        help="nerfstudio: transforms.json and images/")
     parser.add_argument("--resolution", type=int, default=100)
     parser.add_argument("--n-train", type=int, default=100)
     parser.add_argument("--n-test", type=int, default=25)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     dataset = load_procedural(args.resolution, args.n_train, args.n_test, args.seed)
-    print(f"wrote {write_blender(dataset, args.out)}")
+    if args.format == "nerfstudio":
+        from nerfloc_core.datasets.nerfstudio import write_nerfstudio
+
+        print(f"wrote {write_nerfstudio(dataset, args.out)}")
+    else:
+        print(f"wrote {write_blender(dataset, args.out)}")
 
 
 if __name__ == "__main__":
