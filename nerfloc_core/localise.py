@@ -26,6 +26,10 @@ Run one trial from the command line::
 
     python -m nerfloc_core.localise --dataset procedural --field exact --sampler MSERrand \\
         --poses 45 --pixels 100 --pts 16 --seed 0 --json out.json --figure out.png
+
+or localise a photo of the scene, whose pose is unknown (``--image``; :mod:`nerfloc_core.photo`)::
+
+    python -m nerfloc_core.localise --checkpoint field.pt --dataset lego --image photo.png
 """
 
 from __future__ import annotations
@@ -468,13 +472,15 @@ def run_trials_batched(configs: list[TrialConfig], field: Field, dataset: SceneD
 
 # ---- command line -----------------------------------------------------------------------------
 
-def load_trial_dataset(name: str, format: str | None = None, data_root=None, **options) -> SceneDataset:
+def load_trial_dataset(name: str, format: str | None = None, data_root=None, query_images: bool = True,
+                       **options) -> SceneDataset:
     """A dataset as a trial needs it: for the procedural scenes, only the test views are rendered
-    (a trial reads the train split's poses, never its images)."""
+    (a trial reads the train split's poses, never its images), and none without ``query_images``
+    (a photo is the query)."""
     from nerfloc_core.datasets import dataset_format, load_dataset
 
     if dataset_format(name, format) == "procedural":
-        options = {"splits": (QUERY_SPLIT,), **options}
+        options = {"splits": (QUERY_SPLIT,) if query_images else (), **options}
     return load_dataset(name, format, data_root, **options)
 
 
@@ -557,7 +563,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--iterations", type=int, default=defaults.iterations)
     parser.add_argument("--sigma-e", type=float, default=defaults.sigma_e)
     parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--resampler", default=defaults.resampler, choices=sorted(RESAMPLER_SETTINGS))
     parser.add_argument("--query-view", type=int, default=None)
+    parser.add_argument("--image", default=None, help="localise this photo instead of a test view (no ground truth)")
+    parser.add_argument("--focal", type=float, default=None,
+                        help="the photo's focal length in its own pixels (default: the dataset camera's field of view)")
     parser.add_argument("--json", default=None, help="write the full result here")
     parser.add_argument("--figure", default=None, help="save a PNG: pixels, render at the estimate, error curve")
     return parser.parse_args(argv)
@@ -567,16 +577,17 @@ def main(argv=None) -> TrialResult:
     args = parse_args(argv)
     config = TrialConfig(dataset=args.dataset, sampler=args.sampler, mode=args.mode, n_poses=args.poses,
                          n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
-                         seed=args.seed, query_view=args.query_view)
+                         seed=args.seed, query_view=args.query_view, resampler=args.resampler)
     try:
         config.validate()
-    except ValueError as error:
-        raise SystemExit(f"error: {error}") from None
-    dataset = load_trial_dataset(args.dataset, args.format, args.data_root)
-    field = load_trial_field(args, dataset, args.device)
-    try:
+        dataset = load_trial_dataset(args.dataset, args.format, args.data_root, query_images=args.image is None)
+        field = load_trial_field(args, dataset, args.device)
+        if args.image is not None:
+            from nerfloc_core.photo import photo_main
+
+            return photo_main(args, config, field, dataset)
         result = run_trial(config, field, dataset, device=args.device)
-    except ValueError as error:
+    except ValueError as error:  # DatasetError included: bad settings or files, named
         raise SystemExit(f"error: {error}") from None
     print(summary(result))
     if args.json:
