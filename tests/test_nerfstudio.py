@@ -94,3 +94,12 @@ def test_missing_and_corrupt_files_are_named(scene, tmp_path):
     (folder / "transforms.json").write_text("{not json")
     with pytest.raises(DatasetError, match="corrupt transforms file"):
         load_nerfstudio(folder)
+
+
+def test_the_procedural_command_writes_nerfstudio_format(tmp_path):
+    from nerfloc_core.datasets.procedural import main
+
+    main(["--out", str(tmp_path / "ns"), "--format", "nerfstudio", "--resolution", "16", "--n-train", "9",
+          "--n-test", "2"])
+    loaded = load_nerfstudio(tmp_path / "ns")
+    assert len(loaded.poses["train"]) == 9 and loaded.images["test"].shape == (2, 16, 16, 3)
