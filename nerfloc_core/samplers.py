@@ -11,6 +11,10 @@ not allowed (1 in patch mode, so every 3x3 patch fits). It returns a draw functi
 iteration, giving ``(k, 2)`` int64 ``(row, col)`` pixels, all distinct. Fixed samplers return the
 same array every time; ``...rand`` samplers draw anew from their pool.
 
+Samplers that differ only in their pool come in pairs from one factory: a keypoint detector's
+(``register_keypoint_samplers``: SIFT, GFTT, FAST) or a region of pixels'
+(``register_region_samplers``: MSER, Canny edges) gives ``<name>`` and ``<name>rand``.
+
 Fewer candidates than asked: a sampler never repeats a pixel and never invents one. When its
 pool holds fewer than ``n`` distinct pixels it uses the whole pool (``k < n``), every iteration;
 the caller records ``k``. An empty pool raises ``ValueError`` before any rendering.
@@ -237,76 +241,45 @@ def orb_rand(image, n, rng, margin, orb_detector=DEFAULT_ORB_DETECTOR):
     return redrawn(checked(orb_keypoints(image, max(ORB_POOL_SIZE, n), margin, orb_detector), "ORBrand"), n, rng)
 
 
-def strongest_keypoints(detector: str, image, n, margin) -> Draw:
-    """The N strongest distinct keypoint pixels of one detection of up to ORB_POOL_SIZE, fixed."""
-    return fixed(checked(detector_keypoints(image, detector, max(ORB_POOL_SIZE, n), margin), detector)[:n].copy())
+def register_keypoint_samplers(detector: str) -> None:
+    """Register the samplers of a detector of DETECTORS: ``<detector>``, the N strongest distinct
+    keypoint pixels of one detection of up to ORB_POOL_SIZE, fixed; and ``<detector>rand``, N
+    drawn each iteration from that pool."""
+    def strongest(image, n, rng, margin):
+        return fixed(checked(detector_keypoints(image, detector, max(ORB_POOL_SIZE, n), margin), detector)[:n].copy())
+
+    def redrawn_from_pool(image, n, rng, margin):
+        pool = detector_keypoints(image, detector, max(ORB_POOL_SIZE, n), margin)
+        return redrawn(checked(pool, f"{detector}rand"), n, rng)
+
+    strongest.__doc__ = f"The N strongest distinct {detector} keypoint pixels, fixed."
+    redrawn_from_pool.__doc__ = f"N drawn each iteration from a pool of up to ORB_POOL_SIZE {detector} keypoints."
+    register(detector)(strongest)
+    register(f"{detector}rand")(redrawn_from_pool)
 
 
-def redrawn_keypoints(detector: str, image, n, rng, margin) -> Draw:
-    """N drawn each iteration from a pool of up to ORB_POOL_SIZE keypoints detected once."""
-    pool = detector_keypoints(image, detector, max(ORB_POOL_SIZE, n), margin)
-    return redrawn(checked(pool, f"{detector}rand"), n, rng)
+for _detector in DETECTORS:  # SIFT (the paper draws it in its likelihood figure), GFTT, FAST
+    register_keypoint_samplers(_detector)
+del _detector
 
 
-@register("SIFT")
-def sift(image, n, rng, margin):
-    """The N strongest distinct SIFT keypoint pixels, fixed (the paper draws SIFT in its
-    likelihood figure)."""
-    return strongest_keypoints("SIFT", image, n, margin)
+def register_region_samplers(name: str, pool, what: str) -> None:
+    """Register ``<name>``, N pixels drawn once from ``pool(image, margin)`` (m, 2), fixed, and
+    ``<name>rand``, N drawn from it each iteration; ``what`` names the pool in their docstrings."""
+    def drawn_once(image, n, rng, margin):
+        return fixed(choose(checked(pool(image, margin), name), n, rng))
+
+    def drawn_each_iteration(image, n, rng, margin):
+        return redrawn(checked(pool(image, margin), f"{name}rand"), n, rng)
+
+    drawn_once.__doc__ = f"N pixels drawn once from {what}, fixed."
+    drawn_each_iteration.__doc__ = f"N pixels drawn each iteration from {what}."
+    register(name)(drawn_once)
+    register(f"{name}rand")(drawn_each_iteration)
 
 
-@register("SIFTrand")
-def sift_rand(image, n, rng, margin):
-    """N drawn each iteration from a pool of up to ORB_POOL_SIZE SIFT keypoints."""
-    return redrawn_keypoints("SIFT", image, n, rng, margin)
-
-
-@register("MSER")
-def mser(image, n, rng, margin):
-    """N pixels drawn once from the pixels inside MSER regions, fixed."""
-    return fixed(choose(checked(mser_pixels(image, margin), "MSER"), n, rng))
-
-
-@register("MSERrand")
-def mser_rand(image, n, rng, margin):
-    """N pixels drawn each iteration from the pixels inside MSER regions."""
-    return redrawn(checked(mser_pixels(image, margin), "MSERrand"), n, rng)
-
-
-@register("GFTT")
-def gftt(image, n, rng, margin):
-    """The N strongest distinct Shi-Tomasi corners (GFTT), fixed."""
-    return strongest_keypoints("GFTT", image, n, margin)
-
-
-@register("GFTTrand")
-def gftt_rand(image, n, rng, margin):
-    """N drawn each iteration from a pool of up to ORB_POOL_SIZE Shi-Tomasi corners."""
-    return redrawn_keypoints("GFTT", image, n, rng, margin)
-
-
-@register("FAST")
-def fast(image, n, rng, margin):
-    """The N strongest distinct FAST corners, fixed."""
-    return strongest_keypoints("FAST", image, n, margin)
-
-
-@register("FASTrand")
-def fast_rand(image, n, rng, margin):
-    """N drawn each iteration from a pool of up to ORB_POOL_SIZE FAST corners."""
-    return redrawn_keypoints("FAST", image, n, rng, margin)
-
-
-@register("Canny")
-def canny(image, n, rng, margin):
-    """N pixels drawn once from the Canny edge pixels, fixed."""
-    return fixed(choose(checked(edge_pixels(image, margin), "Canny"), n, rng))
-
-
-@register("Cannyrand")
-def canny_rand(image, n, rng, margin):
-    """N pixels drawn each iteration from the Canny edge pixels."""
-    return redrawn(checked(edge_pixels(image, margin), "Cannyrand"), n, rng)
+register_region_samplers("MSER", mser_pixels, "the pixels inside MSER regions")
+register_region_samplers("Canny", edge_pixels, "the Canny edge pixels")
 
 
 # ---- patches ----------------------------------------------------------------------------------

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -10,7 +9,7 @@ import cv2
 import numpy as np
 import torch
 
-from nerfloc_core.datasets.images import DatasetError, composite_on_white, read_image
+from nerfloc_core.datasets.images import DatasetError, composite_on_white, read_image, read_json
 from nerfloc_core.scene import Camera, SceneDataset
 
 SPLITS = ("train", "val", "test")
@@ -20,13 +19,8 @@ NEAR, FAR = 2.0, 6.0
 
 def read_transforms(path: Path) -> dict:
     """The parsed ``transforms_<split>.json``, checked for ``camera_angle_x`` and ``frames``."""
-    if not path.is_file():
-        raise DatasetError(f"transforms file not found: {path}")
-    try:
-        meta = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise DatasetError(f"corrupt transforms file {path}: {error}") from error
-    if "camera_angle_x" not in meta or not meta.get("frames"):
+    meta = read_json(path)
+    if not isinstance(meta, dict) or "camera_angle_x" not in meta or not meta.get("frames"):
         raise DatasetError(f"transforms file {path} needs 'camera_angle_x' and a non-empty 'frames' list")
     return meta
 
@@ -37,14 +31,21 @@ def frame_image_path(root: Path, frame: dict) -> Path:
     return path if path.suffix else path.with_suffix(".png")
 
 
-def load_frame(root: Path, frame: dict, transforms_path: Path, downscale: int) -> tuple[np.ndarray, np.ndarray]:
-    """One frame: (image (H, W, 3) composited on white, pose (4, 4) camera-to-world)."""
+def frame_pose(frame: dict, where: str) -> np.ndarray:
+    """A frame's (4, 4) camera-to-world ``transform_matrix``; DatasetError starting with ``where``
+    (the file and the frame) when it is missing or not 4x4 numbers."""
     try:
         pose = np.asarray(frame["transform_matrix"], dtype=np.float32)
     except (KeyError, ValueError, TypeError) as error:
-        raise DatasetError(f"bad frame {frame.get('file_path')!r} in {transforms_path}: {error}") from error
+        raise DatasetError(f"{where}: bad or missing transform_matrix ({error})") from error
     if pose.shape != (4, 4):
-        raise DatasetError(f"frame {frame['file_path']!r} in {transforms_path}: transform_matrix is not 4x4")
+        raise DatasetError(f"{where}: transform_matrix is not 4x4")
+    return pose
+
+
+def load_frame(root: Path, frame: dict, transforms_path: Path, downscale: int) -> tuple[np.ndarray, np.ndarray]:
+    """One frame: (image (H, W, 3) composited on white, pose (4, 4) camera-to-world)."""
+    pose = frame_pose(frame, f"frame {frame.get('file_path')!r} in {transforms_path}")
     image = composite_on_white(read_image(frame_image_path(root, frame)))
     if downscale > 1:
         height, width = image.shape[0] // downscale, image.shape[1] // downscale

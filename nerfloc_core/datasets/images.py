@@ -1,7 +1,8 @@
-"""Reading and writing image files, with errors that name the file."""
+"""Reading and writing image files (and a dataset's JSON files), with errors that name the file."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import cv2
@@ -10,6 +11,16 @@ import numpy as np
 
 class DatasetError(ValueError):
     """A dataset file is missing, corrupt, or inconsistent with the others; the message names it."""
+
+
+def read_json(path: Path, what: str = "transforms file"):
+    """The parsed JSON file at ``path``; DatasetError naming it when it is missing or corrupt."""
+    if not path.is_file():
+        raise DatasetError(f"{what} not found: {path}")
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise DatasetError(f"corrupt {what} {path}: {error}") from error
 
 
 def read_image(path: Path) -> np.ndarray:

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from nerfloc_core.datasets.blender import FAR, NEAR
-from nerfloc_core.datasets.images import DatasetError, composite_on_white, read_image, write_image
+from nerfloc_core.datasets.blender import FAR, NEAR, frame_pose
+from nerfloc_core.datasets.images import DatasetError, composite_on_white, read_image, read_json, write_image
 from nerfloc_core.scene import Camera, SceneDataset
 
 TRANSFORMS = "transforms.json"
@@ -33,12 +33,7 @@ TOLERANCE = 0.005  # relative (focals) and in pixels / image size (principal poi
 
 def read_meta(path: Path) -> dict:
     """The parsed ``transforms.json``, checked for a non-empty ``frames`` list."""
-    if not path.is_file():
-        raise DatasetError(f"transforms file not found: {path}")
-    try:
-        meta = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise DatasetError(f"corrupt transforms file {path}: {error}") from error
+    meta = read_json(path)
     if not isinstance(meta, dict) or not isinstance(meta.get("frames"), list) or not meta["frames"]:
         raise DatasetError(f"transforms file {path} needs a non-empty 'frames' list")
     return meta
@@ -66,17 +61,6 @@ def frame_intrinsics(meta: dict, frame: dict, where: str) -> dict[str, float]:
             raise DatasetError(f"{where}: {centre} {values[centre]} is not the image centre ({size} / 2 = "
                                f"{0.5 * values[size]}): only centred principal points are supported")
     return values
-
-
-def frame_pose(frame: dict, where: str) -> np.ndarray:
-    """A frame's (4, 4) camera-to-world ``transform_matrix``."""
-    try:
-        pose = np.asarray(frame["transform_matrix"], dtype=np.float32)
-    except (KeyError, ValueError, TypeError) as error:
-        raise DatasetError(f"{where}: bad or missing transform_matrix ({error})") from error
-    if pose.shape != (4, 4):
-        raise DatasetError(f"{where}: transform_matrix is not 4x4")
-    return pose
 
 
 def split_indices(meta: dict, paths: list[str], test_every: int, where: Path) -> dict[str, list[int]]:
