@@ -324,6 +324,6 @@ def test_several_resamplers_are_shown_apart_and_rows_without_one_count_as_the_pa
     results = read_results(tmp_path)
     assert results.trials["resampler"].isna().sum() == len(old) and set(results.trials["resampler"].dropna()) == {"mcl"}
     data = table(build_report(results), "mean_error").data.set_index("sampler")
-    assert list(data.index) == ["MSERrand / paper", "MSERrand / mcl", "Cannyrand / paper"]
+    assert list(data.index) == ["MSERrand", "MSERrand / mcl", "Cannyrand"]
     assert data.loc["MSERrand / mcl", "mean_error_pct"] == 1.0
-    assert data.loc["MSERrand / paper", "n_trials"] == len(mcl)
+    assert data.loc["MSERrand", "n_trials"] == len(mcl)

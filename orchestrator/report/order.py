@@ -1,8 +1,9 @@
 """The order rows and columns appear in: the paper's, with anything else appended.
 
 Samplers beyond the paper's six follow them in the order the sampler registry names them, then
-any others sorted. A results set with more than one resampler is shown grouped by it: each
-sampler row becomes "<sampler> / <resampler>" (:func:`by_resampler`).
+any others sorted. Trials of a resampler other than the paper's are shown apart: their sampler
+reads "<sampler> / <resampler>" (:func:`by_resampler`), after the sampler's own row, so tables and
+figures group by resampler and only the paper's resampler's rows meet the paper's figures.
 """
 
 from __future__ import annotations
@@ -61,9 +62,11 @@ def resamplers(trials: pd.DataFrame) -> pd.Series:
 
 
 def by_resampler(trials: pd.DataFrame) -> pd.DataFrame:
-    """Trials whose sampler reads "<sampler> / <resampler>" where they ran more than one resampler,
-    so every table and figure groups by both; unchanged otherwise."""
+    """Trials whose sampler reads "<sampler> / <resampler>" where their resampler is not the
+    paper's, so every table and figure groups by both; the paper's resampler's rows unchanged."""
     resampler = resamplers(trials)
-    if resampler.nunique() <= 1:
+    other = resampler != PAPER_RESAMPLER
+    if not other.any():
         return trials
-    return trials.assign(sampler=trials["sampler"].astype(str) + RESAMPLER_SEPARATOR + resampler)
+    labels = trials["sampler"].astype(str).where(~other, trials["sampler"].astype(str) + RESAMPLER_SEPARATOR + resampler)
+    return trials.assign(sampler=labels)
