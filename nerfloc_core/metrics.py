@@ -44,8 +44,11 @@ def pose_errors(truth: np.ndarray, estimates: np.ndarray, max_distance: float) -
     point_distance = np.linalg.norm(transform(estimates, TEST_POINT) - transform(truth, TEST_POINT), axis=-1)
     translation = np.linalg.norm(estimates[:, :3, 3] - truth[:3, 3], axis=-1)
     view_angle = angle_deg(estimates[:, :3, 2] @ truth[:3, 2])  # the -z axes' angle equals the z axes'
-    relative = Rotation.from_matrix(np.swapaxes(estimates[:, :3, :3], -1, -2) @ truth[:3, :3])
-    geodesic = np.degrees(relative.magnitude())
+    relative = np.swapaxes(estimates[:, :3, :3], -1, -2) @ truth[:3, :3]
+    geodesic = np.full(len(estimates), np.nan)  # an unknown truth (NaN, a photo's) gives NaN errors
+    finite = np.isfinite(relative).all(axis=(-2, -1))
+    if finite.any():
+        geodesic[finite] = np.degrees(Rotation.from_matrix(relative[finite]).magnitude())
     return PoseErrors(error_pct=float(point_distance.mean() / max_distance * 100.0),
                       translation_error_pct=float(translation.mean() / max_distance * 100.0),
                       rotation_error_pct=float(view_angle.mean() / 180.0 * 100.0),

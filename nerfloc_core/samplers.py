@@ -11,6 +11,10 @@ not allowed (1 in patch mode, so every 3x3 patch fits). It returns a draw functi
 iteration, giving ``(k, 2)`` int64 ``(row, col)`` pixels, all distinct. Fixed samplers return the
 same array every time; ``...rand`` samplers draw anew from their pool.
 
+Samplers that differ only in their pool come in pairs from one factory: a keypoint detector's
+(``register_keypoint_samplers``: SIFT, GFTT, FAST) or a region of pixels'
+(``register_region_samplers``: MSER, Canny edges) gives ``<name>`` and ``<name>rand``.
+
 Fewer candidates than asked: a sampler never repeats a pixel and never invents one. When its
 pool holds fewer than ``n`` distinct pixels it uses the whole pool (``k < n``), every iteration;
 the caller records ``k``. An empty pool raises ``ValueError`` before any rendering.
@@ -126,28 +130,53 @@ def grey(image: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
 
 
-@cached_pool
-def orb_keypoints(image: np.ndarray, max_count: int, margin: int, detector: str = DEFAULT_ORB_DETECTOR) -> np.ndarray:
-    """Distinct pixels (m, 2) of up to ``max_count`` ORB keypoints, strongest response first
-    (keypoints of several pyramid levels can round to one pixel), found with the settings of
-    ``detector`` (a key of ORB_SETTINGS)."""
-    keypoints = cv2.ORB_create(nfeatures=max_count, **ORB_SETTINGS[detector]).detect(grey(image), None)
+def keypoint_pixels(keypoints, shape: tuple[int, ...], margin: int) -> np.ndarray:
+    """Distinct pixels (m, 2) of OpenCV keypoints at least ``margin`` from the border, strongest
+    response first (a stable sort: detectors that report no response keep their own order;
+    keypoints of several pyramid levels can round to one pixel)."""
     keypoints = sorted(keypoints, key=lambda kp: -kp.response)
     if not keypoints:
         return np.zeros((0, 2), np.int64)
     pixels = np.array([[round(kp.pt[1]), round(kp.pt[0])] for kp in keypoints], np.int64)
-    return unique_in_order(inside(pixels, image.shape, margin))
+    return unique_in_order(inside(pixels, shape, margin))
 
 
 @cached_pool
-def sift_keypoints(image: np.ndarray, max_count: int, margin: int) -> np.ndarray:
-    """Distinct pixels (m, 2) of up to ``max_count`` SIFT keypoints (OpenCV's defaults), strongest
-    response first."""
-    keypoints = sorted(cv2.SIFT_create(nfeatures=max_count).detect(grey(image), None), key=lambda kp: -kp.response)
-    if not keypoints:
-        return np.zeros((0, 2), np.int64)
-    pixels = np.array([[round(kp.pt[1]), round(kp.pt[0])] for kp in keypoints], np.int64)
-    return unique_in_order(inside(pixels, image.shape, margin))
+def orb_keypoints(image: np.ndarray, max_count: int, margin: int, detector: str = DEFAULT_ORB_DETECTOR) -> np.ndarray:
+    """Distinct pixels (m, 2) of up to ``max_count`` ORB keypoints, strongest response first,
+    found with the settings of ``detector`` (a key of ORB_SETTINGS)."""
+    keypoints = cv2.ORB_create(nfeatures=max_count, **ORB_SETTINGS[detector]).detect(grey(image), None)
+    return keypoint_pixels(keypoints, image.shape, margin)
+
+
+# Keypoint detectors beyond ORB, OpenCV's defaults, each made for a largest keypoint count:
+# SIFT, GFTT (Shi-Tomasi corners, cv2.goodFeaturesToTrack's strongest corners with quality at
+# least 1% of the best) and FAST (FAST-9 corners with non-maximum suppression). AKAZE is not in
+# OpenCV 5's main modules (it moved to opencv_contrib), so it is not offered.
+DETECTORS = {
+    "SIFT": lambda count: cv2.SIFT_create(nfeatures=count),
+    "GFTT": lambda count: cv2.GFTTDetector_create(maxCorners=count),
+    "FAST": lambda count: cv2.FastFeatureDetector_create(),
+}
+
+
+@cached_pool
+def detector_keypoints(image: np.ndarray, detector: str, max_count: int, margin: int) -> np.ndarray:
+    """Distinct pixels (m, 2) of up to ``max_count`` keypoints of ``detector`` (a key of
+    DETECTORS), strongest response first."""
+    keypoints = DETECTORS[detector](max_count).detect(grey(image), None)
+    return keypoint_pixels(keypoints, image.shape, margin)[:max_count]
+
+
+# Canny's hysteresis thresholds on 8-bit grey levels (the values of OpenCV's tutorial).
+CANNY_LOW, CANNY_HIGH = 50, 150
+
+
+@cached_pool
+def edge_pixels(image: np.ndarray, margin: int) -> np.ndarray:
+    """Every pixel on a Canny edge, row-major: (m, 2)."""
+    edges = cv2.Canny(grey(image), CANNY_LOW, CANNY_HIGH)
+    return inside(np.argwhere(edges > 0).astype(np.int64), image.shape, margin)
 
 
 @cached_pool
@@ -212,29 +241,45 @@ def orb_rand(image, n, rng, margin, orb_detector=DEFAULT_ORB_DETECTOR):
     return redrawn(checked(orb_keypoints(image, max(ORB_POOL_SIZE, n), margin, orb_detector), "ORBrand"), n, rng)
 
 
-@register("SIFT")
-def sift(image, n, rng, margin):
-    """The N strongest distinct SIFT keypoint pixels of one detection of up to ORB_POOL_SIZE, fixed
-    (the paper draws SIFT in its likelihood figure)."""
-    return fixed(checked(sift_keypoints(image, max(ORB_POOL_SIZE, n), margin), "SIFT")[:n].copy())
+def register_keypoint_samplers(detector: str) -> None:
+    """Register the samplers of a detector of DETECTORS: ``<detector>``, the N strongest distinct
+    keypoint pixels of one detection of up to ORB_POOL_SIZE, fixed; and ``<detector>rand``, N
+    drawn each iteration from that pool."""
+    def strongest(image, n, rng, margin):
+        return fixed(checked(detector_keypoints(image, detector, max(ORB_POOL_SIZE, n), margin), detector)[:n].copy())
+
+    def redrawn_from_pool(image, n, rng, margin):
+        pool = detector_keypoints(image, detector, max(ORB_POOL_SIZE, n), margin)
+        return redrawn(checked(pool, f"{detector}rand"), n, rng)
+
+    strongest.__doc__ = f"The N strongest distinct {detector} keypoint pixels, fixed."
+    redrawn_from_pool.__doc__ = f"N drawn each iteration from a pool of up to ORB_POOL_SIZE {detector} keypoints."
+    register(detector)(strongest)
+    register(f"{detector}rand")(redrawn_from_pool)
 
 
-@register("SIFTrand")
-def sift_rand(image, n, rng, margin):
-    """N drawn each iteration from a pool of up to ORB_POOL_SIZE SIFT keypoints detected once."""
-    return redrawn(checked(sift_keypoints(image, max(ORB_POOL_SIZE, n), margin), "SIFTrand"), n, rng)
+for _detector in DETECTORS:  # SIFT (the paper draws it in its likelihood figure), GFTT, FAST
+    register_keypoint_samplers(_detector)
+del _detector
 
 
-@register("MSER")
-def mser(image, n, rng, margin):
-    """N pixels drawn once from the pixels inside MSER regions, fixed."""
-    return fixed(choose(checked(mser_pixels(image, margin), "MSER"), n, rng))
+def register_region_samplers(name: str, pool, what: str) -> None:
+    """Register ``<name>``, N pixels drawn once from ``pool(image, margin)`` (m, 2), fixed, and
+    ``<name>rand``, N drawn from it each iteration; ``what`` names the pool in their docstrings."""
+    def drawn_once(image, n, rng, margin):
+        return fixed(choose(checked(pool(image, margin), name), n, rng))
+
+    def drawn_each_iteration(image, n, rng, margin):
+        return redrawn(checked(pool(image, margin), f"{name}rand"), n, rng)
+
+    drawn_once.__doc__ = f"N pixels drawn once from {what}, fixed."
+    drawn_each_iteration.__doc__ = f"N pixels drawn each iteration from {what}."
+    register(name)(drawn_once)
+    register(f"{name}rand")(drawn_each_iteration)
 
 
-@register("MSERrand")
-def mser_rand(image, n, rng, margin):
-    """N pixels drawn each iteration from the pixels inside MSER regions."""
-    return redrawn(checked(mser_pixels(image, margin), "MSERrand"), n, rng)
+register_region_samplers("MSER", mser_pixels, "the pixels inside MSER regions")
+register_region_samplers("Canny", edge_pixels, "the Canny edge pixels")
 
 
 # ---- patches ----------------------------------------------------------------------------------

@@ -52,3 +52,8 @@ def test_eq2_as_written_is_the_mean_absolute_difference_and_mse_the_texts_readin
     assert torch.allclose(average_error(rendered, observed), torch.tensor([255.0 * 0.4 / 6]))
     assert torch.allclose(average_error(rendered, observed, metric="mse"),
                           torch.tensor([255.0 ** 2 * (0.01 + 0.01 + 0.04) / 6]))
+
+
+def test_an_unknown_true_pose_gives_nan_errors_not_an_exception():
+    errors = pose_errors(np.full((4, 4), np.nan), np.eye(4)[None], 12.0)
+    assert all(np.isnan(value) for value in vars(errors).values())
