@@ -8,7 +8,8 @@ readers deduplicate it exactly as they do the original) in ``trials/part-snapsho
 ``iterations/part-snapshot.parquet``, from one results location or several (parts of one grid
 launched into different locations). grid.yaml is the first location's; with ``--grid`` (and its
 ``--set`` overrides, as the launch takes them) it is that grid, and the snapshot holds only that
-grid's trials (by trial id), so that its report compares samplers on the same cells.
+grid's trials (by trial id); ``--complete-cells`` keeps only the cells in which every sampler and
+mode has finished, so that its report compares samplers on the same cells.
 MLflow's database and the launch lock are left out.
 ``orchestrator.aggregate`` reads a snapshot like any results location.
 """
@@ -25,7 +26,7 @@ import pyarrow.parquet as pq
 import yaml
 
 from nerfloc_core.files import atomic_path
-from orchestrator.grid import GridError, expand, load_grid
+from orchestrator.grid import SAMPLER_SETTING_NAMES, GridError, TrialSpec, expand, load_grid
 from orchestrator.storage import TABLES, ResultStore, read_file
 
 
@@ -54,6 +55,19 @@ def snapshot(sources: list[str], target: Path, grid_text: str | None = None,
     return written
 
 
+def complete_cells(trials: list[TrialSpec], ok: set[str]) -> list[TrialSpec]:
+    """The ``trials`` of the cells whose every trial is in ``ok``; a cell is a dataset and the
+    trial settings other than sampler, mode and the samplers' own settings."""
+    def cell(trial: TrialSpec) -> tuple:
+        own = {"sampler", "mode", *SAMPLER_SETTING_NAMES}
+        return trial.dataset.name, tuple(sorted((k, str(v)) for k, v in trial.params.items() if k not in own))
+
+    cells: dict[tuple, list[TrialSpec]] = {}
+    for trial in trials:
+        cells.setdefault(cell(trial), []).append(trial)
+    return [t for group in cells.values() if all(t.trial_id in ok for t in group) for t in group]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m orchestrator.snapshot", description=__doc__.split("\n")[0])
     parser.add_argument("sources", nargs="+", help="results locations (local paths or URIs)")
@@ -61,7 +75,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--grid", help="keep only this grid's trials and store it as grid.yaml (default: every "
                         "row, the first source's grid.yaml)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override of --grid's settings")
+    parser.add_argument("--complete-cells", action="store_true", help="with --grid: keep only the cells (a dataset, "
+                        "N_poses, N_pixels, N_pts, seed) in which every sampler and mode of the grid has finished ok")
     args = parser.parse_args(argv)
+    if args.complete_cells and not args.grid:
+        print("error: --complete-cells needs --grid (the grid says which samplers and modes a cell has)", file=sys.stderr)
+        return 2
     target = Path(args.target)
     if any(target.resolve() == Path(ResultStore(s).root).resolve() for s in args.sources):
         print("error: the snapshot must go to another folder than its sources", file=sys.stderr)
@@ -73,7 +92,11 @@ def main(argv: list[str] | None = None) -> int:
         except GridError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2
-        grid_text, trial_ids = yaml.safe_dump(grid.model_dump(), sort_keys=False), {t.trial_id for t in expand(grid)}
+        trials = expand(grid)
+        if args.complete_cells:
+            ok = set().union(*(ResultStore(s).finished_ids(retry_failed=True) for s in args.sources))
+            trials = complete_cells(trials, ok)
+        grid_text, trial_ids = yaml.safe_dump(grid.model_dump(), sort_keys=False), {t.trial_id for t in trials}
     written = snapshot(args.sources, target, grid_text, trial_ids)
     print(", ".join(f"{table}: {n} rows" for table, n in written.items()) + f" -> {target}")
     return 0

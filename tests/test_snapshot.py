@@ -55,3 +55,19 @@ def test_a_snapshot_of_a_grid_holds_only_that_grids_trials(tmp_path):
     assert len(ResultStore(tmp_path / "all").trials()) == len(rows) > len(specs)
     assert set(ResultStore(tmp_path / "grid").trials()["trial_id"]) == {s.trial_id for s in specs}
     assert len(ResultStore(tmp_path / "fewer").trials()) == len(specs) // 2
+
+
+def test_complete_cells_keeps_the_cells_where_every_sampler_and_mode_finished():
+    from orchestrator.grid import Grid, expand
+    from orchestrator.snapshot import complete_cells
+
+    grid = Grid.model_validate({"name": "g", "datasets": [{"name": "procedural", "format": "procedural"}],
+                                "samplers": ["rand", "ORB"], "modes": ["pixel", "patch"], "n_poses": [5, 10],
+                                "n_pixels": [100], "n_pts": [16], "seeds": [0, 1], "field": {"type": "exact"}})
+    trials = expand(grid)
+    missing = next(t for t in trials if t.params["sampler"] == "ORB" and t.params["n_poses"] == 10
+                   and t.params["seed"] == 1)
+    kept = complete_cells(trials, {t.trial_id for t in trials} - {missing.trial_id})
+    assert len(kept) == len(trials) - 4  # one of the four cells loses all four of its (sampler, mode) trials
+    assert all((t.params["n_poses"], t.params["seed"]) != (10, 1) for t in kept)
+    assert complete_cells(trials, set()) == []
