@@ -26,8 +26,8 @@ import torch
 
 from nerfloc_core.localise import TrialConfig, load_trial_dataset, run_trial, run_trials_batched
 from nerfloc_core.samplers import SAMPLERS
+from orchestrator.report.order import PAPER_ORDER
 
-ORDER = ["ORB", "ORBrand", "randfix", "rand", "MSER", "MSERrand"]  # the paper's table order
 
 
 def load_field(args, dataset):
@@ -45,7 +45,7 @@ def main() -> None:
     parser.add_argument("--data-root", default=None)
     parser.add_argument("--dataset", default="procedural")
     parser.add_argument("--checkpoint", default=None, help="trained field (default: the procedural exact field)")
-    parser.add_argument("--samplers", nargs="+", default=ORDER, choices=sorted(SAMPLERS))
+    parser.add_argument("--samplers", nargs="+", default=PAPER_ORDER["sampler"], choices=sorted(SAMPLERS))
     parser.add_argument("--mode", default="pixel")
     parser.add_argument("--poses", type=int, default=100)
     parser.add_argument("--pixels", type=int, default=1000)
