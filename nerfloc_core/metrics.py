@@ -1,6 +1,7 @@
-"""Section 5.1 pose errors: the test point [1, 1, 1], translation, viewing direction, geodesic angle.
+"""Section 5.1 pose errors (the test point [1, 1, 1], translation, viewing direction, geodesic
+angle), and the image PSNR.
 
-Every function compares one ground-truth pose ``(4, 4)`` with estimates ``(n, 4, 4)``
+Every pose error compares one ground-truth pose ``(4, 4)`` with estimates ``(n, 4, 4)``
 (camera-to-world, numpy) and returns the mean over the estimates.
 """
 
@@ -9,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 from scipy.spatial.transform import Rotation
 
 TEST_POINT = np.array([1.0, 1.0, 1.0])
@@ -55,3 +57,14 @@ def pose_errors(truth: np.ndarray, estimates: np.ndarray, max_distance: float) -
 def top_indices(weights: np.ndarray, n_top: int) -> np.ndarray:
     """Indices of the ``n_top`` highest weights, highest first (ties: lower index first)."""
     return np.argsort(-np.asarray(weights), kind="stable")[:n_top]
+
+
+def psnr(rendered: torch.Tensor, target: torch.Tensor) -> float:
+    """Peak signal-to-noise ratio in dB, ``-10 log10(mean((clamp(rendered, 0, 1) - target)^2))``, of
+    colours (..., 3) in [0, 1] against a target of the same shape.
+
+    >>> round(psnr(torch.full((2, 3), 0.5), torch.full((2, 3), 0.6)), 6)
+    20.0
+    """
+    mse = torch.mean((rendered.clamp(0, 1) - target) ** 2)
+    return float(-10.0 * torch.log10(mse))

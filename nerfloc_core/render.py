@@ -17,8 +17,8 @@ import torch
 
 from nerfloc_core.datasets.images import write_image
 from nerfloc_core.fields.io import load_field
+from nerfloc_core.metrics import psnr
 from nerfloc_core.renderer import render_image
-from nerfloc_core.train import psnr
 
 
 def parse_pose(values: list[str]) -> torch.Tensor:

@@ -29,6 +29,7 @@ from tqdm import tqdm
 from nerfloc_core.fields.grid import GridField
 from nerfloc_core.fields.io import save_field
 from nerfloc_core.files import atomic_path
+from nerfloc_core.metrics import psnr
 from nerfloc_core.rays import image_pixels, pixel_rays, render_space
 from nerfloc_core.renderer import render_image
 from nerfloc_core.scene import Camera, SceneDataset
@@ -191,11 +192,6 @@ def far_colour(field: GridField, far_coords: torch.Tensor, view_dirs: torch.Tens
     if hit.numel():
         rgb = rgb.index_copy(0, hit, field.colour_at(far_coords[hit], view_dirs[hit]))
     return rgb
-
-
-def psnr(rendered: torch.Tensor, target: torch.Tensor) -> float:
-    mse = torch.mean((rendered.clamp(0, 1) - target) ** 2)
-    return float(-10.0 * torch.log10(mse))
 
 
 @torch.no_grad()

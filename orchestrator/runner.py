@@ -103,7 +103,7 @@ def load_scene_dataset(scene: dict):
 def load_scene_field(scene: dict, device: str):
     field = scene["field"]
     if field["type"] == "exact":
-        from nerfloc_core.datasets.procedural import ProceduralField
+        from nerfloc_core.fields.procedural import ProceduralField
 
         return ProceduralField().to(device)
     from nerfloc_core.fields.io import load_field

@@ -5,7 +5,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from nerfloc_core.likelihood import average_error, weights
-from nerfloc_core.metrics import pose_errors, top_indices
+from nerfloc_core.metrics import pose_errors, psnr, top_indices
 
 
 def test_pure_translation_and_rotation_errors():
@@ -52,3 +52,9 @@ def test_eq2_as_written_is_the_mean_absolute_difference_and_mse_the_texts_readin
     assert torch.allclose(average_error(rendered, observed), torch.tensor([255.0 * 0.4 / 6]))
     assert torch.allclose(average_error(rendered, observed, metric="mse"),
                           torch.tensor([255.0 ** 2 * (0.01 + 0.01 + 0.04) / 6]))
+
+
+def test_psnr_of_a_uniform_error_and_of_clamped_colours():
+    target = torch.full((4, 4, 3), 0.5)
+    assert math.isclose(psnr(target + 0.1, target), 20.0, rel_tol=1e-6)  # mse 0.01
+    assert math.isclose(psnr(torch.full((4, 4, 3), 3.0), torch.full((4, 4, 3), 0.9)), 20.0, rel_tol=1e-5)  # clamped to 1

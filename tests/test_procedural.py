@@ -11,9 +11,8 @@ import torch
 
 from nerfloc_core.datasets import load_dataset
 from nerfloc_core.datasets.blender import load_blender
-from nerfloc_core.datasets.procedural import (CUBE, DISCS, EDGE, SIGMA_MAX, ProceduralField, camera_poses, exact_field,
-                                              forward_frame, load_procedural, procedural_camera, solids,
-                                              write_blender)
+from nerfloc_core.datasets.procedural import camera_poses, exact_field, load_procedural, procedural_camera, write_blender
+from nerfloc_core.fields.procedural import CUBE, DISCS, EDGE, SIGMA_MAX, ProceduralField, forward_frame, solids
 from nerfloc_core.fields.base import Field
 from nerfloc_core.renderer import render_image
 
