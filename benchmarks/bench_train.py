@@ -17,8 +17,10 @@ import torch
 
 from nerfloc_core.datasets import load_dataset
 from nerfloc_core.fields import load_field
+from nerfloc_core.rays import camera_rays
 from nerfloc_core.renderer import render_image, sample_depths
-from nerfloc_core.train import camera_rays, parse_args, train_field
+from nerfloc_core.train import train_field
+from nerfloc_core.train_cli import parse_args
 
 
 def load_average() -> str:

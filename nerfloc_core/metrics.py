@@ -63,8 +63,8 @@ def psnr(rendered: torch.Tensor, target: torch.Tensor) -> float:
     """Peak signal-to-noise ratio in dB, ``-10 log10(mean((clamp(rendered, 0, 1) - target)^2))``, of
     colours (..., 3) in [0, 1] against a target of the same shape.
 
-    >>> round(psnr(torch.full((2, 3), 0.5), torch.full((2, 3), 0.6)), 6)
-    20.0
+    >>> round(psnr(torch.full((2, 3), 0.5), torch.full((2, 3), 0.75)), 2)  # mse 1/16
+    12.04
     """
     mse = torch.mean((rendered.clamp(0, 1) - target) ** 2)
     return float(-10.0 * torch.log10(mse))

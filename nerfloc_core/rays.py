@@ -1,6 +1,9 @@
-"""Camera rays for any set of (poses x pixels), in nerf-pytorch's conventions."""
+"""Camera rays for any set of (poses x pixels), in nerf-pytorch's conventions, and the projection
+of world points back to pixels."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 
@@ -60,3 +63,52 @@ def image_pixels(camera: Camera, device=None) -> torch.Tensor:
         torch.arange(camera.height, device=device), torch.arange(camera.width, device=device), indexing="ij"
     )
     return torch.stack([rows.reshape(-1), cols.reshape(-1)], dim=-1)
+
+
+def project_points(camera: Camera, pose: torch.Tensor, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The pixels world points fall in, seen from one pose: the inverse of :func:`pixel_rays`.
+
+    In the camera frame ``p_c = R^T (p - t)`` (x right, y up, looking down -z), a point at depth
+    ``z = -p_c.z`` is at column ``cx + focal * p_c.x / z`` and row ``cy - focal * p_c.y / z``,
+    rounded to the nearest pixel. pose: (4, 4) camera-to-world; points: (n, 3). Returns pixels
+    (n, 2) long (row, col), and seen (n,) bool: in front of the camera and inside the image (the
+    pixel of a point not seen is (0, 0)).
+    """
+    local = (points - pose[:3, 3]) @ pose[:3, :3]
+    depth = -local[:, 2]
+    col = torch.round(camera.cx + camera.focal * local[:, 0] / depth)
+    row = torch.round(camera.cy - camera.focal * local[:, 1] / depth)
+    seen = (depth > 0) & (col >= 0) & (col < camera.width) & (row >= 0) & (row < camera.height)
+    pixels = torch.stack([row, col], dim=-1).where(seen[:, None], torch.zeros(()))
+    return pixels.long(), seen
+
+
+@dataclass
+class Rays:
+    """Rays in render space (world, or NDC for forward-facing cameras) and what they should show.
+
+    origins, directions: (n, 3) as the renderer samples them (t in [near, far]); view_dirs: (n, 3)
+    unit world directions; colours: (n, 3) target pixel colours (or None).
+    """
+
+    origins: torch.Tensor
+    directions: torch.Tensor
+    view_dirs: torch.Tensor
+    colours: torch.Tensor | None = None
+
+    def __getitem__(self, index) -> "Rays":
+        return Rays(self.origins[index], self.directions[index], self.view_dirs[index],
+                    None if self.colours is None else self.colours[index])
+
+    def __len__(self) -> int:
+        return self.origins.shape[0]
+
+
+def camera_rays(camera: Camera, poses: torch.Tensor, images: torch.Tensor | None = None) -> Rays:
+    """All pixels' rays of poses (P, 4, 4), in render space, P * H * W of them in row-major order
+    per pose; colours from images (P, H, W, 3)."""
+    origins, directions = pixel_rays(camera, poses, image_pixels(camera))
+    origins, directions = origins.reshape(-1, 3), directions.reshape(-1, 3)
+    origins, directions, view_dirs = render_space(camera, origins, directions)
+    colours = None if images is None else images.reshape(-1, 3)
+    return Rays(origins, directions, view_dirs, colours)

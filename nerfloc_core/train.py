@@ -2,11 +2,12 @@
 
 Training marches each ray through the field's box at a fixed spacing (``step_voxels`` voxels,
 jittered), evaluates colour only where a sample carries weight, and composites with the same
-quadrature as :mod:`nerfloc_core.renderer`. The grids start coarse and are resampled to finer
-resolutions as training progresses; the first resampling also shrinks the box to the occupied
-region. Progress is the fraction of ``steps`` done, or of ``minutes`` of training time.
+quadrature as :mod:`nerfloc_core.renderer` (:func:`nerfloc_core.marching.render_marched`). The
+grids start coarse and are resampled to finer resolutions as training progresses; the first
+resampling also shrinks the box to the occupied region (:meth:`GridField.occupied_box`). Progress is the fraction of ``steps`` done, or of ``minutes`` of training time.
 
-CLI: ``python -m nerfloc_core.train --data-root DIR --dataset lego --out DIR [--minutes 10] [--seed 0]``.
+CLI (:mod:`nerfloc_core.train_cli`): ``python -m nerfloc_core.train --data-root DIR --dataset lego --out DIR
+[--minutes 10] [--seed 0]``.
 The out dir receives ``field.pt`` and ``field.json`` (see :mod:`nerfloc_core.fields.io`),
 ``curve.png`` (test PSNR against training time) and ``train_state.pt``, from which a rerun with the
 same out dir resumes.
@@ -14,7 +15,6 @@ same out dir resumes.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -29,8 +29,9 @@ from tqdm import tqdm
 from nerfloc_core.fields.grid import GridField
 from nerfloc_core.fields.io import save_field
 from nerfloc_core.files import atomic_path
+from nerfloc_core.marching import render_marched
 from nerfloc_core.metrics import psnr
-from nerfloc_core.rays import image_pixels, pixel_rays, render_space
+from nerfloc_core.rays import Rays, camera_rays, project_points
 from nerfloc_core.renderer import render_image
 from nerfloc_core.scene import Camera, SceneDataset
 
@@ -77,123 +78,6 @@ class TrainConfig:
             raise ValueError(f"clock must be one of {sorted(CLOCKS)}, got {self.clock!r}")
 
 
-@dataclass
-class Rays:
-    """Rays in render space (world, or NDC for forward-facing cameras) and what they should show.
-
-    origins, directions: (n, 3) as the renderer samples them (t in [near, far]); view_dirs: (n, 3)
-    unit world directions; colours: (n, 3) target pixel colours (or None).
-    """
-
-    origins: torch.Tensor
-    directions: torch.Tensor
-    view_dirs: torch.Tensor
-    colours: torch.Tensor | None = None
-
-    def __getitem__(self, index) -> "Rays":
-        return Rays(self.origins[index], self.directions[index], self.view_dirs[index],
-                    None if self.colours is None else self.colours[index])
-
-    def __len__(self) -> int:
-        return self.origins.shape[0]
-
-
-def camera_rays(camera: Camera, poses: torch.Tensor, images: torch.Tensor | None = None) -> Rays:
-    """All pixels' rays of poses (P, 4, 4), in render space; colours from images (P, H, W, 3)."""
-    origins, directions = pixel_rays(camera, poses, image_pixels(camera))
-    origins, directions = origins.reshape(-1, 3), directions.reshape(-1, 3)
-    origins, directions, view_dirs = render_space(camera, origins, directions)
-    colours = None if images is None else images.reshape(-1, 3)
-    return Rays(origins, directions, view_dirs, colours)
-
-
-def ray_box(origins: torch.Tensor, directions: torch.Tensor, box_min: torch.Tensor, box_max: torch.Tensor,
-            near: float, far: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Entry and exit t (n,) of rays (n, 3) through a box, clipped to [near, far]; empty when t0 >= t1."""
-    safe = torch.where(directions.abs() < 1e-9, torch.full_like(directions, 1e-9), directions)
-    t_a, t_b = (box_min - origins) / safe, (box_max - origins) / safe
-    t0 = torch.minimum(t_a, t_b).amax(dim=-1).clamp(min=near)
-    t1 = torch.maximum(t_a, t_b).amin(dim=-1).clamp(max=far)
-    return t0, t1
-
-
-def march(field: GridField, camera: Camera, rays: Rays, step_len: float, jitter: torch.Tensor | None):
-    """Samples every ``step_len`` (render-space length) along rays inside the field's box.
-
-    jitter: (n,) offsets in [0, 1) of the first sample (None: 0.5). Returns ray index and sample
-    index (m,) of each sample, its points (m, 3), and the samples per ray before clipping to the box.
-    """
-    norms = rays.directions.norm(dim=-1)
-    t0, t1 = ray_box(rays.origins, rays.directions, field.bbox_min, field.bbox_max, camera.near, camera.far)
-    n_samples = int(math.ceil(float((field.bbox_max - field.bbox_min).norm()) / step_len)) + 1
-    offsets = torch.arange(n_samples, dtype=torch.float32)[None, :] + (0.5 if jitter is None else jitter[:, None])
-    t = t0[:, None] + offsets * (step_len / norms)[:, None]  # (n, n_samples)
-    ray_idx, sample_idx = (t < t1[:, None]).nonzero(as_tuple=True)
-    points = rays.origins[ray_idx] + t[ray_idx, sample_idx, None] * rays.directions[ray_idx]
-    return ray_idx, sample_idx, points, n_samples
-
-
-def transmittance(optical_depth: torch.Tensor, ray_idx: torch.Tensor, sample_idx: torch.Tensor, n_rays: int,
-                  n_samples: int) -> torch.Tensor:
-    """T_i = exp(-sum_{j<i} sigma_j delta_j) at each sample; optical_depth: (m,) sigma * delta."""
-    padded = torch.zeros(n_rays, n_samples, dtype=optical_depth.dtype)
-    padded = padded.index_put((ray_idx, sample_idx), optical_depth)
-    before = torch.cumsum(padded, dim=1) - padded
-    return torch.exp(-before[ray_idx, sample_idx])
-
-
-def render_marched(field: GridField, camera: Camera, rays: Rays, step_voxels: float, weight_threshold: float,
-                   jitter: torch.Tensor | None = None) -> torch.Tensor:
-    """Colours (n, 3) of rays rendered by marching (differentiable when grad is enabled).
-
-    A no-grad density pass finds the samples with weight above ``weight_threshold``; only those
-    are evaluated (again, with grad) and composited.
-    """
-    step_len = float(field.voxel_size.min()) * step_voxels
-    ray_idx, sample_idx, points, n_samples = march(field, camera, rays, step_len, jitter)
-    coords = field.normalise(points)
-    with torch.no_grad():
-        sigma = field.density_at(coords)
-        alpha = -torch.expm1(-sigma * step_len)
-        weight = alpha * transmittance(sigma * step_len, ray_idx, sample_idx, len(rays), n_samples)
-        keep = (weight > weight_threshold).nonzero()[:, 0]
-    ray_idx, sample_idx, coords = ray_idx[keep], sample_idx[keep], coords[keep]
-    sigma = field.density_at(coords) if torch.is_grad_enabled() else sigma[keep]
-    rgb = field.colour_at(coords, rays.view_dirs[ray_idx])
-    weight = -torch.expm1(-sigma * step_len) * transmittance(sigma * step_len, ray_idx, sample_idx, len(rays),
-                                                             n_samples)
-    colour = torch.zeros(len(rays), 3).index_add(0, ray_idx, weight[:, None] * rgb)
-    optical_depth = torch.zeros(len(rays)).index_add(0, ray_idx, sigma * step_len)
-    far_coords = field.normalise(rays.origins + camera.far * rays.directions)  # the renderer's last sample
-    far_weight = last_sample_weight(field, far_coords, optical_depth)
-    colour = colour + far_weight[:, None] * far_colour(field, far_coords, rays.view_dirs, far_weight)
-    if camera.white_background:
-        total = torch.zeros(len(rays)).index_add(0, ray_idx, weight) + far_weight
-        colour = colour + (1.0 - total)[:, None]
-    return colour
-
-
-def last_sample_weight(field: GridField, far_coords: torch.Tensor, optical_depth: torch.Tensor) -> torch.Tensor:
-    """(n,) weight of the renderer's last sample, at ``far`` (box coords (n, 3)): its spacing is 1e10,
-    so it takes all the transmittance left (``exp(-optical_depth)``, optical_depth (n,)) wherever
-    the field has density there. Outside the field's box (object scenes) it is 0; in NDC the box
-    reaches the far plane, so what a forward-facing ray sees beyond every sample is the colour
-    there, in training as in :mod:`nerfloc_core.renderer`."""
-    with torch.no_grad():
-        opaque = (field.density_at(far_coords) > 0).float()
-    return opaque * torch.exp(-optical_depth)
-
-
-def far_colour(field: GridField, far_coords: torch.Tensor, view_dirs: torch.Tensor, far_weight: torch.Tensor
-               ) -> torch.Tensor:
-    """(n, 3) colour at box coords (n, 3), evaluated only where ``far_weight`` (n,) is non-zero."""
-    hit = (far_weight.detach() > 0).nonzero()[:, 0]
-    rgb = torch.zeros(far_coords.shape[0], 3)
-    if hit.numel():
-        rgb = rgb.index_copy(0, hit, field.colour_at(far_coords[hit], view_dirs[hit]))
-    return rgb
-
-
 @torch.no_grad()
 def marched_test_psnr(field: GridField, dataset: SceneDataset, config: TrainConfig, views: int | None = None,
                       chunk_rays: int = 8192) -> float:
@@ -232,25 +116,6 @@ def stage_resolution(box_min, box_max, longest: int) -> list[int]:
     extent = torch.as_tensor(box_max) - torch.as_tensor(box_min)
     voxel = float(extent.max()) / (longest - 1)
     return [max(2, int(round(float(e) / voxel)) + 1) for e in extent]
-
-
-@torch.no_grad()
-def occupied_box(field: GridField, config: TrainConfig) -> tuple[list[float], list[float]]:
-    """The box around vertices whose alpha over one voxel exceeds ``occupied_alpha``, with a margin,
-    inside the current box (the whole box if nothing is occupied)."""
-    voxel = float(field.voxel_size.min())
-    raw = field.density[0, 0]
-    sigma = field.density_scale * torch.nn.functional.softplus(raw + field.density_shift)
-    occupied = (-torch.expm1(-sigma * voxel) > config.occupied_alpha).nonzero()  # (k, 3) as (z, y, x)
-    if occupied.shape[0] == 0:
-        return field.bbox_min.tolist(), field.bbox_max.tolist()
-    index_min, index_max = occupied.amin(0).flip(0).float(), occupied.amax(0).flip(0).float()
-    low = field.bbox_min + index_min * field.voxel_size
-    high = field.bbox_min + index_max * field.voxel_size
-    margin = config.shrink_margin * (high - low) + field.voxel_size
-    low = torch.maximum(low - margin, field.bbox_min)
-    high = torch.minimum(high + margin, field.bbox_max)
-    return low.tolist(), high.tolist()
 
 
 def make_optimizer(field: GridField, config: TrainConfig) -> torch.optim.Optimizer:
@@ -322,7 +187,7 @@ def new_state(dataset: SceneDataset, rays: Rays, config: TrainConfig) -> TrainSt
     field = initial_field(*initial_box(dataset, rays, config), config)
     if config.carve_background and dataset.camera.white_background:
         carve(field, dataset)
-        field = initial_field(*occupied_box(field, config), config)
+        field = initial_field(*field.occupied_box(config.occupied_alpha, config.shrink_margin), config)
         carve(field, dataset)
     return TrainState(field, make_optimizer(field, config), torch.Generator().manual_seed(config.seed))
 
@@ -331,31 +196,21 @@ def new_state(dataset: SceneDataset, rays: Rays, config: TrainConfig) -> TrainSt
 def carve(field: GridField, dataset: SceneDataset, background: float = 0.999, dilate: int = 1) -> None:
     """Space carving: make empty every vertex that some train view sees at a pure-background pixel
     (all channels >= ``background``), then grow what is left by ``dilate`` voxels."""
-    camera = dataset.camera
     images, poses = dataset.split("train")
     is_background = (images >= background).all(dim=-1).reshape(images.shape[0], -1)  # (n_views, H * W)
-    nx, ny, nz = field.resolution
-    axes = [torch.linspace(float(lo), float(hi), n) for lo, hi, n in zip(field.bbox_min, field.bbox_max, (nx, ny, nz))]
-    zz, yy, xx = torch.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
-    vertices = torch.stack([xx, yy, zz], dim=-1).reshape(-1, 3)
+    vertices = field.vertex_positions().reshape(-1, 3)
     empty = torch.zeros(vertices.shape[0], dtype=torch.bool)
     for background_pixels, pose in zip(is_background, poses):
-        local = (vertices - pose[:3, 3]) @ pose[:3, :3]  # camera axes: x right, y up, looking down -z
-        depth = -local[:, 2]
-        col = torch.round(camera.cx + camera.focal * local[:, 0] / depth)
-        row = torch.round(camera.cy - camera.focal * local[:, 1] / depth)
-        seen = (depth > 0) & (col >= 0) & (col < camera.width) & (row >= 0) & (row < camera.height)
-        pixel = torch.where(seen, row * camera.width + col, torch.zeros_like(row)).long()
-        empty |= seen & background_pixels[pixel]
-    solid = (~empty).reshape(1, 1, nz, ny, nx).float()
+        pixels, seen = project_points(dataset.camera, pose, vertices)
+        empty |= seen & background_pixels[pixels[:, 0] * dataset.camera.width + pixels[:, 1]]
+    solid = (~empty).reshape(1, 1, *field.density.shape[2:]).float()
     solid = torch.nn.functional.max_pool3d(solid, 2 * dilate + 1, stride=1, padding=dilate)[0, 0] > 0
-    with torch.no_grad():  # in place on the parameter, so its version (and GridField's caches) follow
-        field.density[0, 0][~solid] = -30.0
+    field.density[0, 0][~solid] = -30.0  # in place on the parameter, so its version (and GridField's caches) follow
 
 
 def enter_stage(state: TrainState, config: TrainConfig, stage: int) -> None:
     """Resample the field to the stage's resolution (the first resampling shrinks the box)."""
-    box_min, box_max = (occupied_box(state.field, config) if state.stage == 0
+    box_min, box_max = (state.field.occupied_box(config.occupied_alpha, config.shrink_margin) if state.stage == 0
                         else (state.field.bbox_min.tolist(), state.field.bbox_max.tolist()))
     resolution = stage_resolution(box_min, box_max, config.resolutions[stage])
     state.field = state.field.resampled(box_min, box_max, resolution)
@@ -404,35 +259,24 @@ def train_field(dataset: SceneDataset, config: TrainConfig, out_dir: str | Path,
                 on_progress: Callable[[TrainProgress], None] | None = None) -> TrainSummary:
     """Train (or resume training, from ``out_dir/train_state.pt``) a grid field; evaluate; save.
     ``on_progress``, if given, is called after every step (the caller throttles what it reports)."""
-    out_dir = Path(out_dir)
+    out_dir, camera = Path(out_dir), dataset.camera
     out_dir.mkdir(parents=True, exist_ok=True)
     state_path = out_dir / STATE_FILE
     images, poses = dataset.split("train")
-    rays = camera_rays(dataset.camera, poses, images)
+    rays = camera_rays(camera, poses, images)
     state = TrainState.load(state_path, config) if state_path.exists() else new_state(dataset, rays, config)
-    total = config.steps if config.steps > 0 else int(60 * config.minutes)
-    bar = tqdm(total=total, initial=state.step if config.steps > 0 else int(state.seconds), disable=not progress_bar,
-               unit="step" if config.steps > 0 else "s", desc=f"train {dataset.name}")
-    last_eval = state.curve[-1]["seconds"] if state.curve else 0.0
-    last_save = state.seconds
-    while progress_of(state, config) < 1.0:
-        stage = stage_at(config, progress_of(state, config))
-        if stage != state.stage:
-            enter_stage(state, config, stage)
-        set_learning_rate(state.optimizer, config, progress_of(state, config))
-        clock, started, wall_started = CLOCKS[config.clock], CLOCKS[config.clock](), time.perf_counter()
-        loss, batch_psnr = train_step(state, rays, dataset.camera, config)
-        state.seconds += clock() - started
-        state.wall_seconds += time.perf_counter() - wall_started
+    bar = step_bar(state, config, f"train {dataset.name}", progress_bar)
+    last_eval, last_save = (state.curve[-1]["seconds"] if state.curve else 0.0), state.seconds
+    while (progress := progress_of(state, config)) < 1.0:
+        if stage_at(config, progress) != state.stage:
+            enter_stage(state, config, stage_at(config, progress))
+        set_learning_rate(state.optimizer, config, progress)
+        loss, batch_psnr = timed_step(state, rays, camera, config)
         bar.update(1 if config.steps > 0 else int(state.seconds) - bar.n)
         bar.set_postfix(loss=f"{loss:.4f}", psnr=f"{batch_psnr:.2f}", res=max(state.field.resolution))
         if state.seconds - last_eval >= config.eval_every_s:
             last_eval = state.seconds
-            state.curve.append({"seconds": round(state.seconds, 2), "wall_seconds": round(state.wall_seconds, 2),
-                                "step": state.step,
-                                "psnr": marched_test_psnr(state.field, dataset, config, config.curve_views)})
-            bar.write(f"step {state.step} at {state.seconds:.0f} s: test PSNR {state.curve[-1]['psnr']:.2f} dB "
-                      f"({config.curve_views} views)")
+            bar.write(add_curve_point(state, dataset, config))
         if state.seconds - last_save >= config.checkpoint_every_s:
             last_save = state.seconds
             state.save(state_path, config)
@@ -442,6 +286,31 @@ def train_field(dataset: SceneDataset, config: TrainConfig, out_dir: str | Path,
     bar.close()
     state.save(state_path, config)
     return finish(state, dataset, config, out_dir)
+
+
+def step_bar(state: TrainState, config: TrainConfig, desc: str, enabled: bool) -> tqdm:
+    """A bar over the run's steps, or over its seconds when it runs for ``minutes``."""
+    by_steps = config.steps > 0
+    return tqdm(total=config.steps if by_steps else int(60 * config.minutes),
+                initial=state.step if by_steps else int(state.seconds), disable=not enabled,
+                unit="step" if by_steps else "s", desc=desc)
+
+
+def timed_step(state: TrainState, rays: Rays, camera: Camera, config: TrainConfig) -> tuple[float, float]:
+    """:func:`train_step`, its time added to ``state.seconds`` (the config's clock) and ``state.wall_seconds``."""
+    clock, started, wall_started = CLOCKS[config.clock], CLOCKS[config.clock](), time.perf_counter()
+    loss, batch_psnr = train_step(state, rays, camera, config)
+    state.seconds += clock() - started
+    state.wall_seconds += time.perf_counter() - wall_started
+    return loss, batch_psnr
+
+
+def add_curve_point(state: TrainState, dataset: SceneDataset, config: TrainConfig) -> str:
+    """Append the marched test PSNR on ``curve_views`` views to the PSNR curve; returns a line saying it."""
+    psnr_now = marched_test_psnr(state.field, dataset, config, config.curve_views)
+    state.curve.append({"seconds": round(state.seconds, 2), "wall_seconds": round(state.wall_seconds, 2),
+                        "step": state.step, "psnr": psnr_now})
+    return f"step {state.step} at {state.seconds:.0f} s: test PSNR {psnr_now:.2f} dB ({config.curve_views} views)"
 
 
 def finish(state: TrainState, dataset: SceneDataset, config: TrainConfig, out_dir: Path) -> TrainSummary:
@@ -482,38 +351,7 @@ def plot_curve(curve: list, test_psnr: dict, name: str, path: Path) -> None:
     plt.close(fig)
 
 
-def parse_args(argv=None) -> tuple[argparse.Namespace, TrainConfig]:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--data-root", default=None, help="data root (else $NERFLOC_DATA_ROOT, else ./data)")
-    parser.add_argument("--dataset", required=True, help="scene name, e.g. lego, fern, procedural")
-    parser.add_argument("--format", default=None, help="blender, llff or procedural (default: from the name)")
-    parser.add_argument("--out", required=True, help="output directory (rerun with it to resume)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
-    for knob in dataclasses.fields(TrainConfig):
-        default = knob.default
-        if isinstance(default, tuple):
-            parser.add_argument(f"--{knob.name.replace('_', '-')}", type=type(default[0]), nargs="+", default=default)
-        else:
-            parser.add_argument(f"--{knob.name.replace('_', '-')}", type=type(default), default=default)
-    args = parser.parse_args(argv)
-    config = TrainConfig(**{knob.name: getattr(args, knob.name) for knob in dataclasses.fields(TrainConfig)})
-    return args, config
-
-
-def main(argv=None) -> None:
-    from nerfloc_core.datasets import load_dataset
-
-    args, config = parse_args(argv)
-    if args.threads > 0:
-        torch.set_num_threads(args.threads)
-    dataset = load_dataset(args.dataset, args.format, args.data_root)
-    summary = train_field(dataset, config, args.out, progress_bar=not args.quiet)
-    meta = summary.metadata
-    print(f"{meta['dataset']}: {meta['steps']} steps in {meta['train_seconds']:.0f} s; test PSNR over "
-          f"{meta['test_views']} views: " + ", ".join(f"{k} {v:.2f} dB" for k, v in meta["test_psnr"].items()))
-    print(f"wrote {summary.field_path} and {summary.field_path.with_suffix('.json')}")
-
-
 if __name__ == "__main__":
+    from nerfloc_core.train_cli import main
+
     main()

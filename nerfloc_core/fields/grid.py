@@ -37,6 +37,14 @@ def inverse_softplus(y: float) -> float:
     return y + math.log(-math.expm1(-y))
 
 
+def vertex_positions(bbox_min, bbox_max, resolution) -> torch.Tensor:
+    """(nz, ny, nx, 3) world (x, y, z) of the vertices of a grid with ``resolution`` = (nx, ny, nz)
+    vertices whose corners are the box's (the grids' (D, H, W) order)."""
+    axes = [torch.linspace(float(lo), float(hi), int(n)) for lo, hi, n in zip(bbox_min, bbox_max, resolution)]
+    zz, yy, xx = torch.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
+    return torch.stack([xx, yy, zz], dim=-1)
+
+
 class GridField(Field):
     """Dense voxel grids over ``[bbox_min, bbox_max]`` with ``resolution`` = (nx, ny, nz) vertices.
 
@@ -92,9 +100,37 @@ class GridField(Field):
         """sigma (n,) at box coords (n, 3): 0 outside the box and below ``min_sigma``."""
         return self.activate(self.sample(self.density, coords)[:, 0], coords)
 
+    def vertex_positions(self) -> torch.Tensor:
+        """(nz, ny, nx, 3) world positions of the grid's vertices (:func:`vertex_positions`)."""
+        return vertex_positions(self.bbox_min, self.bbox_max, self.resolution)
+
+    def sigma(self, raw: torch.Tensor) -> torch.Tensor:
+        """``density_scale * softplus(raw + density_shift)`` of raw densities (any shape), before the
+        ``min_sigma`` cut and the box."""
+        return self.density_scale * F.softplus(raw + self.density_shift)
+
+    def vertex_sigma(self) -> torch.Tensor:
+        """(nz, ny, nx) :meth:`sigma` at the grid's vertices (no ``min_sigma`` cut)."""
+        return self.sigma(self.density[0, 0])
+
+    @torch.no_grad()
+    def occupied_box(self, alpha: float, margin: float) -> tuple[list[float], list[float]]:
+        """(low, high) corners of the box around the vertices whose alpha over one (smallest) voxel,
+        ``1 - exp(-sigma * voxel)``, exceeds ``alpha``, grown by ``margin`` of its size plus one
+        voxel and kept inside the field's box; the field's box when none does."""
+        voxel = float(self.voxel_size.min())
+        occupied = (-torch.expm1(-self.vertex_sigma() * voxel) > alpha).nonzero()  # (k, 3) as (z, y, x)
+        if occupied.shape[0] == 0:
+            return self.bbox_min.tolist(), self.bbox_max.tolist()
+        index_min, index_max = occupied.amin(0).flip(0).float(), occupied.amax(0).flip(0).float()
+        low = self.bbox_min + index_min * self.voxel_size
+        high = self.bbox_min + index_max * self.voxel_size
+        grow = margin * (high - low) + self.voxel_size
+        return torch.maximum(low - grow, self.bbox_min).tolist(), torch.minimum(high + grow, self.bbox_max).tolist()
+
     def activate(self, raw: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
         """sigma (n,) from raw densities (n,) at box coords (n, 3): 0 outside the box and below ``min_sigma``."""
-        sigma = self.density_scale * F.softplus(raw + self.density_shift)
+        sigma = self.sigma(raw)
         inside = (coords.abs() <= 1.0).all(dim=-1)
         return torch.where(inside & (sigma >= self.min_sigma), sigma, torch.zeros_like(sigma))
 
@@ -178,8 +214,7 @@ class GridField(Field):
                 raw = self.density.detach()
                 largest = F.max_pool3d(raw, kernel_size=2, stride=1)
                 margin = 1e-5 * F.max_pool3d(raw.abs(), kernel_size=2, stride=1) + 1e-6
-                reachable = (self.density_scale * F.softplus(largest + margin + self.density_shift)
-                             >= self.min_sigma).float()
+                reachable = (self.sigma(largest + margin) >= self.min_sigma).float()
                 occupied = F.max_pool3d(reachable, kernel_size=3, stride=1, padding=1)[0, 0] > 0
                 table = torch.cat([raw, self.features.detach()], dim=1)[0].permute(1, 2, 3, 0)
                 width = -(-table.shape[-1] // 16) * 16  # rows of whole 64-byte cache lines: 12% faster gathers
@@ -209,11 +244,10 @@ class GridField(Field):
         config = self.config() | {"bbox_min": bbox_min, "bbox_max": bbox_max, "resolution": resolution}
         new = GridField(**config)
         new.colour_mlp.load_state_dict(self.colour_mlp.state_dict())
-        axes = [torch.linspace(float(lo), float(hi), int(n)) for lo, hi, n in zip(bbox_min, bbox_max, resolution)]
-        zz, yy, xx = torch.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
-        coords = self.normalise(torch.stack([xx, yy, zz], dim=-1).reshape(-1, 3)).clamp(-1.0, 1.0)
+        vertices = vertex_positions(bbox_min, bbox_max, resolution)
+        coords = self.normalise(vertices.reshape(-1, 3)).clamp(-1.0, 1.0)
         for name in ("density", "features"):
             values = self.sample(getattr(self, name), coords)  # (n_vertices, C), zero outside the old box
-            grid = values.t().reshape(1, -1, *zz.shape).contiguous(memory_format=torch.channels_last_3d)
+            grid = values.t().reshape(1, -1, *vertices.shape[:3]).contiguous(memory_format=torch.channels_last_3d)
             getattr(new, name).copy_(grid)
         return new
