@@ -4,7 +4,8 @@ Training marches each ray through the field's box at a fixed spacing (``step_vox
 jittered), evaluates colour only where a sample carries weight, and composites with the same
 quadrature as :mod:`nerfloc_core.renderer` (:func:`nerfloc_core.marching.render_marched`). The
 grids start coarse and are resampled to finer resolutions as training progresses; the first
-resampling also shrinks the box to the occupied region (:meth:`GridField.occupied_box`). Progress is the fraction of ``steps`` done, or of ``minutes`` of training time.
+resampling also shrinks the box to the occupied region (:meth:`GridField.occupied_box`). Progress
+is the fraction of ``steps`` done, or of ``minutes`` of training time.
 
 CLI (:mod:`nerfloc_core.train_cli`): ``python -m nerfloc_core.train --data-root DIR --dataset lego --out DIR
 [--minutes 10] [--seed 0]``.

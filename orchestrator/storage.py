@@ -47,6 +47,7 @@ TRIALS_SCHEMA = pa.schema([
     ("status", pa.string()), ("error_message", pa.string()), ("attempts", pa.int64()),
     ("params_json", pa.string()), ("launch_id", pa.string()), ("attempt_id", pa.string()),
     ("worker", pa.string()), ("finished_at", pa.timestamp("us", tz="UTC")),
+    ("resampler", pa.string()),  # null in rows written before it existed: the paper's
 ])
 ITERATIONS_SCHEMA = pa.schema([
     ("trial_id", pa.string()), ("iteration", pa.int64()), ("error_pct", pa.float64()),

@@ -58,3 +58,8 @@ def test_psnr_of_a_uniform_error_and_of_clamped_colours():
     target = torch.full((4, 4, 3), 0.5)
     assert math.isclose(psnr(target + 0.1, target), 20.0, rel_tol=1e-6)  # mse 0.01
     assert math.isclose(psnr(torch.full((4, 4, 3), 3.0), torch.full((4, 4, 3), 0.9)), 20.0, rel_tol=1e-5)  # clamped to 1
+
+
+def test_an_unknown_true_pose_gives_nan_errors_not_an_exception():
+    errors = pose_errors(np.full((4, 4), np.nan), np.eye(4)[None], 12.0)
+    assert all(np.isnan(value) for value in vars(errors).values())
