@@ -1,7 +1,7 @@
 """The driver's record of finished trials: Parquet rows (``trial_rows``), MLflow, the progress bar.
 
 Every outcome a worker returns becomes one trials row and its iterations rows (the columns of
-``orchestrator.storage.TRIALS_SCHEMA`` / ``ITERATIONS_SCHEMA``), buffered and written as one part
+``orchestrator.records``), buffered and written as one part
 file every ``FLUSH_SECONDS`` (or ``FLUSH_ROWS`` rows); a row goes to MLflow only once its part
 file is written, so MLflow holds only what Parquet holds.
 """
@@ -17,25 +17,22 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from orchestrator import records
 from orchestrator.grid import TrialSpec
 from orchestrator.storage import ResultStore, utc_now
 
 FLUSH_SECONDS, FLUSH_ROWS = 2.0, 256
-
-TRIAL_COLUMNS_FROM_PARAMS = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed",
-                             "iterations", "sigma_e")
 
 
 def trial_rows(spec, outcome: dict, attempts: int, launch_id: str, field: str) -> tuple[dict, list[dict]]:
     """The trials row and iterations rows of one finished trial attempt (a grid TrialSpec and a
     worker outcome, see orchestrator.runner)."""
     attempt_id = uuid.uuid4().hex
-    row = {**{k: spec.params[k] for k in TRIAL_COLUMNS_FROM_PARAMS}, **outcome["metrics"],
+    row = {**records.from_params(spec.params), **outcome["metrics"],
            "trial_id": spec.trial_id, "field": f"{field}:{spec.field_key}", "status": outcome["status"],
            "error_message": outcome["error_message"], "attempts": attempts,
            "params_json": json.dumps(spec.params, sort_keys=True), "launch_id": launch_id,
-           "attempt_id": attempt_id, "worker": outcome.get("worker"), "finished_at": utc_now(),
-           "resampler": spec.params.get("resampler", "paper")}
+           "attempt_id": attempt_id, "worker": outcome.get("worker"), "finished_at": utc_now()}
     iterations = [{**it, "trial_id": spec.trial_id, "attempt_id": attempt_id} for it in outcome["iterations"]]
     return row, iterations
 

@@ -20,13 +20,12 @@ from pathlib import Path
 
 import torch
 
+from orchestrator import records
 from orchestrator.grid import DatasetSpec
 from orchestrator.storage import is_local, open_location, published, read_file
 
-METRICS = ("query_view", "error_pct", "translation_error_pct", "rotation_error_pct", "rotation_error_deg",
-           "forward_passes", "points_evaluated", "forward_passes_to_10pct", "n_pixels_rendered", "wall_seconds")
-ITERATION_FIELDS = ("iteration", "error_pct", "translation_error_pct", "rotation_error_pct",
-                    "rotation_error_deg", "best_weight", "cumulative_forward_passes", "cumulative_points_evaluated")
+METRICS = records.names(records.TRIAL_COLUMNS, source="result")  # TrialResult attributes an outcome carries
+ITERATION_FIELDS = records.names(records.ITERATION_COLUMNS, source="result")
 
 
 def read_bytes(location: str) -> bytes:

@@ -35,27 +35,8 @@ import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
 from nerfloc_core.files import atomic_path
+from orchestrator.records import ITERATIONS_SCHEMA, TRIALS_SCHEMA
 
-TRIALS_SCHEMA = pa.schema([
-    ("trial_id", pa.string()), ("dataset", pa.string()), ("sampler", pa.string()), ("mode", pa.string()),
-    ("n_poses", pa.int64()), ("n_pixels", pa.int64()), ("n_pts", pa.int64()), ("seed", pa.int64()),
-    ("query_view", pa.int64()), ("iterations", pa.int64()), ("sigma_e", pa.float64()),
-    ("error_pct", pa.float64()), ("translation_error_pct", pa.float64()),
-    ("rotation_error_pct", pa.float64()), ("rotation_error_deg", pa.float64()),
-    ("forward_passes", pa.int64()), ("points_evaluated", pa.int64()), ("forward_passes_to_10pct", pa.int64()),
-    ("n_pixels_rendered", pa.int64()), ("wall_seconds", pa.float64()), ("field", pa.string()),
-    ("status", pa.string()), ("error_message", pa.string()), ("attempts", pa.int64()),
-    ("params_json", pa.string()), ("launch_id", pa.string()), ("attempt_id", pa.string()),
-    ("worker", pa.string()), ("finished_at", pa.timestamp("us", tz="UTC")),
-    ("resampler", pa.string()),  # null in rows written before it existed: the paper's
-])
-ITERATIONS_SCHEMA = pa.schema([
-    ("trial_id", pa.string()), ("iteration", pa.int64()), ("error_pct", pa.float64()),
-    ("translation_error_pct", pa.float64()), ("rotation_error_pct", pa.float64()),
-    ("rotation_error_deg", pa.float64()), ("best_weight", pa.float64()),
-    ("cumulative_forward_passes", pa.int64()), ("cumulative_points_evaluated", pa.int64()),
-    ("attempt_id", pa.string()),
-])
 TABLES = {"trials": TRIALS_SCHEMA, "iterations": ITERATIONS_SCHEMA}
 
 

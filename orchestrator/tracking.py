@@ -32,12 +32,12 @@ os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")  # one l
 from mlflow.entities import Metric, Param, RunTag, ViewType  # noqa: E402
 from mlflow.tracking import MlflowClient  # noqa: E402
 
+from orchestrator import records  # noqa: E402
 from orchestrator.storage import ResultStore, local_path  # noqa: E402
 
-FINAL_METRICS = ("error_pct", "translation_error_pct", "rotation_error_pct", "rotation_error_deg",
-                 "forward_passes", "points_evaluated", "forward_passes_to_10pct", "n_pixels_rendered", "wall_seconds")
-STEP_METRICS = ("error_pct", "translation_error_pct", "rotation_error_pct", "rotation_error_deg",
-                "best_weight", "cumulative_forward_passes")
+FINAL_METRICS = records.names(records.TRIAL_COLUMNS, mlflow="metric")
+STEP_METRICS = records.names(records.ITERATION_COLUMNS, mlflow="metric")  # logged by iteration
+ROW_PARAMS = [c for c in records.TRIAL_COLUMNS if c.mlflow == "param"]  # params beside the trial's settings
 TAG = "nerfloc."  # prefix of this project's tags
 EXPERIMENT_KIND_TAG, EXPERIMENT_KIND = "mlflow.experimentKind", "custom_model_development"
 
@@ -66,9 +66,11 @@ def run_name(params: dict) -> str:
 
 def trial_payload(row: dict, iteration_rows: list[dict], commit: str) -> tuple[list, list, list]:
     """(params, metrics, tags) of one trial attempt's child run."""
-    params = {**json.loads(row["params_json"]), "field": row["field"]}
-    if is_number(row.get("query_view")):  # a failed attempt may have none
-        params["query_view"] = int(row["query_view"])
+    params = json.loads(row["params_json"])
+    for column in ROW_PARAMS:  # a failed attempt may have no result (query_view)
+        value = row.get(column.name)
+        if isinstance(value, str) or is_number(value):
+            params[column.name] = int(value) if column.type == records.INT else value
     stamp = int(time.time() * 1000)
     metrics = [Metric(key, float(row[key]), stamp, 0) for key in FINAL_METRICS if is_number(row.get(key))]
     metrics += [Metric(f"{key}_by_iteration", float(it[key]), stamp, int(it["iteration"]))
