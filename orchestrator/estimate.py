@@ -10,8 +10,8 @@ fitted per dataset by least squares on, in order of preference,
 1. the dataset's finished trials in the results location (``wall_seconds`` as the launch measured
    them, so under a launch's own conditions), when there are at least MIN_FINISHED with two or
    more distinct sizes;
-2. CALIBRATION_TRIALS of the grid's own trials run now on one thread, with the dataset's trained
-   field: its smallest trial and the one nearest CALIBRATION_POINTS forward passes;
+2. calibration trials of the grid's own run now on one thread, with the dataset's trained field:
+   its smallest trial and, per sampler, the one nearest CALIBRATION_POINTS forward passes;
 
 and summed over the trials not yet done, divided by the worker slots. Datasets with neither
 (missing data, a field not trained yet) are timed from a synthetic render (the launch's older
@@ -29,7 +29,7 @@ import pandas as pd
 from orchestrator.grid import Grid, TrialSpec
 
 MIN_FINISHED = 10
-CALIBRATION_POINTS = 1.5e7  # forward passes of the larger calibration trial (a few seconds on a CPU)
+CALIBRATION_POINTS = 5e6  # forward passes of the larger calibration trials (about a second each on a CPU)
 
 
 @dataclass(frozen=True)
@@ -66,11 +66,17 @@ def cost_from_finished(finished: pd.DataFrame, dataset: str) -> TrialCost | None
 
 
 def calibration_trials(trials: list[TrialSpec]) -> list[TrialSpec]:
-    """A dataset's smallest trial and its trial nearest CALIBRATION_POINTS forward passes (one
-    trial when they are the same)."""
+    """A dataset's smallest trial, and per sampler its trial nearest CALIBRATION_POINTS forward
+    passes (samplers cost differently per forward pass: on an object scene random pixels mostly
+    see empty space, which is skipped, MSER's lie on the object)."""
     by_size = sorted(trials, key=lambda t: t.forward_passes)
-    nearest = min(by_size, key=lambda t: abs(np.log(t.forward_passes / CALIBRATION_POINTS)))
-    return [by_size[0]] if nearest is by_size[0] else [by_size[0], nearest]
+    chosen = [by_size[0]]
+    for sampler in dict.fromkeys(t.params["sampler"] for t in by_size):
+        own = [t for t in by_size if t.params["sampler"] == sampler]
+        nearest = min(own, key=lambda t: abs(np.log(t.forward_passes / CALIBRATION_POINTS)))
+        if nearest is not by_size[0]:
+            chosen.append(nearest)
+    return chosen
 
 
 def cost_from_calibration(trials: list[TrialSpec], field, dataset) -> TrialCost:
@@ -92,8 +98,8 @@ def cost_from_calibration(trials: list[TrialSpec], field, dataset) -> TrialCost:
     finally:
         torch.set_num_threads(threads)
     sizes = [t.forward_passes for t in chosen]
-    if len(chosen) == 1:
-        return TrialCost(0.0, seconds[0] / sizes[0], "1 calibration trial now")
+    if len(set(sizes)) == 1:
+        return TrialCost(0.0, sum(seconds) / sum(sizes), f"{len(chosen)} calibration trial(s) now")
     return fit_cost(sizes, seconds, f"{len(chosen)} calibration trials now")
 
 

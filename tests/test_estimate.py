@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from orchestrator.estimate import TrialCost, calibration_trials, cost_from_finished, estimate_lines, fit_cost
+from orchestrator.estimate import CALIBRATION_POINTS, TrialCost, calibration_trials, cost_from_finished, estimate_lines, fit_cost
 from orchestrator.grid import Grid, expand
 
 REPO = Path(__file__).resolve().parents[1]
@@ -40,13 +40,15 @@ def test_finished_trials_are_used_only_with_enough_rows_of_two_sizes():
     assert cost_from_finished(rows, "fern") is None
 
 
-def test_calibration_takes_the_smallest_trial_and_the_one_nearest_the_target_size():
-    trials = expand(Grid.model_validate({**GRID, "n_poses": [5, 45, 100], "n_pixels": [100, 500, 1000],
-                                          "n_pts": [16, 64], "iterations": 20}))
+def test_calibration_takes_the_smallest_trial_and_per_sampler_the_one_nearest_the_target_size():
+    trials = expand(Grid.model_validate({**GRID, "samplers": ["rand", "MSERrand"], "n_poses": [5, 45, 100],
+                                          "n_pixels": [100, 500, 1000], "n_pts": [16, 64], "iterations": 20}))
     sizes = {n_poses * n_pixels * n_pts * 20 for n_poses in (5, 45, 100) for n_pixels in (100, 500, 1000)
              for n_pts in (16, 64)}
     chosen = calibration_trials([t for t in trials if t.dataset.name == "procedural"])
-    assert [t.forward_passes for t in chosen] == [min(sizes), min(sizes, key=lambda s: abs(np.log(s / 1.5e7)))]
+    target = min(sizes, key=lambda s: abs(np.log(s / CALIBRATION_POINTS)))
+    assert [(t.params["sampler"], t.forward_passes) for t in chosen] == [
+        ("rand", min(sizes)), ("rand", target), ("MSERrand", target)]
 
 
 def test_the_estimate_sums_each_datasets_line_over_the_trials_left_per_worker():
@@ -76,7 +78,7 @@ def test_a_dry_run_times_calibration_trials_of_the_grid_itself(tmp_path):
                          cwd=REPO, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert "estimate:" in out.stdout and "on 1 worker for the 8 trials left" in out.stdout
-    assert out.stdout.count("2 calibration trials now") == 2
+    assert out.stdout.count("2 calibration trials now") == 2  # the smallest, and rand's nearest the target size
     assert "timing procedural" in out.stderr
 
 
