@@ -5,6 +5,7 @@ datasets:
 - name: lego
   format: blender
   path: null
+  resamplers: null
   options: {}
   train: {}
   trial: {}
@@ -14,6 +15,7 @@ datasets:
 - name: drums
   format: blender
   path: null
+  resamplers: null
   options: {}
   train: {}
   trial: {}
@@ -21,6 +23,7 @@ datasets:
 - name: chair
   format: blender
   path: null
+  resamplers: null
   options: {}
   train: {}
   trial: {}
@@ -28,6 +31,7 @@ datasets:
 - name: fern
   format: llff
   path: null
+  resamplers: null
   options: {}
   train:
     batch_rays: 4096
@@ -49,6 +53,7 @@ datasets:
 - name: flower
   format: llff
   path: null
+  resamplers: null
   options: {}
   train:
     batch_rays: 4096
@@ -99,9 +104,11 @@ n_pts:
 - 64
 seeds:
 - 0
+resamplers: null
 iterations: 20
 sigma_e: 2.0
-trial: {}
+trial:
+  orb_detector: opencv
 field:
   type: grid
   train:
@@ -112,7 +119,7 @@ resources:
   num_cpus: 1.0
   num_gpus: 0.25
   workers: null
-  batch_trials: 1
+  batch_trials: 4
   trials_per_call: 2
   max_retries: 2
   train_num_gpus: 1.0
