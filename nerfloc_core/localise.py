@@ -34,13 +34,10 @@ or localise a photo of the scene, whose pose is unknown (``--image``; :mod:`nerf
 
 from __future__ import annotations
 
-import argparse
 import difflib
-import json
 import time
 import zlib
 from dataclasses import asdict, dataclass, field as dataclass_field
-from pathlib import Path
 from typing import Callable, Generator
 
 import numpy as np
@@ -470,7 +467,7 @@ def run_trials_batched(configs: list[TrialConfig], field: Field, dataset: SceneD
     return [trial_result(config, started[i][0], traces[i], wall) for i, config in enumerate(configs)]
 
 
-# ---- command line -----------------------------------------------------------------------------
+# ---- loading --------------------------------------------------------------------------------
 
 def load_trial_dataset(name: str, format: str | None = None, data_root=None, query_images: bool = True,
                        **options) -> SceneDataset:
@@ -484,119 +481,7 @@ def load_trial_dataset(name: str, format: str | None = None, data_root=None, que
     return load_dataset(name, format, data_root, **options)
 
 
-def load_trial_field(args, dataset: SceneDataset, device) -> Field:
-    """The field named on the command line: ``--checkpoint PATH`` or ``--field exact`` (procedural scenes)."""
-    if args.field == "exact":
-        if dataset.source != "procedural":
-            raise SystemExit("--field exact is only known for the procedural scenes")
-        from nerfloc_core.datasets.procedural import exact_field
+if __name__ == "__main__":  # the command line lives in nerfloc_core.localise_cli
+    from nerfloc_core.localise_cli import main
 
-        return exact_field(dataset).to(device)
-    if args.checkpoint is None:
-        raise SystemExit("give --checkpoint PATH (a trained field) or --field exact (procedural scenes)")
-    from nerfloc_core.fields.io import load_field
-
-    return load_field(args.checkpoint, device=device)[0]
-
-
-def summary(result: TrialResult) -> str:
-    c = result.config
-    return "\n".join([
-        f"{c.dataset} view {result.query_view}: {c.sampler} {c.mode}, {c.n_poses} poses x "
-        f"{result.n_pixels_rendered} pixels x {c.n_pts} pts, {c.iterations} iterations, seed {c.seed}",
-        f"error {result.error_pct:.2f}%  TE {result.translation_error_pct:.2f}%  RE {result.rotation_error_pct:.2f}%"
-        f"  rotation {result.rotation_error_deg:.2f} deg",
-        f"forward passes {result.forward_passes:,} (to <=10%: "
-        f"{'never' if result.forward_passes_to_10pct is None else f'{result.forward_passes_to_10pct:,}'})"
-        f"  wall {result.wall_seconds:.1f} s",
-    ])
-
-
-@torch.no_grad()
-def save_figure(result: TrialResult, field: Field, dataset: SceneDataset, path: str | Path) -> None:
-    """Observed image with the last iteration's pixels, the render at the best estimate, error vs iteration."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from nerfloc_core.renderer import render_image
-
-    observed = dataset.split(QUERY_SPLIT)[0][result.query_view].numpy()
-    best = torch.tensor(result.top_poses[0], dtype=torch.float32, device=field_device(field))
-    rendered = render_image(field, dataset.camera, best, result.config.n_pts).clamp(0, 1).cpu().numpy()
-    pixels = np.array(result.pixels)
-    figure, axes = plt.subplots(1, 3, figsize=(13, 4.2))
-    axes[0].imshow(observed)
-    axes[0].scatter(pixels[:, 1], pixels[:, 0], s=4, c="red")
-    axes[0].set_title(f"observed view {result.query_view}, {len(pixels)} {result.config.sampler} pixels")
-    axes[1].imshow(rendered)
-    axes[1].set_title(f"render at the best estimate ({result.error_pct:.2f}% error)")
-    for axis in axes[:2]:
-        axis.axis("off")
-    iterations = [r.iteration for r in result.iterations]
-    for key, label in [("error_pct", "error"), ("translation_error_pct", "TE"), ("rotation_error_pct", "RE")]:
-        axes[2].plot(iterations, [getattr(r, key) for r in result.iterations], marker="o", ms=3, label=label)
-    axes[2].axhline(TEN_PERCENT, color="grey", ls=":", lw=1)
-    axes[2].set(xlabel="iteration", ylabel="% (of max distance / of 180 deg)", yscale="log", title="top-5 error")
-    axes[2].legend()
-    figure.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-
-
-def parse_args(argv=None) -> argparse.Namespace:
-    defaults = TrialConfig(dataset="")
-    parser = argparse.ArgumentParser(prog="python -m nerfloc_core.localise", description="Run one localisation trial.")
-    parser.add_argument("--data-root", default=None, help="data root (else $NERFLOC_DATA_ROOT, else ./data)")
-    parser.add_argument("--dataset", required=True, help="scene name: lego, fern, procedural, ...")
-    parser.add_argument("--format", default=None, help="blender, llff, nerfstudio or procedural (default: from the name)")
-    parser.add_argument("--checkpoint", default=None, help="trained field checkpoint")
-    parser.add_argument("--field", choices=["exact"], default=None, help="the procedural scene's exact field")
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--sampler", default=defaults.sampler, help=f"one of {sorted(SAMPLERS)}")
-    parser.add_argument("--mode", default=defaults.mode, choices=MODES)
-    parser.add_argument("--poses", type=int, default=defaults.n_poses)
-    parser.add_argument("--pixels", type=int, default=defaults.n_pixels)
-    parser.add_argument("--pts", type=int, default=defaults.n_pts)
-    parser.add_argument("--iterations", type=int, default=defaults.iterations)
-    parser.add_argument("--sigma-e", type=float, default=defaults.sigma_e)
-    parser.add_argument("--seed", type=int, default=defaults.seed)
-    parser.add_argument("--resampler", default=defaults.resampler, choices=sorted(RESAMPLER_SETTINGS))
-    parser.add_argument("--query-view", type=int, default=None)
-    parser.add_argument("--image", default=None, help="localise this photo instead of a test view (no ground truth)")
-    parser.add_argument("--focal", type=float, default=None,
-                        help="the photo's focal length in its own pixels (default: the dataset camera's field of view)")
-    parser.add_argument("--json", default=None, help="write the full result here")
-    parser.add_argument("--figure", default=None, help="save a PNG: pixels, render at the estimate, error curve")
-    return parser.parse_args(argv)
-
-
-def main(argv=None) -> TrialResult:
-    args = parse_args(argv)
-    config = TrialConfig(dataset=args.dataset, sampler=args.sampler, mode=args.mode, n_poses=args.poses,
-                         n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
-                         seed=args.seed, query_view=args.query_view, resampler=args.resampler)
-    try:
-        config.validate()
-        dataset = load_trial_dataset(args.dataset, args.format, args.data_root, query_images=args.image is None)
-        field = load_trial_field(args, dataset, args.device)
-        if args.image is not None:
-            from nerfloc_core.photo import photo_main
-
-            return photo_main(args, config, field, dataset)
-        result = run_trial(config, field, dataset, device=args.device)
-    except ValueError as error:  # DatasetError included: bad settings or files, named
-        raise SystemExit(f"error: {error}") from None
-    print(summary(result))
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(result.to_dict(), indent=1))
-    if args.figure:
-        save_figure(result, field, dataset, args.figure)
-    return result
-
-
-if __name__ == "__main__":
     main()

@@ -156,11 +156,11 @@ def test_forward_facing_scenes_use_pick_and_perturb(field):
 
 
 def test_command_line_writes_json_and_figure(scene, tmp_path, monkeypatch, capsys):
-    from nerfloc_core import localise
+    from nerfloc_core import localise_cli
 
     monkeypatch.setattr("nerfloc_core.datasets.load_dataset", lambda *args, **kwargs: scene)
     out = tmp_path / "trial.json"
-    localise.main(["--dataset", "procedural", "--field", "exact", "--sampler", "MSERrand", "--poses", "10",
+    localise_cli.main(["--dataset", "procedural", "--field", "exact", "--sampler", "MSERrand", "--poses", "10",
                    "--pixels", "50", "--pts", "8", "--iterations", "3", "--seed", "1", "--json", str(out),
                    "--figure", str(tmp_path / "trial.png")])
     saved = json.loads(out.read_text())
@@ -169,7 +169,7 @@ def test_command_line_writes_json_and_figure(scene, tmp_path, monkeypatch, capsy
     assert "error" in capsys.readouterr().out
     assert (tmp_path / "trial.png").stat().st_size > 10_000
     with pytest.raises(SystemExit, match="did you mean 'ORBrand'"):
-        localise.main(["--dataset", "procedural", "--field", "exact", "--sampler", "ORBrnd"])
+        localise_cli.main(["--dataset", "procedural", "--field", "exact", "--sampler", "ORBrnd"])
 
 
 @pytest.mark.parametrize("switch", [{"resampling": "weighted"}, {"error_metric": "mse"},

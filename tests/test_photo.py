@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from nerfloc_core import localise
+from nerfloc_core import localise_cli
 from nerfloc_core.datasets import procedural
 from nerfloc_core.datasets.images import write_image
 from nerfloc_core.metrics import pose_errors
@@ -36,7 +36,7 @@ def run(scene, monkeypatch, tmp_path):
     monkeypatch.setattr("nerfloc_core.datasets.load_dataset", lambda *args, **kwargs: scene)
 
     def run_photo(image, *extra):
-        return localise.main(["--dataset", "procedural", "--field", "exact", "--image", str(image), "--poses", "40",
+        return localise_cli.main(["--dataset", "procedural", "--field", "exact", "--image", str(image), "--poses", "40",
                               "--pixels", "200", "--pts", "16", "--iterations", "10", "--seed", "0",
                               "--json", str(tmp_path / "pose.json"), "--figure", str(tmp_path / "pose.png"), *extra])
     return run_photo
@@ -95,4 +95,4 @@ def test_a_missing_or_unreadable_photo_is_an_error_naming_it(run, tmp_path):
 
 def test_an_unknown_format_is_an_error_naming_it():
     with pytest.raises(SystemExit, match="unknown dataset format 'colmap'"):
-        localise.main(["--dataset", "lego", "--format", "colmap", "--checkpoint", "x.pt", "--image", "x.png"])
+        localise_cli.main(["--dataset", "lego", "--format", "colmap", "--checkpoint", "x.pt", "--image", "x.png"])
