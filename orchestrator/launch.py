@@ -142,7 +142,8 @@ def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False) 
     total_fp = sum(t.forward_passes for t in trials)
     slots = workers or grid.resources.workers or max(1, int((os.cpu_count() or 1) / grid.resources.num_cpus))
     store = ResultStore(plan.results)
-    done = store.finished_ids() & {t.trial_id for t in trials}
+    recorded = store.trials()  # one read: what a relaunch skips, and the finished trials the estimate fits
+    done = set(recorded["trial_id"]) & {t.trial_id for t in trials} if len(recorded) else set()
     to_train = [d.name for d in grid.datasets if d.name not in plan.missing
                 and needs_training(scene_for(grid, d, plan.data_root, plan.models))]
     fields = "no training (exact)" if grid.field.type == "exact" else \
@@ -154,8 +155,7 @@ def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False) 
              f"  missing datasets: {', '.join(plan.missing) if plan.missing else 'none'}",
              f"  results: {plan.results} ({len(done):,} trials already done)"]
     remaining = [t for t in trials if t.trial_id not in done and not (skip_missing and t.dataset.name in plan.missing)]
-    finished = store.trials()
-    finished = finished[finished["status"] == "ok"] if len(finished) else finished
+    finished = recorded[recorded["status"] == "ok"] if len(recorded) else recorded
 
     def calibrate(spec, dataset_trials):
         scene = scene_for(grid, spec, plan.data_root, plan.models)

@@ -58,8 +58,9 @@ def snapshot(sources: list[str], target: Path, grid_text: str | None = None,
 def complete_cells(trials: list[TrialSpec], ok: set[str]) -> list[TrialSpec]:
     """The ``trials`` of the cells whose every trial is in ``ok``; a cell is a dataset and the
     trial settings other than sampler, mode and the samplers' own settings."""
+    own = {"sampler", "mode", *SAMPLER_SETTING_NAMES}
+
     def cell(trial: TrialSpec) -> tuple:
-        own = {"sampler", "mode", *SAMPLER_SETTING_NAMES}
         return trial.dataset.name, tuple(sorted((k, str(v)) for k, v in trial.params.items() if k not in own))
 
     cells: dict[tuple, list[TrialSpec]] = {}
