@@ -4,13 +4,13 @@
 # so the launch reuses its trained fields (models/). BENCHMARKS.md records the results.
 #   python -m orchestrator.launch experiments/beyond_samplers.yaml --data-root ../shared/datasets
 name: beyond_samplers
-description: SIFT, GFTT, FAST and Canny samplers (fixed and rand) beside MSERrand, Table 2 setting
+description: SIFT, GFTT, FAST, AKAZE and Canny samplers (fixed and rand) beside MSERrand, Table 2 setting
 data_root: ../shared/datasets
 datasets:
   - {name: lego, format: blender, image_size: [200, 200]}
   - {name: fern, format: llff, image_size: [504, 378], trial: {init_rotation_deg: 15.0, init_translation: 0.3},
      train: {batch_rays: 4096, step_voxels: 1.0, resolutions: [64, 96, 128], stage_starts: [0.0, 0.2, 0.5]}}
-samplers: [SIFT, SIFTrand, GFTT, GFTTrand, FAST, FASTrand, Canny, Cannyrand, MSERrand]
+samplers: [SIFT, SIFTrand, GFTT, GFTTrand, FAST, FASTrand, AKAZE, AKAZErand, Canny, Cannyrand, MSERrand]
 modes: [pixel]
 n_pixels: [100]
 n_pts: [16]

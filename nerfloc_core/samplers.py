@@ -12,7 +12,7 @@ iteration, giving ``(k, 2)`` int64 ``(row, col)`` pixels, all distinct. Fixed sa
 same array every time; ``...rand`` samplers draw anew from their pool.
 
 Samplers that differ only in their pool come in pairs from one factory: a keypoint detector's
-(``register_keypoint_samplers``: SIFT, GFTT, FAST) or a region of pixels'
+(``register_keypoint_samplers``: SIFT, GFTT, FAST, AKAZE) or a region of pixels'
 (``register_region_samplers``: MSER, Canny edges) gives ``<name>`` and ``<name>rand``.
 
 Fewer candidates than asked: a sampler never repeats a pixel and never invents one. When its
@@ -151,12 +151,19 @@ def orb_keypoints(image: np.ndarray, max_count: int, margin: int, detector: str 
 
 # Keypoint detectors beyond ORB, OpenCV's defaults, each made for a largest keypoint count:
 # SIFT, GFTT (Shi-Tomasi corners, cv2.goodFeaturesToTrack's strongest corners with quality at
-# least 1% of the best) and FAST (FAST-9 corners with non-maximum suppression). AKAZE is not in
-# OpenCV 5's main modules (it moved to opencv_contrib), so it is not offered.
+# least 1% of the best), FAST (FAST-9 corners with non-maximum suppression) and AKAZE (nonlinear
+# scale-space blobs; detector threshold 0.001). AKAZE is in OpenCV 4's main modules and in OpenCV
+# 5's contrib ones (cv2.xfeatures2d), hence the opencv-contrib-python-headless build.
+def akaze_create():
+    """OpenCV's AKAZE detector with its default settings, wherever this OpenCV build keeps it."""
+    return cv2.AKAZE_create() if hasattr(cv2, "AKAZE_create") else cv2.xfeatures2d.AKAZE_create()
+
+
 DETECTORS = {
     "SIFT": lambda count: cv2.SIFT_create(nfeatures=count),
     "GFTT": lambda count: cv2.GFTTDetector_create(maxCorners=count),
     "FAST": lambda count: cv2.FastFeatureDetector_create(),
+    "AKAZE": lambda count: akaze_create(),
 }
 
 
@@ -258,7 +265,7 @@ def register_keypoint_samplers(detector: str) -> None:
     register(f"{detector}rand")(redrawn_from_pool)
 
 
-for _detector in DETECTORS:  # SIFT (the paper draws it in its likelihood figure), GFTT, FAST
+for _detector in DETECTORS:  # SIFT (the paper draws it in its likelihood figure), GFTT, FAST, AKAZE
     register_keypoint_samplers(_detector)
 del _detector
 

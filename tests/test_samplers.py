@@ -188,6 +188,27 @@ def test_corner_detectors_find_the_squares_corners(detector):
     assert (distance.min(0) <= 3).sum() >= 12  # ... and most corners found
 
 
+def dark_blobs(size: int = 200, radius: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """A white image with a 3x3 lattice of dark discs, slightly blurred; and the discs' centres (9, 2)."""
+    image = np.full((size, size, 3), 255, np.uint8)
+    lattice = np.linspace(0.3 * size, 0.7 * size, 3).round().astype(int)
+    centres = np.array([(r, c) for r in lattice for c in lattice])
+    for r, c in centres:
+        cv2.circle(image, (int(c), int(r)), radius, (30, 30, 30), -1)
+    return cv2.GaussianBlur(image, (5, 5), 1.0), centres
+
+
+def test_akaze_finds_every_blob_centre_strongest_first():
+    image, centres = dark_blobs()
+    pool = detector_keypoints(image, "AKAZE", ORB_POOL_SIZE, 0)
+    assert distinct(pool)
+    strongest = {tuple(p) for p in pool[:9]}
+    assert strongest == {tuple(c) for c in centres}  # the nine strongest are the discs' centres
+    np.testing.assert_array_equal(draws("AKAZE", image, 9, times=1)[0], pool[:9])
+    drawn = {tuple(p) for pixels in draws("AKAZErand", image, 9) for p in pixels}
+    assert drawn <= {tuple(p) for p in pool} and len(drawn) > 9  # redrawn from the whole pool
+
+
 def test_the_edge_sampler_draws_edge_pixels_only():
     image = corners_and_edges()
     grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(int)
