@@ -9,13 +9,15 @@ import pytest
 import torch
 
 from nerfloc_core.datasets import procedural
-from nerfloc_core.fields.grid import GridField, inverse_softplus
+from nerfloc_core.fields.base import Field
+from nerfloc_core.fields.grid import SKIPPING_CHUNK_POINTS, GridField, inverse_softplus
 from nerfloc_core.localise import TrialConfig, run_trial, run_trials_batched
 from nerfloc_core.occupancy import OccupancyGrid
 from nerfloc_core.renderer import render_pixels
 from nerfloc_core.rays import image_pixels
 
 COLOUR_TOLERANCE = 1e-5  # largest difference in a rendered colour channel (values in [0, 1])
+CHUNK_TOLERANCE = 1e-6  # another chunk size can round the colour MLP's products differently (1 ulp, 6e-8, measured)
 
 
 def baked_field(dataset, resolution=40) -> GridField:
@@ -55,6 +57,18 @@ def test_skipping_renders_the_same_colours_with_fewer_evaluations(scene, monkeyp
     assert (skipped.rgb - full.rgb).abs().max() <= COLOUR_TOLERANCE
     assert skipped.points_queried == full.points_queried == full.points_evaluated == 6 * len(pixels) * 32
     assert skipped.points_evaluated < 0.8 * skipped.points_queried
+
+
+def test_render_chunks_are_larger_where_empty_space_is_skipped_with_the_same_colours(scene):
+    dataset, field = scene
+    skipping = field.occupancy_grid() is not None
+    assert field.chunk_points == (SKIPPING_CHUNK_POINTS if skipping else Field.chunk_points)
+    poses, pixels = dataset.poses["test"][:3], image_pixels(dataset.camera)[::3]
+    with torch.no_grad():  # as trials render
+        default = render_pixels(field, dataset.camera, poses, pixels, n_pts=32)
+        small = render_pixels(field, dataset.camera, poses, pixels, n_pts=32, chunk_points=4096)
+    assert (default.rgb - small.rgb).abs().max() <= CHUNK_TOLERANCE, (default.rgb - small.rgb).abs().max()
+    assert default.points_evaluated == small.points_evaluated
 
 
 def test_no_sample_with_density_lies_outside_the_occupied_cells(scene):

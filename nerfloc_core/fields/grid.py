@@ -24,6 +24,10 @@ from nerfloc_core.occupancy import OccupancyGrid
 
 WORTH_SKIPPING = 0.9  # occupied share of the cells under which the renderer skips empty ones
 COLOUR_EVERYWHERE = 0.8  # share of samples with sigma > 0 above which colour is computed at all (no gather)
+# Samples per render chunk where empty space is skipped: 4x the default, so that each field call
+# still gets tens of thousands of points (lego evaluates 12 % of its samples); trials 13 % faster
+# on lego, identical outcomes (BENCHMARKS.md, session 5). Without skipping the default stays best.
+SKIPPING_CHUNK_POINTS = 1 << 18
 
 
 def direction_encoding(dirs: torch.Tensor, n_freqs: int) -> torch.Tensor:
@@ -189,6 +193,11 @@ class GridField(Field):
         wx, wy, wz = (torch.stack([1.0 - f, f], -1) for f in (x, y, z))
         weights = (wz[:, :, None, None] * wy[:, None, :, None] * wx[:, None, None, :]).reshape(-1, 8)
         return F.embedding_bag(index, table, per_sample_weights=weights, mode="sum")[:, :1 + self.n_features]
+
+    @property
+    def chunk_points(self) -> int:
+        """Samples per render chunk: SKIPPING_CHUNK_POINTS where empty space is skipped, else the default."""
+        return SKIPPING_CHUNK_POINTS if self.occupancy_grid() is not None else Field.chunk_points
 
     def occupancy_grid(self) -> OccupancyGrid | None:
         """The cells (between grid vertices) where sigma can be non-zero, grown by one cell; None
