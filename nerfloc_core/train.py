@@ -16,15 +16,16 @@ same out dir resumes.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import torch
+from pydantic import BaseModel, ConfigDict, model_validator
 from tqdm import tqdm
 
 from nerfloc_core.fields.grid import GridField
@@ -40,13 +41,14 @@ STATE_FILE = "train_state.pt"
 CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
 
 
-@dataclass
-class TrainConfig:
-    """Every knob of a training run. Set ``steps`` > 0 for a fixed number of steps, else ``minutes``."""
+class TrainConfig(BaseModel):
+    """Every knob of a training run, checked when made. Set ``steps`` > 0 for a fixed number of steps, else ``minutes``."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
 
     steps: int = 0
     minutes: float = 10.0
-    clock: str = "wall"  # what ``minutes`` counts: "wall" seconds, or this process's "cpu" seconds
+    clock: Literal[tuple(CLOCKS)] = "wall"  # what ``minutes`` counts: "wall" seconds, or this process's "cpu" seconds
     seed: int = 0
     batch_rays: int = 8192
     resolutions: tuple[int, ...] = (64, 96, 128, 160)  # vertices along the box's longest side, per stage
@@ -68,15 +70,13 @@ class TrainConfig:
     test_views: int = 0  # final evaluation on the first this many test views (0: all)
     checkpoint_every_s: float = 60.0
 
-    def __post_init__(self):
-        self.resolutions, self.stage_starts = tuple(self.resolutions), tuple(self.stage_starts)
-        self.eval_pts = tuple(self.eval_pts)
-        if len(self.resolutions) != len(self.stage_starts) or self.stage_starts[0] != 0.0:
+    @model_validator(mode="after")
+    def _consistent(self):
+        if len(self.resolutions) != len(self.stage_starts) or self.stage_starts[:1] != (0.0,):
             raise ValueError("resolutions and stage_starts need the same length, and stage_starts[0] must be 0")
         if self.steps <= 0 and self.minutes <= 0:
             raise ValueError("set steps > 0 or minutes > 0")
-        if self.clock not in CLOCKS:
-            raise ValueError(f"clock must be one of {sorted(CLOCKS)}, got {self.clock!r}")
+        return self
 
 
 @torch.no_grad()
@@ -154,7 +154,7 @@ class TrainState:
 
     def save(self, path: Path, config: TrainConfig) -> None:
         with atomic_path(path) as tmp:
-            torch.save({"config": dataclasses.asdict(config), "field_config": self.field.config(),
+            torch.save({"config": config.model_dump(), "field_config": self.field.config(),
                         "field_state": self.field.state_dict(), "optimizer": self.optimizer.state_dict(),
                         "generator": self.generator.get_state(), "step": self.step, "seconds": self.seconds,
                         "wall_seconds": self.wall_seconds, "stage": self.stage, "curve": self.curve}, tmp)
@@ -162,7 +162,7 @@ class TrainState:
     @classmethod
     def load(cls, path: Path, config: TrainConfig) -> "TrainState":
         saved = torch.load(path, weights_only=True)
-        if as_json(saved["config"]) != as_json(dataclasses.asdict(config)):
+        if as_json(saved["config"]) != as_json(config.model_dump()):
             raise ValueError(f"{path} was written by a run with a different TrainConfig; use another out dir")
         field = GridField(**saved["field_config"])
         field.load_state_dict(saved["field_state"])
@@ -323,7 +323,7 @@ def finish(state: TrainState, dataset: SceneDataset, config: TrainConfig, out_di
     for n_pts in config.eval_pts:
         test_psnr[f"n_pts_{n_pts}"] = renderer_test_psnr(field, dataset, n_pts, views)
     metadata = {"dataset": dataset.name, "dataset_source": dataset.source, "field_type": field.field_type,
-                "field_config": field.config(), "train_config": dataclasses.asdict(config), "steps": state.step,
+                "field_config": field.config(), "train_config": config.model_dump(), "steps": state.step,
                 "train_seconds": round(state.seconds, 2),
                 "train_clock": config.clock, "train_wall_seconds": round(state.wall_seconds, 2),
                 "eval_seconds": round(time.perf_counter() - started, 2),

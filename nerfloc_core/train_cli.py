@@ -6,7 +6,6 @@ Every :class:`~nerfloc_core.train.TrainConfig` knob is a flag (``--batch-rays``,
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 import torch
 
@@ -22,14 +21,14 @@ def parse_args(argv=None) -> tuple[argparse.Namespace, TrainConfig]:
     parser.add_argument("--out", required=True, help="output directory (rerun with it to resume)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
-    for knob in dataclasses.fields(TrainConfig):
+    for name, knob in TrainConfig.model_fields.items():
         default = knob.default
         if isinstance(default, tuple):
-            parser.add_argument(f"--{knob.name.replace('_', '-')}", type=type(default[0]), nargs="+", default=default)
+            parser.add_argument(f"--{name.replace('_', '-')}", type=type(default[0]), nargs="+", default=default)
         else:
-            parser.add_argument(f"--{knob.name.replace('_', '-')}", type=type(default), default=default)
+            parser.add_argument(f"--{name.replace('_', '-')}", type=type(default), default=default)
     args = parser.parse_args(argv)
-    config = TrainConfig(**{knob.name: getattr(args, knob.name) for knob in dataclasses.fields(TrainConfig)})
+    config = TrainConfig(**{name: getattr(args, name) for name in TrainConfig.model_fields})
     return args, config
 
 

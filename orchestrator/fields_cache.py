@@ -57,13 +57,6 @@ def needs_training(scene: dict) -> bool:
     return "train" in scene["field"] and not exists(scene["field"]["location"])
 
 
-def train_config(settings: dict):
-    """A TrainConfig from YAML settings (lists become the tuples TrainConfig uses)."""
-    from nerfloc_core.train import TrainConfig
-
-    return TrainConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in settings.items()})
-
-
 @ray.remote(max_retries=1)
 def train_scene(scene: dict, progress=None) -> dict:
     """Train a scene's field and store it at its location; returns the training metadata.
@@ -71,11 +64,11 @@ def train_scene(scene: dict, progress=None) -> dict:
     dict)`` at most every ``REPORT_SECONDS`` (and after the last step), or None."""
     import torch
 
-    from nerfloc_core.train import train_field
+    from nerfloc_core.train import TrainConfig, train_field
 
     torch.set_num_threads(max(1, int(ray.get_runtime_context().get_assigned_resources().get("CPU", 1))))
     dataset = load_scene_dataset(scene)
-    config = train_config(scene["field"]["train"])
+    config = TrainConfig(**scene["field"]["train"])
     report = reporter(progress, scene["dataset"]["name"])
     location = scene["field"]["location"]
     if "://" not in location:  # local (or a shared mount): train in place, so training can resume

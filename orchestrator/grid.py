@@ -337,7 +337,7 @@ def check_settings(grid: Grid, path: Path) -> None:
     every trial configuration must pass TrialConfig.validate()."""
     from nerfloc_core.train import TrainConfig
 
-    known_keys = {"trial": dataclass_keys(TrialConfig), "field.train": dataclass_keys(TrainConfig)}
+    known_keys = {"trial": dataclass_keys(TrialConfig), "field.train": set(TrainConfig.model_fields)}
     sections = [("trial", grid.trial, "trial"), ("field.train", grid.field.train, "field.train")]
     sections += [("field.train", d.train, f"datasets[{i}].train") for i, d in enumerate(grid.datasets)]
     sections += [("trial", d.trial, f"datasets[{i}].trial") for i, d in enumerate(grid.datasets)]

@@ -101,9 +101,9 @@ def timing_field(grid: Grid):
         return ProceduralField()
     if grid.field.type == "grid":
         from nerfloc_core.fields.grid import GridField
-        from orchestrator.fields_cache import train_config
+        from nerfloc_core.train import TrainConfig
 
-        config = train_config(grid.field.train)
+        config = TrainConfig(**grid.field.train)
         side = config.resolutions[-1]
         return GridField([-1.5] * 3, [1.5] * 3, [side] * 3, n_features=config.n_features, hidden=config.hidden)
     return None

@@ -80,6 +80,30 @@ def test_a_changed_config_does_not_resume_silently(small_scene, tmp_path):
         train_field(small_scene, TrainConfig(steps=3, **QUICK), tmp_path, False)
 
 
+# The TrainConfig fern's reproduction field was saved with (models/fern-0752276daa73085a/train_state.pt and
+# field.json, written when TrainConfig was a dataclass), and the grid settings it came from.
+FERN_SAVED = {"steps": 0, "minutes": 10, "clock": "wall", "seed": 0, "batch_rays": 4096, "resolutions": [64, 96, 128],
+              "stage_starts": [0.0, 0.2, 0.5], "n_features": 12, "hidden": 32, "object_bound": 1.5,
+              "shrink_margin": 0.05, "occupied_alpha": 0.001, "carve_background": True, "step_voxels": 1.0,
+              "weight_threshold": 0.0001, "lr_grid": 0.1, "lr_mlp": 0.001, "lr_final_factor": 0.1, "eval_every_s": 60.0,
+              "curve_views": 5, "eval_pts": [16, 32, 64], "test_views": 10, "checkpoint_every_s": 60.0}
+FERN_SETTINGS = {"minutes": 10, "test_views": 10, "batch_rays": 4096, "step_voxels": 1.0, "resolutions": [64, 96, 128],
+                 "stage_starts": [0.0, 0.2, 0.5]}
+
+
+def test_a_run_saved_before_still_resumes_with_the_same_settings():
+    """TrainState.load compares the saved config with the run's as JSON values."""
+    assert train.as_json(TrainConfig(**FERN_SETTINGS).model_dump()) == FERN_SAVED
+
+
+@pytest.mark.parametrize(("settings", "fault"), [({"clock": "gpu"}, "clock"), ({"resolutions": (32,)}, "same length"),
+                                                 ({"minutes": 0}, "set steps > 0 or minutes > 0"),
+                                                 ({"batch_ray": 512}, "batch_ray")])
+def test_bad_settings_are_refused_naming_them(settings, fault):
+    with pytest.raises(ValueError, match=fault):
+        TrainConfig(**settings)
+
+
 @pytest.mark.slow
 def test_a_short_lego_run_beats_its_psnr_floor(data_root, tmp_path):
     lego = load_dataset("lego", "blender", data_root)
