@@ -38,10 +38,12 @@ import difflib
 import time
 import zlib
 from dataclasses import asdict, dataclass, field as dataclass_field
-from typing import Callable, Generator
+from typing import Annotated, Callable, Generator, Literal
 
 import numpy as np
+import pydantic
 import torch
+from pydantic import BaseModel, ConfigDict, NonNegativeFloat, PositiveFloat, PositiveInt, field_validator, model_validator
 
 from nerfloc_core.fields.base import Field
 from nerfloc_core.likelihood import ERROR_METRICS, average_error, weights as likelihood_weights
@@ -67,91 +69,84 @@ TEN_PERCENT = 10.0
 DEFAULT_MAX_POINTS_PER_CALL = 1 << 22  # points per batched render call in run_trials_batched
 
 
-@dataclass(frozen=True)
-class TrialConfig:
-    """Everything that defines a trial; plain data. Only ``dataset`` has no default."""
+Fraction = Annotated[float, pydantic.Field(gt=0.0, le=1.0)]  # in (0, 1]
+
+
+class TrialConfig(BaseModel):
+    """Everything that defines a trial; plain data, checked when made (a ``ValidationError``, a
+    ``ValueError``, names the bad setting; :meth:`check_dataset` checks it against a scene). Only
+    ``dataset`` has no default."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
 
     dataset: str
     sampler: str = "MSERrand"  # a name in samplers.SAMPLERS
-    mode: str = "pixel"  # "pixel" | "patch" (3x3 patches around round(n_pixels / 9) centres)
-    n_poses: int = 45
-    n_pixels: int = 100
-    n_pts: int = 16
-    iterations: int = 20
-    sigma_e: float = 2.0
-    colour_scale: float = 255.0  # errors computed on colours * colour_scale
+    mode: Literal[MODES] = "pixel"  # "pixel" | "patch" (3x3 patches around round(n_pixels / 9) centres)
+    n_poses: int = 45  # at least n_top
+    n_pixels: PositiveInt = 100  # patch mode: at least 9
+    n_pts: Annotated[int, pydantic.Field(ge=2)] = 16
+    iterations: PositiveInt = 20
+    sigma_e: PositiveFloat = 2.0
+    colour_scale: PositiveFloat = 255.0  # errors computed on colours * colour_scale
     seed: int = 0
     query_view: int | None = None  # index into the test split; chosen from the seed when None
-    n_top: int = 5  # particles averaged by the metrics
+    n_top: PositiveInt = 5  # particles averaged by the metrics
     # The paper's ambiguities, as switches (REPRODUCTION.md measures each):
-    error_metric: str = "mae"  # Eq. 2 as written ("mae", mean absolute difference) or the text's "mse"
-    resampling: str = "elite"  # "elite": the resamplers use the weights' ranking only; "weighted": their values too
-    orb_detector: str = DEFAULT_ORB_DETECTOR  # "strongest" of a large low-threshold detection, or "opencv" defaults
+    error_metric: Literal[ERROR_METRICS] = "mae"  # Eq. 2 as written ("mae", mean absolute difference) or the text's "mse"
+    resampling: Literal[RESAMPLING] = "elite"  # "elite": the resamplers use the weights' ranking only; "weighted": their values too
+    orb_detector: Literal[tuple(ORB_SETTINGS)] = DEFAULT_ORB_DETECTOR  # "strongest" of a large low-threshold detection, or "opencv" defaults
     # CEM (object-centric scenes): the elite is the best ceil(fraction * n_poses), at least 2; its
     # deviations are floored at cem_min_std_deg (theta, phi) and cem_min_std_radius (r).
-    cem_elite_fraction: float = 0.2
-    cem_min_std_deg: float = 0.0
-    cem_min_std_radius: float = 0.0
+    cem_elite_fraction: Fraction = 0.2
+    cem_min_std_deg: NonNegativeFloat = 0.0
+    cem_min_std_radius: NonNegativeFloat = 0.0
     # Forward-facing scenes: initial particles are training poses perturbed by these (degrees of
     # rotation about the camera's axes, world translation; standard deviations per component) ...
     init_rotation_deg: float = 5.0
     init_translation: float = 0.1
     # ... and pick-and-perturb keeps the best fraction and perturbs kept poses by these.
-    keep_fraction: float = 1.0 / 3.0
+    keep_fraction: Fraction = 1.0 / 3.0
     perturb_rotation_deg: float = 2.0
     perturb_translation: float = 0.02
     # Beyond the paper: the resampler ("paper", "mcl" or "cem_smoothed"; RESAMPLER_SETTINGS) ...
-    resampler: str = "paper"
+    resampler: Literal[tuple(RESAMPLER_SETTINGS)] = "paper"
     # ... MCL's motion noise at the first resampling (object scenes: degrees on theta and phi and
     # units on r; forward-facing: degrees of camera rotation and world translation), multiplied by
     # mcl_anneal at every later one ...
-    mcl_rotation_deg: float = 5.0
-    mcl_translation: float = 0.1
-    mcl_anneal: float = 0.85
+    mcl_rotation_deg: NonNegativeFloat = 5.0
+    mcl_translation: NonNegativeFloat = 0.1
+    mcl_anneal: Fraction = 0.85
     # ... and the smoothed CEM's alpha: the new mean and variance are alpha x the elite's plus
     # (1 - alpha) x the previous ones.
-    cem_smoothing: float = 0.7
+    cem_smoothing: Fraction = 0.7
 
-    def validate(self, dataset: SceneDataset | None = None) -> None:
-        """Raise ``ValueError`` naming the bad setting; with a dataset, also check the query view."""
-        if self.sampler not in SAMPLERS:
-            near = difflib.get_close_matches(self.sampler, SAMPLERS, n=1, cutoff=0.0)
-            raise ValueError(f"unknown sampler {self.sampler!r}; did you mean {near[0]!r}? known: {sorted(SAMPLERS)}")
-        for name, value, known in [("mode", self.mode, MODES), ("error_metric", self.error_metric, ERROR_METRICS),
-                                   ("resampling", self.resampling, RESAMPLING), ("orb_detector", self.orb_detector,
-                                                                                 tuple(ORB_SETTINGS)),
-                                   ("resampler", self.resampler, tuple(RESAMPLER_SETTINGS))]:
-            if value not in known:
-                raise ValueError(f"unknown {name} {value!r}; known: {list(known)}")
-        if self.cem_min_std_deg < 0 or self.cem_min_std_radius < 0:
-            raise ValueError("cem_min_std_deg and cem_min_std_radius must be at least 0")
-        positive = dict(n_pixels=self.n_pixels, n_top=self.n_top, iterations=self.iterations, sigma_e=self.sigma_e,
-                        colour_scale=self.colour_scale)
-        for name, value in positive.items():
-            if not value > 0:
-                raise ValueError(f"{name} must be positive, got {value}")
-        if self.n_pts < 2:
-            raise ValueError(f"n_pts must be at least 2, got {self.n_pts}")
+    @field_validator("sampler")
+    @classmethod
+    def _known_sampler(cls, name: str) -> str:
+        if name not in SAMPLERS:
+            near = difflib.get_close_matches(name, SAMPLERS, n=1, cutoff=0.0)
+            raise ValueError(f"unknown sampler {name!r}; did you mean {near[0]!r}? known: {sorted(SAMPLERS)}")
+        return name
+
+    @model_validator(mode="after")
+    def _consistent(self):
         if self.n_poses < self.n_top:
             raise ValueError(f"n_poses ({self.n_poses}) must be at least n_top ({self.n_top}), the particles averaged")
         if self.mode == "patch" and self.n_pixels < 9:
             raise ValueError(f"patch mode renders 3x3 patches: n_pixels must be at least 9, got {self.n_pixels}")
-        if not 0.0 < self.cem_elite_fraction <= 1.0 or not 0.0 < self.keep_fraction <= 1.0:
-            raise ValueError("cem_elite_fraction and keep_fraction must be in (0, 1]")
-        if not 0.0 < self.cem_smoothing <= 1.0 or not 0.0 < self.mcl_anneal <= 1.0:
-            raise ValueError("cem_smoothing and mcl_anneal must be in (0, 1]")
-        if self.mcl_rotation_deg < 0 or self.mcl_translation < 0:
-            raise ValueError("mcl_rotation_deg and mcl_translation must be at least 0")
-        if dataset is not None:
-            if "train" not in dataset.poses:
-                raise ValueError(f"dataset {dataset.name!r} has no train poses: the particles' range comes from them")
-            if self.resampler in OBJECT_ONLY_RESAMPLERS and dataset.kind != "object":
-                raise ValueError(f"resampler {self.resampler!r} works on object scenes only; {dataset.name!r} is "
-                                 f"{dataset.kind}-facing (use 'paper' or 'mcl')")
-            n_views = dataset.split(QUERY_SPLIT)[0].shape[0]
-            if self.query_view is not None and not 0 <= self.query_view < n_views:
-                raise ValueError(f"query_view {self.query_view} is outside the {QUERY_SPLIT} split of "
-                                 f"{dataset.name!r} (0..{n_views - 1})")
+        return self
+
+    def check_dataset(self, dataset: SceneDataset) -> None:
+        """Raise ``ValueError`` where the config does not fit ``dataset`` (its train poses, its kind, the query view)."""
+        if "train" not in dataset.poses:
+            raise ValueError(f"dataset {dataset.name!r} has no train poses: the particles' range comes from them")
+        if self.resampler in OBJECT_ONLY_RESAMPLERS and dataset.kind != "object":
+            raise ValueError(f"resampler {self.resampler!r} works on object scenes only; {dataset.name!r} is "
+                             f"{dataset.kind}-facing (use 'paper' or 'mcl')")
+        n_views = dataset.split(QUERY_SPLIT)[0].shape[0]
+        if self.query_view is not None and not 0 <= self.query_view < n_views:
+            raise ValueError(f"query_view {self.query_view} is outside the {QUERY_SPLIT} split of "
+                             f"{dataset.name!r} (0..{n_views - 1})")
 
 
 @dataclass
@@ -185,7 +180,7 @@ class TrialResult:
     wall_seconds: float
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        return asdict(self) | {"config": self.config.model_dump()}
 
 
 @dataclass(frozen=True)
@@ -385,7 +380,7 @@ def trial_result(config: TrialConfig, query_view: int, trace: Trace, wall_second
 
 
 def start_trial(config: TrialConfig, dataset: SceneDataset):
-    """(query view, Algorithm 1's generator) of a validated config."""
+    """(query view, Algorithm 1's generator) of a config checked against ``dataset``."""
     query_view = resolve_query_view(config, dataset)
     images, poses = dataset.split(QUERY_SPLIT)
     return query_view, localisation_steps(config, dataset, images[query_view], poses[query_view])
@@ -395,7 +390,7 @@ def start_trial(config: TrialConfig, dataset: SceneDataset):
 def run_trial(config: TrialConfig, field: Field, dataset: SceneDataset, device=None) -> TrialResult:
     """One trial, every render request answered by one ``render_pixels`` call on ``device``
     (default: the field's)."""
-    config.validate(dataset)
+    config.check_dataset(dataset)
     device = torch.device(device) if device is not None else field_device(field)
     start = time.perf_counter()
     query_view, steps = start_trial(config, dataset)
@@ -448,7 +443,7 @@ def run_trials_batched(configs: list[TrialConfig], field: Field, dataset: SceneD
     calls of at most ``max_points_per_call`` points. Results equal ``run_trial``'s one by one;
     each trial's ``wall_seconds`` is the batch's wall time divided by the number of trials."""
     for config in configs:
-        config.validate(dataset)
+        config.check_dataset(dataset)
     device = torch.device(device) if device is not None else field_device(field)
     start = time.perf_counter()
     started = [start_trial(config, dataset) for config in configs]

@@ -116,11 +116,10 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> TrialResult:
     args = parse_args(argv)
-    config = TrialConfig(dataset=args.dataset, sampler=args.sampler, mode=args.mode, n_poses=args.poses,
-                         n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
-                         seed=args.seed, query_view=args.query_view, resampler=args.resampler)
     try:
-        config.validate()
+        config = TrialConfig(dataset=args.dataset, sampler=args.sampler, mode=args.mode, n_poses=args.poses,
+                             n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
+                             seed=args.seed, query_view=args.query_view, resampler=args.resampler)
         dataset = load_trial_dataset(args.dataset, args.format, args.data_root, query_images=args.image is None)
         field = load_trial_field(args, dataset, args.device)
         if args.image is not None:

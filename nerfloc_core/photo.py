@@ -109,7 +109,7 @@ def localise_photo(config: TrialConfig, field: Field, dataset: SceneDataset, ima
     """Run Algorithm 1 on a photo; returns the estimate and the photo's scene (for the figure)."""
     photo, camera = fitted_photo(image, dataset.camera, focal)
     scene = photo_scene(dataset, photo, camera)
-    result = run_trial(replace(config, query_view=0), field, scene, device=device)
+    result = run_trial(config.model_copy(update={"query_view": 0}), field, scene, device=device)
     return estimate(result, str(image), scene), scene
 
 

@@ -16,7 +16,6 @@ stated, so grids written before the axis keep their trial ids.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import inspect
 import itertools
@@ -334,10 +333,10 @@ def parse_yaml(text: str, where: str):
 
 def check_settings(grid: Grid, path: Path) -> None:
     """Keys under ``trial`` and ``field.train`` must be TrialConfig and TrainConfig settings, and
-    every trial configuration must pass TrialConfig.validate()."""
+    every trial configuration must make a TrialConfig."""
     from nerfloc_core.train import TrainConfig
 
-    known_keys = {"trial": dataclass_keys(TrialConfig), "field.train": set(TrainConfig.model_fields)}
+    known_keys = {"trial": set(TrialConfig.model_fields), "field.train": set(TrainConfig.model_fields)}
     sections = [("trial", grid.trial, "trial"), ("field.train", grid.field.train, "field.train")]
     sections += [("field.train", d.train, f"datasets[{i}].train") for i, d in enumerate(grid.datasets)]
     sections += [("trial", d.trial, f"datasets[{i}].trial") for i, d in enumerate(grid.datasets)]
@@ -357,7 +356,7 @@ def check_settings(grid: Grid, path: Path) -> None:
                             f"{dataset.format} loader (known: {sorted(known)})")
     for trial in expand(grid):
         try:
-            TrialConfig(**trial.params).validate()
+            TrialConfig(**trial.params)
             check_size(trial.params)
         except (TypeError, ValueError) as error:
             raise GridError(f"{path}: invalid grid: trial {trial.params}: {error}") from error
@@ -380,10 +379,6 @@ def loader_options(format: str) -> set[str]:
 
     loader = {**LOADERS, "procedural": load_procedural}[format]
     return set(inspect.signature(loader).parameters) - {"path", "forward"}  # given by the loader's caller
-
-
-def dataclass_keys(cls) -> set[str]:
-    return {f.name for f in dataclasses.fields(cls)}
 
 
 def describe(error: ValidationError) -> str:
@@ -426,14 +421,14 @@ def with_sampler_settings(params: dict) -> dict:
 
 
 RESAMPLER_SETTING_NAMES = sorted({name for names in RESAMPLER_SETTINGS.values() for name in names})
-TRIAL_DEFAULTS = {f.name: f.default for f in dataclasses.fields(TrialConfig)}
+TRIAL_DEFAULTS = {name: f.default for name, f in TrialConfig.model_fields.items()}
 
 
 def with_resampler_settings(params: dict) -> dict:
     """``params`` stating every setting its resampler takes (TrialConfig's default where unset)
     and no other resampler's; the paper's resampler is left unstated."""
     name = params.get("resampler", TRIAL_DEFAULTS["resampler"])
-    takes = {k: TRIAL_DEFAULTS[k] for k in RESAMPLER_SETTINGS.get(name, ())}  # unknown: validate() says so
+    takes = {k: TRIAL_DEFAULTS[k] for k in RESAMPLER_SETTINGS.get(name, ())}  # unknown: TrialConfig refuses it
     kept = {k: v for k, v in params.items() if k not in RESAMPLER_SETTING_NAMES or k in takes}
     if name == TRIAL_DEFAULTS["resampler"]:
         kept.pop("resampler", None)

@@ -266,7 +266,7 @@ def test_a_resamplers_axis_multiplies_the_trials_and_the_paper_resampler_keeps_t
     ({"resamplers": ["pf"]}, "resamplers.0"),
     ({"resamplers": ["mcl", "mcl"]}, "repeated values"),
     ({"resamplers": ["mcl"], "trial": {"resampler": "mcl"}}, "set by 'resamplers'"),
-    ({"trial": {"resampler": "pf"}}, "unknown resampler 'pf'"),
+    ({"trial": {"resampler": "pf"}}, "Input should be 'paper', 'mcl' or 'cem_smoothed'"),
     ({"datasets": [{"name": "procedural_forward", "format": "procedural"}], "resamplers": ["cem_smoothed"]},
      "forward-facing: resamplers \\['cem_smoothed'\\] work on object scenes only"),
 ])

@@ -1,6 +1,5 @@
 import json
 import statistics
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -59,7 +58,7 @@ def test_pixel_mode_forward_passes_are_exact_and_patch_mode_within_one_percent(s
     assert pixel.forward_passes == 10 * 100 * 8 * 3
     assert [r.cumulative_forward_passes for r in pixel.iterations] == [8000, 16000, 24000]
     assert pixel.n_pixels_rendered == 100 and len(pixel.pixels) == 100
-    patch = run_trial(replace(base, mode="patch"), field, scene)
+    patch = run_trial(base.model_copy(update={"mode": "patch"}), field, scene)
     assert patch.n_pixels_rendered == 99  # 11 centres x 9
     assert abs(patch.forward_passes - pixel.forward_passes) <= 0.01 * pixel.forward_passes
     pixels = np.array(patch.pixels).reshape(11, 9, 2)
@@ -72,7 +71,7 @@ def test_same_config_and_seed_give_identical_results(scene, field):
                          seed=7)
     first, second = run_trial(config, field, scene), run_trial(config, field, scene)
     assert comparable(first) == comparable(second)
-    other = run_trial(replace(config, seed=8), field, scene)
+    other = run_trial(config.model_copy(update={"seed": 8}), field, scene)
     assert other.top_poses != first.top_poses
     json.dumps(first.to_dict())  # plain data
 
@@ -113,9 +112,11 @@ def test_batched_equals_unbatched_per_trial(scene, field):
 
 def test_bad_settings_fail_before_rendering(scene):
     never = CountingField()
-    bad = [(dict(sampler="MSERand"), "did you mean 'MSERrand'"), (dict(n_pixels=0), "n_pixels must be positive"),
+    bad = [(dict(sampler="MSERand"), "did you mean 'MSERrand'"),
+           (dict(n_pixels=0), "n_pixels\n  Input should be greater than 0"),
            (dict(n_poses=4), "n_poses \\(4\\) must be at least n_top \\(5\\)"), (dict(query_view=4), "outside the test"),
-           (dict(mode="patches"), "unknown mode"), (dict(mode="patch", n_pixels=5), "at least 9")]
+           (dict(mode="patches"), "mode\n  Input should be 'pixel' or 'patch'"),
+           (dict(mode="patch", n_pixels=5), "at least 9")]
     for change, message in bad:
         with pytest.raises(ValueError, match=message):
             run_trial(TrialConfig(dataset="procedural", **change), never, scene)
@@ -179,7 +180,7 @@ def test_each_ambiguity_switch_reaches_algorithm_1(scene, field, switch):
         scene = small_procedural(128, 2)
     base = TrialConfig(dataset="procedural", sampler=switch.get("sampler", "rand"), n_poses=10, n_pixels=64, n_pts=8,
                        iterations=4, seed=1)
-    default, switched = run_trial(base, field, scene), run_trial(replace(base, **switch), field, scene)
+    default, switched = run_trial(base, field, scene), run_trial(base.model_copy(update=switch), field, scene)
     assert default.top_poses != switched.top_poses or default.pixels != switched.pixels
     assert switched.config.__dict__ | switch == switched.config.__dict__
 
@@ -188,7 +189,7 @@ def test_each_ambiguity_switch_reaches_algorithm_1(scene, field, switch):
                                                 ("orb_detector", "fast"), ("cem_min_std_deg", -1.0)])
 def test_bad_switch_values_are_refused_naming_the_setting(setting, value):
     with pytest.raises(ValueError, match=setting):
-        TrialConfig(dataset="procedural", **{setting: value}).validate()
+        TrialConfig(dataset="procedural", **{setting: value})
 
 
 def test_weights_that_underflow_still_rank_the_particles(scene, field):
@@ -203,7 +204,7 @@ def test_weights_that_underflow_still_rank_the_particles(scene, field):
 
 def test_the_paper_resampler_is_the_default_and_changes_nothing(scene, field):
     base = TrialConfig(dataset="procedural", sampler="rand", n_poses=12, n_pixels=50, n_pts=8, iterations=4, seed=3)
-    assert comparable(run_trial(replace(base, resampler="paper"), field, scene))["top_poses"] == \
+    assert comparable(run_trial(base.model_copy(update={"resampler": "paper"}), field, scene))["top_poses"] == \
         comparable(run_trial(base, field, scene))["top_poses"]
 
 
@@ -224,11 +225,11 @@ def test_mcl_localises_a_forward_facing_scene_and_smoothed_cem_is_refused_there(
     assert result.error_pct < 0.5 * result.iterations[0].error_pct
     assert all(np.allclose(np.array(p)[:3, :3] @ np.array(p)[:3, :3].T, np.eye(3), atol=1e-5) for p in result.top_poses)
     with pytest.raises(ValueError, match="'cem_smoothed' works on object scenes only"):
-        run_trial(replace(config, resampler="cem_smoothed"), field, scene)
+        run_trial(config.model_copy(update={"resampler": "cem_smoothed"}), field, scene)
 
 
 @pytest.mark.parametrize(("setting", "value"), [("resampler", "pf"), ("cem_smoothing", 0.0), ("mcl_anneal", 1.5),
                                                 ("mcl_rotation_deg", -1.0)])
 def test_bad_resampler_settings_are_refused_naming_them(setting, value):
     with pytest.raises(ValueError, match=setting):
-        TrialConfig(dataset="procedural", **{setting: value}).validate()
+        TrialConfig(dataset="procedural", **{setting: value})

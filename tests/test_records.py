@@ -23,7 +23,7 @@ def a_result(params: dict) -> TrialResult:
     return TrialResult(**fields, config=TrialConfig(**params), iterations=[iteration])
 
 
-PARAMS = {"dataset": "procedural", "sampler": "ORB", "mode": "nerf", "n_poses": 5, "n_pixels": 16, "n_pts": 8,
+PARAMS = {"dataset": "procedural", "sampler": "ORB", "mode": "patch", "n_poses": 5, "n_pixels": 16, "n_pts": 8,
           "seed": 0, "iterations": 1, "sigma_e": 0.02}
 
 
