@@ -83,17 +83,17 @@ def cost_from_calibration(trials: list[TrialSpec], field, dataset) -> TrialCost:
     """Time the calibration trials now, one thread (after one warm-up trial of the smallest)."""
     import torch
 
-    from nerfloc_core.localise import TrialConfig, run_trial
+    from nerfloc_core.localise import run_trial
 
     chosen = calibration_trials(trials)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        run_trial(TrialConfig(**chosen[0].params), field, dataset)  # warm-up: weight packing, caches
+        run_trial(chosen[0].config, field, dataset)  # warm-up: weight packing, caches
         seconds = []
         for trial in chosen:
             start = time.perf_counter()
-            run_trial(TrialConfig(**trial.params), field, dataset)
+            run_trial(trial.config, field, dataset)
             seconds.append(time.perf_counter() - start)
     finally:
         torch.set_num_threads(threads)

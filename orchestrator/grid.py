@@ -26,11 +26,13 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator,
+                      model_validator)
 
 from nerfloc_core.localise import MODES, OBJECT_ONLY_RESAMPLERS, RESAMPLER_SETTINGS, TrialConfig
 from nerfloc_core.samplers import SAMPLERS as SAMPLER_REGISTRY
 from nerfloc_core.samplers import sampler_settings
+from nerfloc_core.train import TrainConfig
 
 SAMPLERS = tuple(SAMPLER_REGISTRY)
 RESAMPLERS = tuple(RESAMPLER_SETTINGS)
@@ -63,6 +65,24 @@ def trial_keys_are_not_axes(values: dict) -> dict:
     return values
 
 
+def some_settings(model: type[BaseModel]):
+    """The type of a mapping of some of ``model``'s settings: each key one of its fields, each value
+    checked by that field (checks across settings come when the model is made). The mapping keeps
+    its values as written: trial ids and field keys hash them."""
+    fields = {name: (Annotated[(f.annotation, *f.metadata)] if f.metadata else f.annotation, None)
+              for name, f in model.model_fields.items()}
+    some = create_model(f"Some{model.__name__}", __config__=ConfigDict(extra="forbid"), **fields)
+
+    def checked(values: dict) -> dict:
+        some.model_validate(values)
+        return values
+
+    return Annotated[dict[str, Any], AfterValidator(checked)]
+
+
+TrialSettings, TrainSettings = some_settings(TrialConfig), some_settings(TrainConfig)
+
+
 class GridError(ValueError):
     """A grid file that cannot be used; the message names the file and the faulty key."""
 
@@ -79,8 +99,8 @@ class DatasetSpec(Strict):
     path: str | None = None
     resamplers: Annotated[list[Literal[RESAMPLERS]], Field(min_length=1)] | None = None  # over the grid's
     options: dict[str, Any] = {}  # passed to the format's loader (downscale, factor, resolution...)
-    train: dict[str, Any] = {}  # TrainConfig settings for this dataset's grid field, over field.train
-    trial: dict[str, Any] = {}  # TrialConfig settings for this dataset's trials, over the grid's trial
+    train: TrainSettings = {}  # TrainConfig settings for this dataset's grid field, over field.train
+    trial: TrialSettings = {}  # TrialConfig settings for this dataset's trials, over the grid's trial
     image_size: tuple[PositiveInt, PositiveInt] | None = None  # (width, height) the loaded images must have
 
     @field_validator("trial")
@@ -118,7 +138,7 @@ class FieldSpec(Strict):
     """
 
     type: Literal["grid", "exact", "checkpoint"] = "grid"
-    train: dict[str, Any] = {}
+    train: TrainSettings = {}
     checkpoint: str | None = None
 
     @model_validator(mode="after")
@@ -174,9 +194,9 @@ class Grid(Strict):
     n_pts: Annotated[list[PositiveInt], Field(min_length=1)]
     seeds: Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=1)]
     resamplers: Annotated[list[Literal[RESAMPLERS]], Field(min_length=1)] | None = None  # default: the paper's
-    iterations: PositiveInt = 20
-    sigma_e: Annotated[float, Field(gt=0)] = 2.0
-    trial: dict[str, Any] = {}  # further TrialConfig settings shared by every trial
+    iterations: int = TrialConfig.model_fields["iterations"]  # TrialConfig's default and check
+    sigma_e: float = TrialConfig.model_fields["sigma_e"]
+    trial: TrialSettings = {}  # further TrialConfig settings shared by every trial
     field: FieldSpec = FieldSpec()
     resources: Resources = Resources()
     results: ResultsSpec = ResultsSpec()
@@ -233,7 +253,11 @@ class TrialSpec:
     trial_id: str
     dataset: DatasetSpec
     field_key: str
-    params: dict  # keyword arguments of nerfloc_core.localise.TrialConfig
+    params: dict  # keyword arguments of nerfloc_core.localise.TrialConfig, as the grid states them
+
+    @property
+    def config(self) -> TrialConfig:
+        return TrialConfig(**self.params)
 
     @property
     def forward_passes(self) -> int:
@@ -332,44 +356,39 @@ def parse_yaml(text: str, where: str):
 
 
 def check_settings(grid: Grid, path: Path) -> None:
-    """Keys under ``trial`` and ``field.train`` must be TrialConfig and TrainConfig settings, and
-    every trial configuration must make a TrialConfig."""
-    from nerfloc_core.train import TrainConfig
-
-    known_keys = {"trial": set(TrialConfig.model_fields), "field.train": set(TrainConfig.model_fields)}
-    sections = [("trial", grid.trial, "trial"), ("field.train", grid.field.train, "field.train")]
-    sections += [("field.train", d.train, f"datasets[{i}].train") for i, d in enumerate(grid.datasets)]
-    sections += [("trial", d.trial, f"datasets[{i}].trial") for i, d in enumerate(grid.datasets)]
-    for kind, keys, where in sections:
-        if kind == "field.train" and keys and grid.field.type != "grid":
-            raise GridError(f"{path}: invalid grid:\n  {where}: training settings need field type 'grid', "
-                            f"not {grid.field.type!r}")
-        known = known_keys[kind]
-        unknown = sorted(set(keys) - known)
-        if unknown:
-            raise GridError(f"{path}: invalid grid:\n  {where}.{unknown[0]}: unknown key (known: {sorted(known)})")
+    """Every dataset's training settings must make a TrainConfig, its options be its loader's, and
+    every trial's settings make a TrialConfig of a size a worker is given."""
     for i, dataset in enumerate(grid.datasets):
+        if dataset.train and grid.field.type != "grid":
+            raise GridError(f"{path}: invalid grid:\n  datasets[{i}].train: training settings need field type 'grid', "
+                            f"not {grid.field.type!r}")
         known = loader_options(dataset.format)
         unknown = sorted(set(dataset.options) - known)
         if unknown:
             raise GridError(f"{path}: invalid grid:\n  datasets[{i}].options.{unknown[0]}: not an option of the "
                             f"{dataset.format} loader (known: {sorted(known)})")
+        if grid.field.type == "grid":
+            try:
+                TrainConfig(**train_settings(grid, dataset))
+            except ValidationError as error:
+                raise GridError(f"{path}: invalid grid: the training settings of dataset {dataset.name!r} (field.train, "
+                                f"then datasets[{i}].train):\n{describe(error)}") from error
     for trial in expand(grid):
         try:
-            TrialConfig(**trial.params)
-            check_size(trial.params)
-        except (TypeError, ValueError) as error:
-            raise GridError(f"{path}: invalid grid: trial {trial.params}: {error}") from error
+            check_size(trial.config)
+        except ValueError as error:
+            text = describe(error) if isinstance(error, ValidationError) else f"  {error}"
+            raise GridError(f"{path}: invalid grid: trial {trial.params}:\n{text}") from error
 
 
-def check_size(params: dict) -> None:
+def check_size(config: TrialConfig) -> None:
     """ValueError naming the limit when a trial is larger than a worker is given."""
-    rays = params["n_poses"] * params["n_pixels"]
+    rays = config.n_poses * config.n_pixels
     if rays > MAX_RAYS_PER_ITERATION:
         raise ValueError(f"n_poses x n_pixels = {rays:,} rays per iteration is more than the limit "
                          f"{MAX_RAYS_PER_ITERATION:,}: lower n_poses or n_pixels")
-    if params["n_pts"] > MAX_PTS:
-        raise ValueError(f"n_pts {params['n_pts']:,} is more than the limit {MAX_PTS:,} samples per ray")
+    if config.n_pts > MAX_PTS:
+        raise ValueError(f"n_pts {config.n_pts:,} is more than the limit {MAX_PTS:,} samples per ray")
 
 
 def loader_options(format: str) -> set[str]:
@@ -385,9 +404,9 @@ def describe(error: ValidationError) -> str:
     """One line per fault: the dotted key path and what is wrong with it."""
     lines = []
     for fault in error.errors():
-        key = ".".join(str(part) for part in fault["loc"]) or "(top level)"
+        key = ".".join(str(part) for part in fault["loc"])
         message = "unknown key" if fault["type"] == "extra_forbidden" else fault["msg"]
-        lines.append(f"  {key}: {message}")
+        lines.append(f"  {key}: {message}" if key else f"  {message}")
     return "\n".join(lines)
 
 
@@ -428,7 +447,7 @@ def with_resampler_settings(params: dict) -> dict:
     """``params`` stating every setting its resampler takes (TrialConfig's default where unset)
     and no other resampler's; the paper's resampler is left unstated."""
     name = params.get("resampler", TRIAL_DEFAULTS["resampler"])
-    takes = {k: TRIAL_DEFAULTS[k] for k in RESAMPLER_SETTINGS.get(name, ())}  # unknown: TrialConfig refuses it
+    takes = {k: TRIAL_DEFAULTS[k] for k in RESAMPLER_SETTINGS[name]}
     kept = {k: v for k, v in params.items() if k not in RESAMPLER_SETTING_NAMES or k in takes}
     if name == TRIAL_DEFAULTS["resampler"]:
         kept.pop("resampler", None)

@@ -69,11 +69,18 @@ MALFORMED = {
     "unknown training setting of a dataset": (
         changed(field={"type": "grid"}, datasets=[{"name": "procedural", "format": "procedural",
                                                    "train": {"batch_ray": 5}}]),
-        "datasets[0].train.batch_ray: unknown key"),
+        "datasets.0.train.batch_ray: unknown key"),
     "training settings of a dataset without training": (
         changed(datasets=[{"name": "procedural", "format": "procedural", "train": {"minutes": 1}}]),
         "datasets[0].train: training settings need field type 'grid', not 'exact'"),
     "value TrialConfig rejects": (changed(n_poses=[3]), "n_poses (3) must be at least n_top"),
+    "trial setting out of range": (changed(trial={"keep_fraction": 2}), "trial.keep_fraction: Input should be less"),
+    "training setting of the wrong kind": (changed(field={"type": "grid", "train": {"clock": "gpu"}}),
+                                           "field.train.clock: Input should be 'wall' or 'cpu'"),
+    "training settings TrainConfig rejects": (
+        changed(field={"type": "grid", "train": {"resolutions": [32, 64]}}),
+        "the training settings of dataset 'procedural' (field.train, then datasets[0].train):\n  Value error, "
+        "resolutions and stage_starts need the same length"),
     "a trial too large for a worker": (changed(n_poses=[5, 10**9]), "n_poses x n_pixels = 100,000,000,000 rays per "
                                        "iteration is more than the limit 16,777,216"),
     "too many samples per ray": (changed(n_pts=[10**6]), "n_pts 1,000,000 is more than the limit 4,096"),
@@ -211,7 +218,7 @@ def test_a_datasets_own_trial_settings_apply_to_its_trials_only_and_are_checked(
     # the other dataset's trials keep their ids
     assert [t.trial_id for t in by_dataset["procedural"]] == [t.trial_id for t in expand(plain)]
     bad = [datasets[0], {**datasets[1], "trial": {"init_rotaton_deg": 15.0}}]
-    with pytest.raises(GridError, match=r"datasets\[1\]\.trial\.init_rotaton_deg: unknown key"):
+    with pytest.raises(GridError, match="datasets.1.trial.init_rotaton_deg: unknown key"):
         load_grid(write(tmp_path, {**GOOD, "datasets": bad}))
     with pytest.raises(GridError, match="set by the grid's own keys"):
         load_grid(write(tmp_path, {**GOOD, "datasets": [{**datasets[0], "trial": {"n_poses": 3}}]}))
@@ -266,7 +273,7 @@ def test_a_resamplers_axis_multiplies_the_trials_and_the_paper_resampler_keeps_t
     ({"resamplers": ["pf"]}, "resamplers.0"),
     ({"resamplers": ["mcl", "mcl"]}, "repeated values"),
     ({"resamplers": ["mcl"], "trial": {"resampler": "mcl"}}, "set by 'resamplers'"),
-    ({"trial": {"resampler": "pf"}}, "Input should be 'paper', 'mcl' or 'cem_smoothed'"),
+    ({"trial": {"resampler": "pf"}}, "trial.resampler: Input should be 'paper', 'mcl' or 'cem_smoothed'"),
     ({"datasets": [{"name": "procedural_forward", "format": "procedural"}], "resamplers": ["cem_smoothed"]},
      "forward-facing: resamplers \\['cem_smoothed'\\] work on object scenes only"),
 ])
