@@ -4,11 +4,14 @@ it was generated aside; figures are images, compared by name only)."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
 from orchestrator.aggregate import main as aggregate
+from orchestrator.grid import expand, load_grid
+from orchestrator.storage import ResultStore
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS, REPORT = REPO / "reproduction" / "results", REPO / "reproduction" / "report"
@@ -41,3 +44,18 @@ def test_the_committed_sensitivity_report_is_made_from_the_committed_variants(tm
     report(load_plan(REPO / "experiments" / "sensitivity.yaml"), tmp_path / "sensitivity")
     for name in ("report.md", "sensitivity.csv"):
         assert (tmp_path / "sensitivity" / name).read_text() == (committed / name).read_text(), name
+
+
+def test_the_committed_trials_are_still_trials_of_their_grids():
+    """Trial ids and field keys hash a grid's settings as it states them: every committed trial is
+    one of its launched grid's, with the same settings and field (a relaunch would not rerun it)."""
+    grids = sorted((REPO / "reproduction").rglob("grid.yaml"))
+    assert len(grids) >= 15
+    for path in grids:
+        grid = load_grid(path)
+        planned = {t.trial_id: t for t in expand(grid)}
+        rows = ResultStore(str(path.parent)).trials()
+        assert len(rows) and set(rows["trial_id"]) <= set(planned), path
+        for trial_id, field, params in zip(rows["trial_id"], rows["field"], rows["params_json"]):
+            assert field == f"{grid.field.type}:{planned[trial_id].field_key}", path
+            assert json.loads(params) == planned[trial_id].params, path
