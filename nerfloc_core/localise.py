@@ -43,7 +43,8 @@ from typing import Annotated, Callable, Generator, Literal
 import numpy as np
 import pydantic
 import torch
-from pydantic import BaseModel, ConfigDict, NonNegativeFloat, PositiveFloat, PositiveInt, field_validator, model_validator
+from pydantic import (BaseModel, ConfigDict, NonNegativeFloat, PositiveFloat, PositiveInt, ValidationError, field_validator,
+                      model_validator)
 
 from nerfloc_core.fields.base import Field
 from nerfloc_core.likelihood import ERROR_METRICS, average_error, weights as likelihood_weights
@@ -147,6 +148,16 @@ class TrialConfig(BaseModel):
         if self.query_view is not None and not 0 <= self.query_view < n_views:
             raise ValueError(f"query_view {self.query_view} is outside the {QUERY_SPLIT} split of "
                              f"{dataset.name!r} (0..{n_views - 1})")
+
+
+def describe(error: ValidationError) -> str:
+    """One line per fault of a settings model (TrialConfig, a grid): the dotted key path and what is wrong."""
+    lines = []
+    for fault in error.errors():
+        key = ".".join(str(part) for part in fault["loc"])
+        message = "unknown key" if fault["type"] == "extra_forbidden" else fault["msg"]
+        lines.append(f"  {key}: {message}" if key else f"  {message}")
+    return "\n".join(lines)
 
 
 @dataclass

@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from pydantic import ValidationError
 
 from nerfloc_core.fields.base import Field
-from nerfloc_core.localise import (MODES, QUERY_SPLIT, RESAMPLER_SETTINGS, TEN_PERCENT, TrialConfig, TrialResult,
+from nerfloc_core.localise import (MODES, QUERY_SPLIT, RESAMPLER_SETTINGS, TEN_PERCENT, TrialConfig, TrialResult, describe,
                                    field_device, load_trial_dataset, run_trial)
 from nerfloc_core.samplers import SAMPLERS
 from nerfloc_core.scene import SceneDataset
@@ -127,7 +128,9 @@ def main(argv=None) -> TrialResult:
 
             return photo_main(args, config, field, dataset)
         result = run_trial(config, field, dataset, device=args.device)
-    except ValueError as error:  # DatasetError included: bad settings or files, named
+    except ValidationError as error:  # bad settings, named
+        raise SystemExit(f"error: invalid settings:\n{describe(error)}") from None
+    except ValueError as error:  # DatasetError included: bad files or settings that do not fit the scene, named
         raise SystemExit(f"error: {error}") from None
     print(summary(result))
     if args.json:

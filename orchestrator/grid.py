@@ -29,7 +29,7 @@ import yaml
 from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator,
                       model_validator)
 
-from nerfloc_core.localise import MODES, OBJECT_ONLY_RESAMPLERS, RESAMPLER_SETTINGS, TrialConfig
+from nerfloc_core.localise import MODES, OBJECT_ONLY_RESAMPLERS, RESAMPLER_SETTINGS, TrialConfig, describe
 from nerfloc_core.samplers import SAMPLERS as SAMPLER_REGISTRY
 from nerfloc_core.samplers import sampler_settings
 from nerfloc_core.train import TrainConfig
@@ -398,16 +398,6 @@ def loader_options(format: str) -> set[str]:
 
     loader = {**LOADERS, "procedural": load_procedural}[format]
     return set(inspect.signature(loader).parameters) - {"path", "forward"}  # given by the loader's caller
-
-
-def describe(error: ValidationError) -> str:
-    """One line per fault: the dotted key path and what is wrong with it."""
-    lines = []
-    for fault in error.errors():
-        key = ".".join(str(part) for part in fault["loc"])
-        message = "unknown key" if fault["type"] == "extra_forbidden" else fault["msg"]
-        lines.append(f"  {key}: {message}" if key else f"  {message}")
-    return "\n".join(lines)
 
 
 def canonical_hash(value: Any, length: int = 16) -> str:
