@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from pydantic import ValidationError
 
 from nerfloc_core.fields.base import Field
-from nerfloc_core.localise import (MODES, QUERY_SPLIT, RESAMPLER_SETTINGS, TEN_PERCENT, TrialConfig, TrialResult,
+from nerfloc_core.localise import (MODES, QUERY_SPLIT, RESAMPLER_SETTINGS, TEN_PERCENT, TrialConfig, TrialResult, describe,
                                    field_device, load_trial_dataset, run_trial)
 from nerfloc_core.samplers import SAMPLERS
 from nerfloc_core.scene import SceneDataset
@@ -116,11 +117,10 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> TrialResult:
     args = parse_args(argv)
-    config = TrialConfig(dataset=args.dataset, sampler=args.sampler, mode=args.mode, n_poses=args.poses,
-                         n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
-                         seed=args.seed, query_view=args.query_view, resampler=args.resampler)
     try:
-        config.validate()
+        config = TrialConfig(dataset=args.dataset, sampler=args.sampler, mode=args.mode, n_poses=args.poses,
+                             n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
+                             seed=args.seed, query_view=args.query_view, resampler=args.resampler)
         dataset = load_trial_dataset(args.dataset, args.format, args.data_root, query_images=args.image is None)
         field = load_trial_field(args, dataset, args.device)
         if args.image is not None:
@@ -128,7 +128,9 @@ def main(argv=None) -> TrialResult:
 
             return photo_main(args, config, field, dataset)
         result = run_trial(config, field, dataset, device=args.device)
-    except ValueError as error:  # DatasetError included: bad settings or files, named
+    except ValidationError as error:  # bad settings, named
+        raise SystemExit(f"error: invalid settings:\n{describe(error)}") from None
+    except ValueError as error:  # DatasetError included: bad files or settings that do not fit the scene, named
         raise SystemExit(f"error: {error}") from None
     print(summary(result))
     if args.json:
