@@ -23,10 +23,13 @@ def parse_args(argv=None) -> tuple[argparse.Namespace, TrainConfig]:
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
     for name, knob in TrainConfig.model_fields.items():
         default = knob.default
+        flag = f"--{name.replace('_', '-')}"
         if isinstance(default, tuple):
-            parser.add_argument(f"--{name.replace('_', '-')}", type=type(default[0]), nargs="+", default=default)
+            parser.add_argument(flag, type=type(default[0]), nargs="+", default=default)
+        elif isinstance(default, bool):  # --carve-background / --no-carve-background (type=bool reads "False" as True)
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default)
         else:
-            parser.add_argument(f"--{name.replace('_', '-')}", type=type(default), default=default)
+            parser.add_argument(flag, type=type(default), default=default)
     args = parser.parse_args(argv)
     config = TrainConfig(**{name: getattr(args, name) for name in TrainConfig.model_fields})
     return args, config

@@ -104,6 +104,16 @@ def test_bad_settings_are_refused_naming_them(settings, fault):
         TrainConfig(**settings)
 
 
+def test_the_cli_takes_every_knob_as_a_flag_and_switches_booleans_off():
+    from nerfloc_core.train_cli import parse_args
+
+    base = ["--dataset", "lego", "--out", "out"]
+    _, config = parse_args(base + ["--no-carve-background", "--resolutions", "32", "48", "--stage-starts", "0", "0.5",
+                                   "--minutes", "2"])
+    assert config.carve_background is False and config.resolutions == (32, 48) and config.minutes == 2.0
+    assert parse_args(base)[1] == TrainConfig()
+
+
 @pytest.mark.slow
 def test_a_short_lego_run_beats_its_psnr_floor(data_root, tmp_path):
     lego = load_dataset("lego", "blender", data_root)

@@ -2,7 +2,55 @@ name: reproduction
 description: The paper's grid on the real scenes, one seed per cell
 data_root: ../shared/datasets
 datasets:
+- name: lego
+  format: blender
+  path: null
+  resamplers: null
+  options: {}
+  train: {}
+  trial: {}
+  image_size:
+  - 200
+  - 200
+- name: drums
+  format: blender
+  path: null
+  resamplers: null
+  options: {}
+  train: {}
+  trial: {}
+  image_size: null
+- name: chair
+  format: blender
+  path: null
+  resamplers: null
+  options: {}
+  train: {}
+  trial: {}
+  image_size: null
 - name: fern
+  format: llff
+  path: null
+  resamplers: null
+  options: {}
+  train:
+    batch_rays: 4096
+    step_voxels: 1.0
+    resolutions:
+    - 64
+    - 96
+    - 128
+    stage_starts:
+    - 0.0
+    - 0.2
+    - 0.5
+  trial:
+    init_rotation_deg: 15.0
+    init_translation: 0.3
+  image_size:
+  - 504
+  - 378
+- name: flower
   format: llff
   path: null
   resamplers: null
@@ -35,7 +83,17 @@ modes:
 - pixel
 - patch
 n_poses:
+- 5
 - 10
+- 15
+- 20
+- 25
+- 30
+- 35
+- 40
+- 45
+- 50
+- 100
 n_pixels:
 - 100
 - 500
@@ -45,6 +103,7 @@ n_pts:
 - 32
 - 64
 seeds:
+- 0
 - 1
 resamplers: null
 iterations: 20
