@@ -80,7 +80,9 @@ def some_settings(model: type[BaseModel]):
     return Annotated[dict[str, Any], AfterValidator(checked)]
 
 
-TrialSettings, TrainSettings = some_settings(TrialConfig), some_settings(TrainConfig)
+TrainSettings = some_settings(TrainConfig)
+# A grid's (or a dataset's) ``trial:`` mapping: TrialConfig settings other than those the grid's own keys set.
+TrialSettings = Annotated[some_settings(TrialConfig), AfterValidator(trial_keys_are_not_axes)]
 
 
 class GridError(ValueError):
@@ -102,11 +104,6 @@ class DatasetSpec(Strict):
     train: TrainSettings = {}  # TrainConfig settings for this dataset's grid field, over field.train
     trial: TrialSettings = {}  # TrialConfig settings for this dataset's trials, over the grid's trial
     image_size: tuple[PositiveInt, PositiveInt] | None = None  # (width, height) the loaded images must have
-
-    @field_validator("trial")
-    @classmethod
-    def _trial_keys_are_not_axes(cls, values):
-        return trial_keys_are_not_axes(values)
 
     _name = field_validator("name")(not_only_dots)
 
@@ -212,11 +209,6 @@ class Grid(Strict):
         if repeated:
             raise ValueError(f"repeated values {repeated}")
         return values
-
-    @field_validator("trial")
-    @classmethod
-    def _trial_keys_are_not_axes(cls, values):
-        return trial_keys_are_not_axes(values)
 
     _name = field_validator("name")(not_only_dots)
 
