@@ -11,7 +11,7 @@ fitted per dataset by least squares on, in order of preference,
    them, so under a launch's own conditions), when there are at least MIN_FINISHED with two or
    more distinct sizes;
 2. calibration trials of the grid's own run now on one thread, with the dataset's trained field:
-   its smallest trial and, per sampler, the one nearest CALIBRATION_POINTS forward passes;
+   per sampler and mode, its smallest trial and the one nearest CALIBRATION_POINTS forward passes;
 
 and summed over the trials not yet done, divided by the worker slots. Datasets with neither
 (missing data, a field not trained yet) are timed from a synthetic render (the launch's older
@@ -66,16 +66,14 @@ def cost_from_finished(finished: pd.DataFrame, dataset: str) -> TrialCost | None
 
 
 def calibration_trials(trials: list[TrialSpec]) -> list[TrialSpec]:
-    """A dataset's smallest trial, and per sampler its trial nearest CALIBRATION_POINTS forward
-    passes (samplers cost differently per forward pass: on an object scene random pixels mostly
-    see empty space, which is skipped, MSER's lie on the object)."""
-    by_size = sorted(trials, key=lambda t: t.forward_passes)
-    chosen = [by_size[0]]
-    for sampler in dict.fromkeys(t.params["sampler"] for t in by_size):
-        own = [t for t in by_size if t.params["sampler"] == sampler]
+    """Per sampler and mode, a dataset's smallest trial and its trial nearest CALIBRATION_POINTS
+    forward passes (each costs differently per forward pass and per trial: on an object scene random
+    pixels mostly see empty space, which is skipped, MSER's lie on the object)."""
+    chosen = []
+    for kind in dict.fromkeys((t.params["sampler"], t.params["mode"]) for t in trials):
+        own = sorted((t for t in trials if (t.params["sampler"], t.params["mode"]) == kind), key=lambda t: t.forward_passes)
         nearest = min(own, key=lambda t: abs(np.log(t.forward_passes / CALIBRATION_POINTS)))
-        if nearest is not by_size[0]:
-            chosen.append(nearest)
+        chosen += [own[0]] if nearest is own[0] else [own[0], nearest]
     return chosen
 
 

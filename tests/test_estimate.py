@@ -40,15 +40,17 @@ def test_finished_trials_are_used_only_with_enough_rows_of_two_sizes():
     assert cost_from_finished(rows, "fern") is None
 
 
-def test_calibration_takes_the_smallest_trial_and_per_sampler_the_one_nearest_the_target_size():
-    trials = expand(Grid.model_validate({**GRID, "samplers": ["rand", "MSERrand"], "n_poses": [5, 45, 100],
-                                          "n_pixels": [100, 500, 1000], "n_pts": [16, 64], "iterations": 20}))
+def test_calibration_takes_per_sampler_and_mode_the_smallest_trial_and_the_one_nearest_the_target_size():
+    trials = expand(Grid.model_validate({**GRID, "samplers": ["rand", "MSERrand"], "modes": ["pixel", "patch"],
+                                          "n_poses": [5, 45, 100], "n_pixels": [100, 500, 1000], "n_pts": [16, 64],
+                                          "iterations": 20}))
     sizes = {n_poses * n_pixels * n_pts * 20 for n_poses in (5, 45, 100) for n_pixels in (100, 500, 1000)
              for n_pts in (16, 64)}
     chosen = calibration_trials([t for t in trials if t.dataset.name == "procedural"])
     target = min(sizes, key=lambda s: abs(np.log(s / CALIBRATION_POINTS)))
-    assert [(t.params["sampler"], t.forward_passes) for t in chosen] == [
-        ("rand", min(sizes)), ("rand", target), ("MSERrand", target)]
+    assert [(t.params["sampler"], t.params["mode"], t.forward_passes) for t in chosen] == [
+        (sampler, mode, size) for sampler in ("rand", "MSERrand") for mode in ("pixel", "patch")
+        for size in (min(sizes), target)]
 
 
 def test_the_estimate_sums_each_datasets_line_over_the_trials_left_per_worker():
@@ -78,7 +80,7 @@ def test_a_dry_run_times_calibration_trials_of_the_grid_itself(tmp_path):
                          cwd=REPO, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert "estimate:" in out.stdout and "on 1 worker for the 8 trials left" in out.stdout
-    assert out.stdout.count("2 calibration trials now") == 2  # the smallest, and rand's nearest the target size
+    assert out.stdout.count("2 calibration trials now") == 2  # rand pixel's smallest, and its nearest the target size
     assert "timing procedural" in out.stderr
 
 
