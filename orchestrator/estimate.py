@@ -107,7 +107,7 @@ def estimate_lines(grid: Grid, remaining: list[TrialSpec], finished: pd.DataFram
 
     finished: the results location's ok trials (dataset, forward_passes, wall_seconds);
     calibrate(dataset_spec, trials) -> TrialCost or None (the dataset cannot be run now);
-    fallback_rate() -> field queries per second of a synthetic render, or None.
+    fallback_rate(dataset_spec) -> field queries per second of a synthetic render, or None.
     """
     if not remaining:
         return ["  estimate: nothing left to run"]
@@ -118,7 +118,7 @@ def estimate_lines(grid: Grid, remaining: list[TrialSpec], finished: pd.DataFram
             continue
         cost = cost_from_finished(finished, spec.name) or calibrate(spec, trials)
         if cost is None:
-            rate = fallback_rate()
+            rate = fallback_rate(spec)
             if rate is None:
                 return [f"  estimate: none ({spec.name} cannot be timed without a trained {grid.field.type} field)"]
             cost = TrialCost(0.0, 1.0 / rate, "a synthetic render now: no per-trial cost or empty space counted")

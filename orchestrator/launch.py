@@ -9,7 +9,6 @@ driver writes each result to Parquet and queues it for MLflow; summarise; aggreg
 from __future__ import annotations
 
 import argparse
-import functools
 import os
 import sys
 import time
@@ -20,7 +19,7 @@ from pathlib import Path
 import yaml
 
 from orchestrator.estimate import cost_from_calibration, estimate_lines
-from orchestrator.grid import Grid, GridError, TrialSpec, expand, load_grid
+from orchestrator.grid import DatasetSpec, Grid, GridError, TrialSpec, expand, load_grid, train_settings
 from orchestrator.recorder import Recorder
 
 EXIT_BAD_GRID, EXIT_MISSING_DATA, EXIT_LOCKED, EXIT_ALL_FAILED, EXIT_AGGREGATE_FAILED = 2, 3, 4, 5, 6
@@ -93,8 +92,8 @@ def make_plan(args: argparse.Namespace) -> Plan:
                 models=args.models or grid.results.models)
 
 
-def timing_field(grid: Grid):
-    """A field with the compute cost of the grid's (weights do not matter for timing), or None."""
+def timing_field(grid: Grid, dataset: DatasetSpec):
+    """A field with the compute cost of the dataset's (weights do not matter for timing), or None."""
     if grid.field.type == "exact":
         from nerfloc_core.datasets.procedural import ProceduralField
 
@@ -103,21 +102,21 @@ def timing_field(grid: Grid):
         from nerfloc_core.fields.grid import GridField
         from nerfloc_core.train import TrainConfig
 
-        config = TrainConfig(**grid.field.train)
+        config = TrainConfig(**train_settings(grid, dataset))
         side = config.resolutions[-1]
         return GridField([-1.5] * 3, [1.5] * 3, [side] * 3, n_features=config.n_features, hidden=config.hidden)
     return None
 
 
-def points_per_second(grid: Grid) -> float | None:
-    """Field queries per second of one single-threaded worker with the grid's field type, measured
+def points_per_second(grid: Grid, dataset: DatasetSpec) -> float | None:
+    """Field queries per second of one single-threaded worker with the dataset's field, measured
     now by rendering 4096 rays x 64 points (None when there is no field to time)."""
     import torch
 
     from nerfloc_core.renderer import render_rays
     from nerfloc_core.scene import Camera
 
-    field = timing_field(grid)
+    field = timing_field(grid, dataset)
     if field is None:
         return None
     threads = torch.get_num_threads()
@@ -166,7 +165,7 @@ def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False) 
         print(f"dry run: timing {spec.name} (calibration trials, one thread) ...", file=sys.stderr, flush=True)
         return cost_from_calibration(dataset_trials, load_scene_field(scene, "cpu"), load_scene_dataset(scene))
 
-    lines += estimate_lines(grid, remaining, finished, slots, calibrate, functools.cache(lambda: points_per_second(grid)))
+    lines += estimate_lines(grid, remaining, finished, slots, calibrate, lambda spec: points_per_second(grid, spec))
     return "\n".join(lines)
 
 

@@ -63,14 +63,14 @@ def test_the_estimate_sums_each_datasets_line_over_the_trials_left_per_worker():
         calls.append(spec.name)
         return TrialCost(1.0, 0.0, "calibration")
 
-    lines = estimate_lines(grid, trials, rows, 2, calibrate, lambda: None)
+    lines = estimate_lines(grid, trials, rows, 2, calibrate, lambda spec: None)
     per_trial = {"procedural": [t.forward_passes * 1e-4 for t in trials if t.dataset.name == "procedural"]}
     expected = (sum(per_trial["procedural"]) + 4 * 1.0) / 2 / 3600
     assert lines[0].startswith(f"  estimate: {expected:.2f} h on 2 workers for the 8 trials left")
     assert calls == ["procedural_forward"]  # the dataset with finished rows is not run again
     assert "10 finished trials" in lines[1] and "calibration" in lines[2]
-    assert estimate_lines(grid, [], rows, 2, calibrate, lambda: None) == ["  estimate: nothing left to run"]
-    assert "cannot be timed" in estimate_lines(grid, trials, rows.head(0), 1, lambda s, t: None, lambda: None)[0]
+    assert estimate_lines(grid, [], rows, 2, calibrate, lambda spec: None) == ["  estimate: nothing left to run"]
+    assert "cannot be timed" in estimate_lines(grid, trials, rows.head(0), 1, lambda s, t: None, lambda spec: None)[0]
 
 
 def test_a_dry_run_times_calibration_trials_of_the_grid_itself(tmp_path):
@@ -90,3 +90,13 @@ def test_a_dry_run_with_skip_missing_leaves_the_missing_datasets_out_of_the_esti
                          cwd=REPO, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "estimate: nothing left to run" in out.stdout
+
+
+def test_the_synthetic_timing_field_has_each_datasets_own_training_resolution():
+    from orchestrator.grid import load_grid
+    from orchestrator.launch import timing_field
+
+    grid = load_grid(REPO / "experiments" / "reproduction.yaml")
+    lego, fern = (next(d for d in grid.datasets if d.name == name) for name in ("lego", "fern"))
+    assert timing_field(grid, lego).resolution == [160] * 3  # TrainConfig's default stages
+    assert timing_field(grid, fern).resolution == [128] * 3  # fern's own train: resolutions [64, 96, 128]
