@@ -19,7 +19,7 @@ from pathlib import Path
 import yaml
 
 from orchestrator.estimate import cost_from_calibration, estimate_lines
-from orchestrator.grid import DatasetSpec, Grid, GridError, TrialSpec, expand, load_grid, train_settings
+from orchestrator.grid import DatasetSpec, Grid, GridError, TrialSpec, canonical_hash, expand, load_grid, train_settings
 from orchestrator.recorder import Recorder
 
 EXIT_BAD_GRID, EXIT_MISSING_DATA, EXIT_LOCKED, EXIT_ALL_FAILED, EXIT_AGGREGATE_FAILED = 2, 3, 4, 5, 6
@@ -165,7 +165,15 @@ def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False) 
         print(f"dry run: timing {spec.name} (calibration trials, one thread) ...", file=sys.stderr, flush=True)
         return cost_from_calibration(dataset_trials, load_scene_field(scene, "cpu"), load_scene_dataset(scene))
 
-    lines += estimate_lines(grid, remaining, finished, slots, calibrate, lambda spec: points_per_second(grid, spec))
+    rates = {}  # per training settings: datasets with the same field time the same synthetic render
+
+    def fallback_rate(spec):
+        key = canonical_hash(train_settings(grid, spec))
+        if key not in rates:
+            rates[key] = points_per_second(grid, spec)
+        return rates[key]
+
+    lines += estimate_lines(grid, remaining, finished, slots, calibrate, fallback_rate)
     return "\n".join(lines)
 
 
