@@ -104,6 +104,7 @@ n_pts:
 - 64
 seeds:
 - 0
+- 1
 resamplers: null
 iterations: 20
 sigma_e: 2.0
