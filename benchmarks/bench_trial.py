@@ -51,7 +51,7 @@ print("RESULT" + json.dumps(out))
 
 
 def time_tree(tree: str, settings: dict) -> dict:
-    env = {**os.environ, "PYTHONPATH": tree, "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, "PYTHONPATH": tree, "OMP_NUM_THREADS": "1", "NERFLOC_COMPILE": settings["compile"]}
     done = subprocess.run([sys.executable, "-c", TIMER, json.dumps(settings)], env=env, cwd=tree,
                           capture_output=True, text=True, check=True)
     line = next(line for line in done.stdout.splitlines() if line.startswith("RESULT"))
@@ -72,11 +72,14 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--compile", choices=["always", "never", "auto"], default="always",
+                        help="$NERFLOC_COMPILE for both trees (trees before it ignore it): always times a worker's "
+                             "steady state, the compile falling in the warm-up trial")
     parser.add_argument("--clock", choices=["cpu", "wall"], default="cpu",
                         help="cpu: the trial thread's CPU time (steadier on a loaded machine); wall: elapsed time")
     args = parser.parse_args()
     settings = {k: getattr(args, k) for k in ("dataset", "samplers", "mode", "poses", "pixels", "pts", "seed", "clock",
-                                              "repeats")}
+                                              "repeats", "compile")}
     settings |= {"data_root": str(Path(args.data_root).resolve()), "checkpoint": str(Path(args.checkpoint).resolve())}
     trees = {"current": str(HERE)} | ({"baseline": str(Path(args.baseline).resolve())} if args.baseline else {})
     seconds = {name: [] for name in trees}

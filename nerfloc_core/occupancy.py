@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import torch
 
+from nerfloc_core.compiling import compiled_when_it_pays
+
 BOX_SLACK = 1e-4  # the ray-box interval is widened by this fraction of the box, against rounding
 
 
@@ -53,11 +55,22 @@ class OccupancyGrid:
         """
         t0, t1 = self.box_interval(origins, directions)
         rays, samples = ((depths >= t0[:, None]) & (depths <= t1[:, None])).nonzero(as_tuple=True)
-        cell_size = (self.box_max - self.box_min) / self.cells
-        cell_origins = (origins - self.box_min) / cell_size
-        cell_directions = directions / cell_size
-        position = torch.addcmul(cell_origins[rays], cell_directions[rays], depths[rays, samples, None])
-        index = position.long().clamp_(min=0).minimum(self.cells.long() - 1)  # (m, 3) x, y, z
-        nz, ny, nx = self.occupied.shape
-        keep = self.occupied.reshape(-1)[(index[:, 2] * ny + index[:, 1]) * nx + index[:, 0]]
+        keep = in_occupied_cells(rays, samples, origins, directions, depths, self.box_min, self.box_max,
+                                 self.occupied, self.cells.long())
         return rays[keep], samples[keep]
+
+
+@compiled_when_it_pays
+def in_occupied_cells(rays: torch.Tensor, samples: torch.Tensor, origins: torch.Tensor, directions: torch.Tensor,
+                      depths: torch.Tensor, box_min: torch.Tensor, box_max: torch.Tensor, occupied: torch.Tensor,
+                      cells: torch.Tensor) -> torch.Tensor:
+    """(m,) bool: whether sample ``samples`` of ray ``rays`` (m,) each, at ``origins + depths *
+    directions`` ((n_rays, 3), (n_rays, 3), (n_rays, n_pts)), lies in an occupied cell of the grid
+    occupied (nz, ny, nx) bool over [box_min, box_max], cells: (3,) long nx, ny, nz (a sample
+    rounded outside the box counts in the nearest cell)."""
+    cell_size = (box_max - box_min) / cells
+    cell_origins = (origins - box_min) / cell_size
+    cell_directions = directions / cell_size
+    position = torch.addcmul(cell_origins[rays], cell_directions[rays], depths[rays, samples, None])
+    index = position.long().clamp_(min=0).minimum(cells - 1)  # (m, 3) x, y, z
+    return occupied.reshape(-1)[(index[:, 2] * cells[1] + index[:, 1]) * cells[0] + index[:, 0]]

@@ -106,7 +106,7 @@ def render_chunk(field: Field, origins: torch.Tensor, directions: torch.Tensor, 
     if occupancy is None:
         points = origins[:, None, :] + directions[:, None, :] * depths[..., None]  # (n_rays, n_pts, 3)
         rays = torch.arange(depths.shape[0], device=depths.device).repeat_interleave(depths.shape[1])
-        rgb, sigma = field.along_rays(points.reshape(-1, 3), rays, view_dirs)
+        rgb, sigma = field.along_rays(points.reshape(-1, 3), rays, view_dirs, samples_per_ray=depths.shape[1])
         rgb, sigma = rgb.reshape(points.shape), sigma.reshape(depths.shape)
     else:
         rays, samples = occupancy.samples(origins, directions, depths)

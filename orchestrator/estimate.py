@@ -78,21 +78,25 @@ def calibration_trials(trials: list[TrialSpec]) -> list[TrialSpec]:
 
 
 def cost_from_calibration(trials: list[TrialSpec], field, dataset) -> TrialCost:
-    """Time the calibration trials now, one thread (after one warm-up trial of the smallest)."""
+    """Time the calibration trials now, one thread (after one warm-up trial of the smallest), with
+    the kernels a worker runs after its first trials (:func:`nerfloc_core.compiling.steady_state`:
+    compiled, the warm-up pays the compile)."""
     import torch
 
+    from nerfloc_core.compiling import steady_state
     from nerfloc_core.localise import run_trial
 
     chosen = calibration_trials(trials)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        run_trial(chosen[0].config, field, dataset)  # warm-up: weight packing, caches
-        seconds = []
-        for trial in chosen:
-            start = time.perf_counter()
-            run_trial(trial.config, field, dataset)
-            seconds.append(time.perf_counter() - start)
+        with steady_state():
+            run_trial(chosen[0].config, field, dataset)  # warm-up: compile, weight packing, caches
+            seconds = []
+            for trial in chosen:
+                start = time.perf_counter()
+                run_trial(trial.config, field, dataset)
+                seconds.append(time.perf_counter() - start)
     finally:
         torch.set_num_threads(threads)
     sizes = [t.forward_passes for t in chosen]

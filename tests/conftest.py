@@ -24,6 +24,12 @@ def data_root() -> Path:
     return root
 
 
+# The suite runs the eager kernels (also in the Ray workers it starts, which inherit this), so that
+# no test's numbers depend on how many rows the process has rendered before it; the compiled
+# kernels have their own tests (tests/test_compiling.py).
+os.environ.setdefault("NERFLOC_COMPILE", "never")
+
+
 @pytest.fixture(autouse=True)
 def _deterministic_torch():
     torch.manual_seed(0)

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from nerfloc_core.fields import CheckpointError, GridField, load_field, save_field
+from nerfloc_core.fields.grid import colour_on_rays
 from nerfloc_core.fields.nerf_mlp import NeRFMLP
 
 
@@ -143,6 +144,23 @@ def test_the_inference_path_matches_the_differentiable_one():
     assert torch.allclose(fast_sigma, sigma.detach(), rtol=1e-5, atol=1e-6)
     assert (fast_rgb - rgb.detach()).abs().max() < 1e-5
     assert (plain_rgb - rgb.detach()).abs().max() < 1e-5 and torch.allclose(plain_sigma, fast_sigma)
+
+
+def test_the_colour_mlp_adds_the_direction_term_by_broadcasting_when_rays_have_equal_samples():
+    """colour_on_rays with samples_per_ray (no gather of the per-ray term) equals the gathered one."""
+    field = random_field(resolution=(9, 7, 5))
+    with torch.no_grad():
+        for parameter in field.colour_mlp.parameters():
+            parameter.normal_(0.0, 0.5)
+        features = torch.randn(3000, field.n_features)
+        ray_dirs = torch.nn.functional.normalize(torch.randn(300, 3), dim=-1)
+        rays = torch.arange(300).repeat_interleave(10)
+        first, second, last = field.colour_mlp[0], field.colour_mlp[2], field.colour_mlp[4]
+        mlp = (first.weight, first.bias, second.weight, second.bias, last.weight, last.bias, field.view_freqs)
+        gathered = colour_on_rays(features, rays, ray_dirs, *mlp)
+        broadcast = colour_on_rays(features, rays, ray_dirs, *mlp, samples_per_ray=10)
+    assert gathered.shape == broadcast.shape == (3000, 3)
+    assert (gathered - broadcast).abs().max() < 1e-6
 
 
 @pytest.mark.parametrize("case", ["empty file", "keys missing", "config missing its arguments", "config of empty lists"])

@@ -24,10 +24,12 @@ class Field(nn.Module):
     def config(self) -> dict:
         return {}
 
-    def along_rays(self, points: torch.Tensor, rays: torch.Tensor, ray_dirs: torch.Tensor
-                   ) -> tuple[torch.Tensor, torch.Tensor]:
+    def along_rays(self, points: torch.Tensor, rays: torch.Tensor, ray_dirs: torch.Tensor,
+                   samples_per_ray: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """forward() at points (m, 3) lying on rays ``rays`` (m,) whose unit view directions are
-        ray_dirs (n_rays, 3): what the renderer calls. Fields may use the shared directions."""
+        ray_dirs (n_rays, 3): what the renderer calls. Fields may use the shared directions, and
+        ``samples_per_ray``, given when every ray has that many consecutive samples (``rays`` is
+        then ``arange(n_rays).repeat_interleave(samples_per_ray)``)."""
         return self(points, ray_dirs[rays])
 
     def occupancy_grid(self):

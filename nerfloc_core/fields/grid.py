@@ -17,6 +17,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from nerfloc_core.compiling import compiled_when_it_pays
 from nerfloc_core.fields.base import Field
 from nerfloc_core.fields.nerf_mlp import dense
 from nerfloc_core.occupancy import OccupancyGrid
@@ -47,6 +48,54 @@ def vertex_positions(bbox_min, bbox_max, resolution) -> torch.Tensor:
     axes = [torch.linspace(float(lo), float(hi), int(n)) for lo, hi, n in zip(bbox_min, bbox_max, resolution)]
     zz, yy, xx = torch.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
     return torch.stack([xx, yy, zz], dim=-1)
+
+
+@compiled_when_it_pays
+def density_and_features(points: torch.Tensor, box: torch.Tensor, table: torch.Tensor, corners: torch.Tensor,
+                         shape: torch.Tensor, density: torch.Tensor, n_features: int
+                         ) -> tuple[torch.Tensor, torch.Tensor]:
+    """sigma (m,) and features (m, n_features) at points (m, 3): one trilinear interpolation of the
+    vertex table (nz * ny * nx, 1 + n_features, padded) as eight weighted rows summed by
+    ``embedding_bag``; ``sigma = scale * softplus(raw + shift)``, 0 outside the box and below ``min_sigma``.
+
+    box: (2, 3) the field's corners; corners: (8,) row offsets of a cell's corners from its lowest
+    vertex; shape: (3,) long vertices along x, y, z; density: (3,) scale, shift, min_sigma.
+    """
+    coords = (points - box[0]) * (2.0 / (box[1] - box[0])) - 1.0  # in [-1, 1] inside the box
+    cells = shape.to(coords.dtype) - 1.0
+    position = (coords + 1.0) * (0.5 * cells)
+    low = position.floor().clamp_(min=0).minimum(cells - 1.0)
+    fraction = position - low
+    low = low.long()
+    index = ((low[:, 2] * shape[1] + low[:, 1]) * shape[0] + low[:, 0])[:, None] + corners  # (m, 8)
+    x, y, z = fraction.unbind(-1)
+    wx, wy, wz = (torch.stack([1.0 - f, f], -1) for f in (x, y, z))
+    weights = (wz[:, :, None, None] * wy[:, None, :, None] * wx[:, None, None, :]).reshape(-1, 8)
+    values = F.embedding_bag(index, table, per_sample_weights=weights, mode="sum")
+    scale, shift, min_sigma = density.unbind()
+    sigma = scale * F.softplus(values[:, 0] + shift)
+    inside = (coords.abs() <= 1.0).all(dim=-1)
+    sigma = torch.where(inside & (sigma >= min_sigma), sigma, torch.zeros_like(sigma))
+    return sigma, values[:, 1:1 + n_features].contiguous()
+
+
+def colour_on_rays(features: torch.Tensor, rays: torch.Tensor, ray_dirs: torch.Tensor, w1: torch.Tensor,
+                   b1: torch.Tensor, w2: torch.Tensor, b2: torch.Tensor, w3: torch.Tensor, b3: torch.Tensor,
+                   view_freqs: int, samples_per_ray: int | None = None) -> torch.Tensor:
+    """rgb (m, 3) of the colour MLP (weights w1..w3, biases b1..b3: C + PE -> hidden -> hidden -> 3)
+    at samples with features (m, C) on rays ``rays`` (m,) seen along ray_dirs (n_rays, 3):
+    ``sigmoid(features[:3] + mlp([features, PE(dir)]))``. The first layer's direction-encoding
+    term is computed once per ray, and added by broadcasting when every ray has
+    ``samples_per_ray`` consecutive samples (no gather)."""
+    c = features.shape[1]
+    ray_term = F.linear(direction_encoding(ray_dirs, view_freqs), w1[:, c:], b1)  # (n_rays, hidden)
+    if samples_per_ray is None:
+        hidden = torch.addmm(ray_term[rays], features, w1[:, :c].t())
+    else:
+        hidden = dense(features, w1[:, :c].contiguous(), None).view(-1, samples_per_ray, w1.shape[0])
+        hidden = hidden.add_(ray_term[:, None]).view(-1, w1.shape[0])
+    hidden = dense(hidden.relu_(), w2, b2, relu=True)  # oneDNN's fused ReLU on CPU
+    return torch.sigmoid(features[:, :3] + dense(hidden, w3, b3))
 
 
 class GridField(Field):
@@ -151,48 +200,39 @@ class GridField(Field):
         rgb = points.new_zeros(points.shape[0], 3)
         return rgb.index_copy(0, occupied, self.colour_at(coords[occupied], view_dirs[occupied])), sigma
 
-    def along_rays(self, points: torch.Tensor, rays: torch.Tensor, ray_dirs: torch.Tensor
-                   ) -> tuple[torch.Tensor, torch.Tensor]:
+    def along_rays(self, points: torch.Tensor, rays: torch.Tensor, ray_dirs: torch.Tensor,
+                   samples_per_ray: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """rgb (m, 3), sigma (m,) at points (m, 3) on rays ``rays`` (m,) with unit view directions
-        ray_dirs (n_rays, 3). Without grad: density and features in one lookup (:meth:`lookup`),
-        colour only where sigma > 0 (or everywhere, when that is at least COLOUR_EVERYWHERE of the
-        samples: the others have weight 0 in any render, and gathering them costs more), the view-direction part of the colour MLP once per ray."""
+        ray_dirs (n_rays, 3). Without grad: density and features in one lookup
+        (:func:`density_and_features`, compiled where it pays: :mod:`nerfloc_core.compiling`), colour
+        only where sigma > 0 (or everywhere, when that is at least COLOUR_EVERYWHERE of the
+        samples: the others have weight 0 in any render, and gathering them costs more), the
+        view-direction part of the colour MLP once per ray (:func:`colour_on_rays`)."""
         if torch.is_grad_enabled():
             return self(points, ray_dirs[rays])
-        coords = self.normalise(points)
-        values = self.lookup(coords)  # (m, 1 + C)
-        sigma = self.activate(values[:, 0], coords)
+        table, corners = self.inference_grids()[1:]
+        sigma, features = density_and_features(points, self.box(), table, corners, self.grid_shape(),
+                                               self.density_constants(), self.n_features)
+        first, second, last = self.colour_mlp[0], self.colour_mlp[2], self.colour_mlp[4]
+        mlp = (first.weight, first.bias, second.weight, second.bias, last.weight, last.bias, self.view_freqs)
         dense = (sigma > 0).nonzero()[:, 0]
         if dense.numel() >= COLOUR_EVERYWHERE * sigma.numel():  # sigma-0 samples carry weight 0 in any render
-            return self.colour_on_rays(values[:, 1:], rays, ray_dirs), sigma
+            return colour_on_rays(features, rays, ray_dirs, *mlp, samples_per_ray), sigma
         rgb = points.new_zeros(points.shape[0], 3)
-        return rgb.index_copy_(0, dense, self.colour_on_rays(values[dense, 1:], rays[dense], ray_dirs)), sigma
+        return rgb.index_copy_(0, dense, colour_on_rays(features[dense], rays[dense], ray_dirs, *mlp)), sigma
 
-    def colour_on_rays(self, features: torch.Tensor, rays: torch.Tensor, ray_dirs: torch.Tensor) -> torch.Tensor:
-        """:meth:`colour` of features (m, C) on rays (m,) seen along ray_dirs (n_rays, 3): the first
-        layer's direction-encoding term is computed once per ray."""
-        first, second, last = self.colour_mlp[0], self.colour_mlp[2], self.colour_mlp[4]
-        c = self.n_features
-        ray_term = F.linear(direction_encoding(ray_dirs, self.view_freqs), first.weight[:, c:], first.bias)
-        hidden = torch.addmm(ray_term[rays], features, first.weight[:, :c].t()).relu_()
-        hidden = dense(hidden, second.weight, second.bias, relu=True)  # oneDNN's fused ReLU on CPU
-        return torch.sigmoid(features[:, :3] + dense(hidden, last.weight, last.bias))
+    def box(self) -> torch.Tensor:
+        """(2, 3): bbox_min, bbox_max."""
+        return torch.stack([self.bbox_min, self.bbox_max])
 
-    def lookup(self, coords: torch.Tensor) -> torch.Tensor:
-        """Trilinear interpolation of density and features at box coords (m, 3) inside the box:
-        (m, 1 + C), as eight weighted rows of the vertex table summed by one ``embedding_bag``."""
-        table, corners = self.inference_grids()[1:]
-        cells = coords.new_tensor(self.resolution) - 1.0  # x, y, z
-        position = (coords + 1.0) * (0.5 * cells)
-        low = position.floor().clamp_(min=0).minimum(cells - 1.0)
-        fraction = position - low
-        low = low.long()
-        nx, ny, _ = self.resolution
-        index = ((low[:, 2] * ny + low[:, 1]) * nx + low[:, 0])[:, None] + corners  # (m, 8)
-        x, y, z = fraction.unbind(-1)
-        wx, wy, wz = (torch.stack([1.0 - f, f], -1) for f in (x, y, z))
-        weights = (wz[:, :, None, None] * wy[:, None, :, None] * wx[:, None, None, :]).reshape(-1, 8)
-        return F.embedding_bag(index, table, per_sample_weights=weights, mode="sum")[:, :1 + self.n_features]
+    def grid_shape(self) -> torch.Tensor:
+        """(3,) long: vertices along x, y, z."""
+        return torch.tensor(self.resolution, device=self.bbox_min.device)
+
+    def density_constants(self) -> torch.Tensor:
+        """(3,): density_scale, density_shift, min_sigma, as a tensor, so that one compiled kernel
+        serves every field."""
+        return self.bbox_min.new_tensor([self.density_scale, self.density_shift, self.min_sigma])
 
     @property
     def chunk_points(self) -> int:

@@ -43,13 +43,14 @@ def cpu_has_amx() -> bool:
 
 
 def uses_onednn(x: torch.Tensor) -> bool:
-    """Whether ``dense`` runs oneDNN's fused linear for ``x``: fp32 or bf16 CPU inference."""
+    """Whether ``dense`` runs oneDNN's fused linear for ``x``: fp32 or bf16 CPU inference, eager
+    (``torch.compile`` cannot trace it, and calls its own matrix products)."""
     return (FUSED_CPU and x.device.type == "cpu" and x.dtype in (torch.float32, torch.bfloat16)
-            and not torch.is_grad_enabled())
+            and not torch.is_grad_enabled() and not torch.compiler.is_compiling())
 
 
-def dense(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu: bool = False) -> torch.Tensor:
-    """``x @ weight.T + bias`` (then ReLU): (n, in) -> (n, out).
+def dense(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, relu: bool = False) -> torch.Tensor:
+    """``x @ weight.T + bias`` (then ReLU): (n, in) -> (n, out); no bias when it is None.
 
     CPU inference uses oneDNN's linear with the bias and ReLU fused into the matrix product (no
     extra passes over the activations); ``weight`` may then be one packed by ``pack_weight``.
