@@ -33,7 +33,7 @@ def main() -> int:
                   "--workers", args.workers, "--results", str(Path(tmp) / "results")]
         dry = subprocess.run([*common, "--dry-run"], capture_output=True, text=True, check=True).stdout
         print(dry)
-        hours = float(re.search(r"estimate: ([0-9.]+) h", dry).group(1))
+        workers = int(re.search(r"estimate: [0-9.]+ h on (\d+) worker", dry).group(1))
         start = time.perf_counter()
         launch = subprocess.run([*common, "--no-progress", "--no-aggregate"], capture_output=True, text=True)
         wall = time.perf_counter() - start
@@ -48,8 +48,9 @@ def main() -> int:
     for name, (estimated, measured) in per_dataset.items():
         print(f"{name}: estimated {estimated:.0f} s of one worker, its trials took {measured:.0f} s "
               f"(ratio {estimated / measured:.2f})")
-    print(f"estimate {hours * 3600:.0f} s; launch 'done in' {trials:.0f} s (whole command {wall:.0f} s, with "
-          f"Ray's start and the fields' loading); estimate / actual = {hours * 3600 / trials:.2f}")
+    estimate = sum(estimated for estimated, _ in per_dataset.values()) / workers  # the seconds, not the rounded hours
+    print(f"estimate {estimate:.0f} s; launch 'done in' {trials:.0f} s (whole command {wall:.0f} s, with "
+          f"Ray's start and the fields' loading); estimate / actual = {estimate / trials:.2f}")
     return 0
 
 
