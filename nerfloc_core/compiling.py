@@ -1,12 +1,13 @@
 """``torch.compile`` for the CPU inference kernels, where it pays.
 
-A kernel is a plain tensor function (the grid field's lookup, its colour MLP). Wrapped in
-:func:`compiled_when_it_pays`, it runs eagerly until the process has pushed
+A kernel is a plain tensor function (the grid field's lookup, the occupancy test's cell lookup).
+Wrapped in :func:`compiled_when_it_pays`, it runs eagerly until the process has pushed
 ``COMPILE_AFTER_ROWS`` rows through it on the CPU, then through ``torch.compile`` (inductor's
-C++ code: the index arithmetic, gathers and element-wise steps fused into a few loops). Compiling
-costs 3-12 s a process (inductor's disk cache keeps the kernels between processes), so short
-runs, the tests and the quickstart never pay it, while a grid worker does once. The compiled
-kernels compute the same values up to float rounding (a few float32 ulps; BENCHMARKS.md).
+C++: the index arithmetic and element-wise steps fused into a few loops). Compiling costs about
+5 s a process with inductor's disk cache warm, 18 s the first time on a machine, so short runs,
+the tests and the quickstart never pay it, while a grid worker does once. On the real scenes'
+trials the compiled kernels agree with the eager ones to one float32 ulp, and the trials'
+outcomes are identical (BENCHMARKS.md, session 6).
 
 ``NERFLOC_COMPILE`` chooses: ``auto`` (the default: after ``COMPILE_AFTER_ROWS`` rows), ``always``
 (from the first call) or ``never``. Where compiling fails (no C++ compiler, an unsupported
@@ -24,9 +25,7 @@ import torch
 
 COMPILE_ENV = "NERFLOC_COMPILE"
 POLICIES = ("auto", "always", "never")
-COMPILE_AFTER_ROWS = 20_000_000  # ~10 s of a forward-facing scene's eager kernels, about 2x the compile
-
-
+COMPILE_AFTER_ROWS = 20_000_000  # about 14 paper-setting fern trials (8 s), more than a warm compile
 _steady = {"depth": 0}  # inside steady_state(), "auto" means "always"
 
 

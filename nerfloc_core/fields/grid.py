@@ -50,6 +50,20 @@ def vertex_positions(bbox_min, bbox_max, resolution) -> torch.Tensor:
     return torch.stack([xx, yy, zz], dim=-1)
 
 
+def box_coords(points: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+    """(n, 3) -> (n, 3) coordinates in the box [low, high] scaled to [-1, 1] (grid_sample's
+    ``align_corners=True`` frame)."""
+    return (points - low) * (2.0 / (high - low)) - 1.0
+
+
+def activated_sigma(raw: torch.Tensor, coords: torch.Tensor, scale, shift, min_sigma) -> torch.Tensor:
+    """sigma (n,) = ``scale * softplus(raw + shift)`` of raw densities (n,) at box coords (n, 3),
+    set to exactly 0 outside the box and below ``min_sigma``."""
+    sigma = scale * F.softplus(raw + shift)
+    inside = (coords.abs() <= 1.0).all(dim=-1)
+    return torch.where(inside & (sigma >= min_sigma), sigma, torch.zeros_like(sigma))
+
+
 @compiled_when_it_pays
 def density_and_features(points: torch.Tensor, box: torch.Tensor, table: torch.Tensor, corners: torch.Tensor,
                          shape: torch.Tensor, density: torch.Tensor, n_features: int
@@ -61,7 +75,7 @@ def density_and_features(points: torch.Tensor, box: torch.Tensor, table: torch.T
     box: (2, 3) the field's corners; corners: (8,) row offsets of a cell's corners from its lowest
     vertex; shape: (3,) long vertices along x, y, z; density: (3,) scale, shift, min_sigma.
     """
-    coords = (points - box[0]) * (2.0 / (box[1] - box[0])) - 1.0  # in [-1, 1] inside the box
+    coords = box_coords(points, box[0], box[1])
     cells = shape.to(coords.dtype) - 1.0
     position = (coords + 1.0) * (0.5 * cells)
     low = position.floor().clamp_(min=0).minimum(cells - 1.0)
@@ -72,11 +86,7 @@ def density_and_features(points: torch.Tensor, box: torch.Tensor, table: torch.T
     wx, wy, wz = (torch.stack([1.0 - f, f], -1) for f in (x, y, z))
     weights = (wz[:, :, None, None] * wy[:, None, :, None] * wx[:, None, None, :]).reshape(-1, 8)
     values = F.embedding_bag(index, table, per_sample_weights=weights, mode="sum")
-    scale, shift, min_sigma = density.unbind()
-    sigma = scale * F.softplus(values[:, 0] + shift)
-    inside = (coords.abs() <= 1.0).all(dim=-1)
-    sigma = torch.where(inside & (sigma >= min_sigma), sigma, torch.zeros_like(sigma))
-    return sigma, values[:, 1:1 + n_features].contiguous()
+    return activated_sigma(values[:, 0], coords, *density.unbind()), values[:, 1:1 + n_features].contiguous()
 
 
 def colour_on_rays(features: torch.Tensor, rays: torch.Tensor, ray_dirs: torch.Tensor, w1: torch.Tensor,
@@ -141,8 +151,8 @@ class GridField(Field):
         return (self.bbox_max - self.bbox_min) / (self.bbox_min.new_tensor(self.resolution) - 1)
 
     def normalise(self, points: torch.Tensor) -> torch.Tensor:
-        """(n, 3) -> (n, 3) box coordinates in [-1, 1] (grid_sample's ``align_corners=True`` frame)."""
-        return (points - self.bbox_min) * (2.0 / (self.bbox_max - self.bbox_min)) - 1.0
+        """(n, 3) -> (n, 3) box coordinates in [-1, 1] (:func:`box_coords`)."""
+        return box_coords(points, self.bbox_min, self.bbox_max)
 
     def sample(self, grid: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
         """Trilinear lookup of grid (1, C, nz, ny, nx) at box coords (n, 3): (n, C)."""
@@ -182,10 +192,8 @@ class GridField(Field):
         return torch.maximum(low - grow, self.bbox_min).tolist(), torch.minimum(high + grow, self.bbox_max).tolist()
 
     def activate(self, raw: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
-        """sigma (n,) from raw densities (n,) at box coords (n, 3): 0 outside the box and below ``min_sigma``."""
-        sigma = self.sigma(raw)
-        inside = (coords.abs() <= 1.0).all(dim=-1)
-        return torch.where(inside & (sigma >= self.min_sigma), sigma, torch.zeros_like(sigma))
+        """sigma (n,) from raw densities (n,) at box coords (n, 3) (:func:`activated_sigma`)."""
+        return activated_sigma(raw, coords, self.density_scale, self.density_shift, self.min_sigma)
 
     def colour_at(self, coords: torch.Tensor, view_dirs: torch.Tensor) -> torch.Tensor:
         """rgb (n, 3) in [0, 1] at box coords (n, 3) seen along unit view_dirs (n, 3)."""

@@ -43,10 +43,9 @@ def cpu_has_amx() -> bool:
 
 
 def uses_onednn(x: torch.Tensor) -> bool:
-    """Whether ``dense`` runs oneDNN's fused linear for ``x``: fp32 or bf16 CPU inference, eager
-    (``torch.compile`` cannot trace it, and calls its own matrix products)."""
+    """Whether ``dense`` runs oneDNN's fused linear for ``x``: fp32 or bf16 CPU inference."""
     return (FUSED_CPU and x.device.type == "cpu" and x.dtype in (torch.float32, torch.bfloat16)
-            and not torch.is_grad_enabled() and not torch.compiler.is_compiling())
+            and not torch.is_grad_enabled())
 
 
 def dense(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, relu: bool = False) -> torch.Tensor:
