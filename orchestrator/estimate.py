@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from orchestrator.grid import Grid, TrialSpec
+from orchestrator.grid import Grid, TrialSpec, train_settings
 
 MIN_FINISHED = 10
 CALIBRATION_POINTS = 5e6  # forward passes of the larger calibration trials (about a second each on a CPU)
@@ -105,28 +105,44 @@ def cost_from_calibration(trials: list[TrialSpec], field, dataset) -> TrialCost:
     return fit_cost(sizes, seconds, f"{len(chosen)} calibration trials now")
 
 
+def borrowed_cost(grid: Grid, spec, costs: dict) -> TrialCost | None:
+    """For a dataset that cannot be timed (its data is not here, its field not trained): the
+    line of the first timed dataset of its kind, said so: the same real-data format and the same
+    field training settings (lego's for drums and chair, fern's for flower; the empty space
+    differs from scene to scene). None without one."""
+    for other in grid.datasets:
+        if (other.format == spec.format != "procedural" and costs.get(other.name) is not None
+                and train_settings(grid, other) == train_settings(grid, spec)):
+            line = costs[other.name]
+            return TrialCost(line.intercept, line.slope, f"{other.name}'s line: {spec.name} cannot be timed here")
+    return None
+
+
 def estimate_lines(grid: Grid, remaining: list[TrialSpec], finished: pd.DataFrame, slots: int,
                    calibrate, fallback_rate) -> list[str]:
     """The dry run's estimate lines for the ``remaining`` trials.
 
     finished: the results location's ok trials (dataset, forward_passes, wall_seconds);
-    calibrate(dataset_spec, trials) -> TrialCost or None (the dataset cannot be run now);
+    calibrate(dataset_spec, trials) -> TrialCost or None (the dataset cannot be run now; it then
+    takes a same-format dataset's line, :func:`borrowed_cost`, or else a synthetic render's);
     fallback_rate(dataset_spec) -> field queries per second of a synthetic render, or None.
     """
     if not remaining:
         return ["  estimate: nothing left to run"]
-    costs, total, parts = {}, 0.0, []
+    left = {spec.name: [t for t in remaining if t.dataset.name == spec.name] for spec in grid.datasets}
+    costs = {spec.name: cost_from_finished(finished, spec.name) or calibrate(spec, left[spec.name])
+             for spec in grid.datasets if left[spec.name]}
+    total, parts = 0.0, []
     for spec in grid.datasets:
-        trials = [t for t in remaining if t.dataset.name == spec.name]
+        trials = left[spec.name]
         if not trials:
             continue
-        cost = cost_from_finished(finished, spec.name) or calibrate(spec, trials)
+        cost = costs[spec.name] or borrowed_cost(grid, spec, costs)
         if cost is None:
             rate = fallback_rate(spec)
             if rate is None:
                 return [f"  estimate: none ({spec.name} cannot be timed without a trained {grid.field.type} field)"]
             cost = TrialCost(0.0, 1.0 / rate, "a synthetic render now: no per-trial cost or empty space counted")
-        costs[spec.name] = cost
         seconds = float(cost.seconds([t.forward_passes for t in trials]).sum())
         total += seconds
         parts.append(f"    {spec.name}: {len(trials):,} trials, {cost.intercept:.2f} s + {cost.slope * 1e6:.3f} s per "

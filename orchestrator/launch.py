@@ -9,11 +9,12 @@ driver writes each result to Parquet and queues it for MLflow; summarise; aggreg
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import yaml
@@ -108,11 +109,28 @@ def timing_field(grid: Grid, dataset: DatasetSpec):
     return None
 
 
+def cached_field_of(models: str, dataset: str, field_type: str) -> Path | None:
+    """The newest trained field of ``dataset`` and ``field_type`` in a local models location
+    (``<models>/<dataset>-<key>/field.pt`` with its field.json), whatever its settings; None if none."""
+    if "://" in models:
+        return None
+    found = []
+    for path in Path(models).glob(f"{dataset}-*/field.pt"):
+        try:
+            metadata = json.loads((path.parent / "field.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if metadata.get("dataset") == dataset and metadata.get("field_type") == field_type:
+            found.append(path)
+    return max(found, key=lambda p: p.stat().st_mtime, default=None)
+
+
 def points_per_second(grid: Grid, dataset: DatasetSpec) -> float | None:
     """Field queries per second of one single-threaded worker with the dataset's field, measured
     now by rendering 4096 rays x 64 points (None when there is no field to time)."""
     import torch
 
+    from nerfloc_core.compiling import steady_state
     from nerfloc_core.renderer import render_rays
     from nerfloc_core.scene import Camera
 
@@ -124,8 +142,8 @@ def points_per_second(grid: Grid, dataset: DatasetSpec) -> float | None:
     camera = Camera(height=100, width=100, focal=100.0, near=2.0, far=6.0)
     origins = torch.tensor([[0.0, 0.0, 4.0]]).expand(4096, 3)
     directions = torch.nn.functional.normalize(torch.randn(4096, 3) * 0.1 + torch.tensor([0.0, 0.0, -1.0]), dim=-1)
-    with torch.no_grad():
-        render_rays(field, camera, origins, directions, 16)  # warm-up
+    with torch.no_grad(), steady_state():  # the kernels a worker runs after its first trials
+        render_rays(field, camera, origins, directions, 16)  # warm-up (and compile)
         start = time.perf_counter()
         render_rays(field, camera, origins, directions, 64)
         elapsed = time.perf_counter() - start
@@ -158,12 +176,20 @@ def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False) 
 
     def calibrate(spec, dataset_trials):
         scene = scene_for(grid, spec, plan.data_root, plan.models)
-        if spec.name in plan.missing or needs_training(scene):
+        if spec.name in plan.missing:
             return None
+        note = ""
+        if needs_training(scene):  # time with another cached field of the scene, if there is one
+            stand_in = cached_field_of(plan.models, spec.name, grid.field.type)
+            if stand_in is None:
+                return None
+            scene = {**scene, "field": {"type": "checkpoint", "location": str(stand_in)}}
+            note = f", with the cached field {stand_in.parent.name} (other training settings: this grid's is not trained yet)"
         from orchestrator.runner import load_scene_dataset, load_scene_field
 
         print(f"dry run: timing {spec.name} (calibration trials, one thread) ...", file=sys.stderr, flush=True)
-        return cost_from_calibration(dataset_trials, load_scene_field(scene, "cpu"), load_scene_dataset(scene))
+        cost = cost_from_calibration(dataset_trials, load_scene_field(scene, "cpu"), load_scene_dataset(scene))
+        return replace(cost, source=cost.source + note)
 
     rates = {}  # per training settings: datasets with the same field time the same synthetic render
 

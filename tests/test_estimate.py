@@ -100,3 +100,40 @@ def test_the_synthetic_timing_field_has_each_datasets_own_training_resolution():
     lego, fern = (next(d for d in grid.datasets if d.name == name) for name in ("lego", "fern"))
     assert timing_field(grid, lego).resolution == [160] * 3  # TrainConfig's default stages
     assert timing_field(grid, fern).resolution == [128] * 3  # fern's own train: resolutions [64, 96, 128]
+
+
+def test_a_dataset_that_cannot_be_timed_takes_the_line_of_a_timed_one_of_its_kind():
+    grid = Grid.model_validate({**GRID, "field": {"type": "grid"}, "datasets": [
+        {"name": "lego", "format": "blender"}, {"name": "drums", "format": "blender"},
+        {"name": "chair", "format": "blender", "train": {"minutes": 3}},  # other training settings: not its kind
+        {"name": "fern", "format": "llff"}]})
+    trials = expand(grid)
+    no_rows = pd.DataFrame({"dataset": [], "forward_passes": [], "wall_seconds": []})
+    lines = estimate_lines(grid, trials, no_rows, 1,
+                           lambda spec, t: TrialCost(0.5, 1e-6, "calibration") if spec.name == "lego" else None,
+                           lambda spec: 1e5)
+    by_name = {line.split(":")[0].strip(): line for line in lines[1:]}
+    assert "(calibration)" in by_name["lego"]
+    assert "0.50 s + 1.000 s per million forward passes (lego's line: drums cannot be timed here)" in by_name["drums"]
+    assert "a synthetic render now" in by_name["chair"] and "a synthetic render now" in by_name["fern"]
+
+
+def test_the_dry_run_calibrates_with_another_cached_field_of_the_scene_when_its_own_is_not_trained(tmp_path):
+    from nerfloc_core.fields import GridField, save_field
+    from orchestrator.launch import cached_field_of
+
+    models = tmp_path / "models"
+    field = GridField([-1.5] * 3, [1.5] * 3, [8, 8, 8], n_features=4, hidden=8)
+    save_field(field, models / "procedural-0123456789abcdef" / "field.pt", {"dataset": "procedural", "field_type": "grid"})
+    save_field(field, models / "procedural-fedcba9876543210" / "field.pt", {"dataset": "procedural", "field_type": "mlp"})
+    assert cached_field_of(str(models), "procedural", "grid") == models / "procedural-0123456789abcdef" / "field.pt"
+    assert cached_field_of(str(models), "lego", "grid") is None and cached_field_of("s3://bucket/m", "procedural", "grid") is None
+    grid = {**GRID, "datasets": GRID["datasets"][:1], "field": {"type": "grid", "train": {"minutes": 0.1}},
+            "results": {"dir": str(tmp_path / "results"), "models": str(models)}}
+    (tmp_path / "est.yaml").write_text(yaml.safe_dump(grid))
+    out = subprocess.run([sys.executable, "-m", "orchestrator.launch", str(tmp_path / "est.yaml"), "--dry-run", "--workers", "1"],
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "to train: procedural" in out.stdout
+    assert ("2 calibration trials now, with the cached field procedural-0123456789abcdef (other training settings: "
+            "this grid's is not trained yet)") in out.stdout
