@@ -124,7 +124,7 @@ def estimate_lines(grid: Grid, remaining: list[TrialSpec], finished: pd.DataFram
 
     finished: the results location's ok trials (dataset, forward_passes, wall_seconds);
     calibrate(dataset_spec, trials) -> TrialCost or None (the dataset cannot be run now; it then
-    takes a same-format dataset's line, :func:`borrowed_cost`, or else a synthetic render's);
+    takes the line of a timed dataset of its kind, :func:`borrowed_cost`, else a synthetic render's);
     fallback_rate(dataset_spec) -> field queries per second of a synthetic render, or None.
     """
     if not remaining:

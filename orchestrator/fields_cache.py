@@ -11,6 +11,7 @@ render them.
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import tempfile
 import time
@@ -55,6 +56,22 @@ def procedural_version() -> str:
 
 def needs_training(scene: dict) -> bool:
     return "train" in scene["field"] and not exists(scene["field"]["location"])
+
+
+def cached_field_of(models: str, dataset: str, field_type: str) -> Path | None:
+    """The newest trained field of ``dataset`` and ``field_type`` in a local models location
+    (``<models>/<dataset>-<key>/field.pt`` with its field.json), whatever its settings; None if none."""
+    if "://" in models:
+        return None
+    found = []
+    for path in Path(models).glob(f"{dataset}-*/field.pt"):
+        try:
+            metadata = json.loads((path.parent / "field.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if metadata.get("dataset") == dataset and metadata.get("field_type") == field_type:
+            found.append(path)
+    return max(found, key=lambda p: p.stat().st_mtime, default=None)
 
 
 @ray.remote(max_retries=1)

@@ -9,7 +9,6 @@ driver writes each result to Parquet and queues it for MLflow; summarise; aggreg
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -109,22 +108,6 @@ def timing_field(grid: Grid, dataset: DatasetSpec):
     return None
 
 
-def cached_field_of(models: str, dataset: str, field_type: str) -> Path | None:
-    """The newest trained field of ``dataset`` and ``field_type`` in a local models location
-    (``<models>/<dataset>-<key>/field.pt`` with its field.json), whatever its settings; None if none."""
-    if "://" in models:
-        return None
-    found = []
-    for path in Path(models).glob(f"{dataset}-*/field.pt"):
-        try:
-            metadata = json.loads((path.parent / "field.json").read_text())
-        except (OSError, ValueError):
-            continue
-        if metadata.get("dataset") == dataset and metadata.get("field_type") == field_type:
-            found.append(path)
-    return max(found, key=lambda p: p.stat().st_mtime, default=None)
-
-
 def points_per_second(grid: Grid, dataset: DatasetSpec) -> float | None:
     """Field queries per second of one single-threaded worker with the dataset's field, measured
     now by rendering 4096 rays x 64 points (None when there is no field to time)."""
@@ -152,7 +135,7 @@ def points_per_second(grid: Grid, dataset: DatasetSpec) -> float | None:
 
 
 def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False) -> str:
-    from orchestrator.fields_cache import needs_training, scene_for
+    from orchestrator.fields_cache import cached_field_of, needs_training, scene_for
     from orchestrator.storage import ResultStore
 
     grid, trials = plan.grid, plan.trials

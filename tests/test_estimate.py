@@ -120,7 +120,7 @@ def test_a_dataset_that_cannot_be_timed_takes_the_line_of_a_timed_one_of_its_kin
 
 def test_the_dry_run_calibrates_with_another_cached_field_of_the_scene_when_its_own_is_not_trained(tmp_path):
     from nerfloc_core.fields import GridField, save_field
-    from orchestrator.launch import cached_field_of
+    from orchestrator.fields_cache import cached_field_of
 
     models = tmp_path / "models"
     field = GridField([-1.5] * 3, [1.5] * 3, [8, 8, 8], n_features=4, hidden=8)
