@@ -105,6 +105,7 @@ n_pts:
 seeds:
 - 0
 - 1
+- 2
 resamplers: null
 iterations: 20
 sigma_e: 2.0
