@@ -52,12 +52,14 @@ def steady_state():
 def compiled_when_it_pays(kernel):
     """Decorate a tensor function whose first argument has one row per item of work: it runs
     compiled (dynamic shapes) once the policy says so, eagerly otherwise or where that fails."""
-    state = {"kernel": kernel, "rows": 0, "compiled": None, "failed": False}
+    state = {"rows": 0, "compiled": None, "failed": False}
 
     @functools.wraps(kernel)
     def run(first: torch.Tensor, *args):
         if not use_compiled(state, first):
             return kernel(first, *args)
+        if state["compiled"] is None:
+            state["compiled"] = torch.compile(kernel, dynamic=True)
         try:  # detached (views without their base) and without duck sizing, so that no guard
             # depends on whether an input is a view or on sizes that merely coincide (no recompiles)
             inputs = [a.detach() if isinstance(a, torch.Tensor) else a for a in (first, *args)]
@@ -69,20 +71,16 @@ def compiled_when_it_pays(kernel):
                           f"{str(error).splitlines()[0] if str(error) else ''})", RuntimeWarning, stacklevel=2)
             return kernel(first, *args)
 
-    run.eager, run.state = kernel, state
+    run.state = state
     return run
 
 
 def use_compiled(state: dict, first: torch.Tensor) -> bool:
-    """Whether this call runs the compiled kernel (compiling it first if needed)."""
+    """Whether this call runs the compiled kernel (counting its rows under auto)."""
     if state["failed"] or first.device.type != "cpu" or first.shape[0] < 2 or torch.is_grad_enabled():
         return False  # (inductor specialises sizes 0 and 1; gradients stay on the eager path)
     policy = compile_policy()
     if policy == "never":
         return False
     state["rows"] += first.shape[0]
-    if policy == "auto" and state["rows"] < COMPILE_AFTER_ROWS:
-        return False
-    if state["compiled"] is None:
-        state["compiled"] = torch.compile(state["kernel"], dynamic=True)
-    return True
+    return policy == "always" or state["rows"] >= COMPILE_AFTER_ROWS

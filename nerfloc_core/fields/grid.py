@@ -56,10 +56,15 @@ def box_coords(points: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> t
     return (points - low) * (2.0 / (high - low)) - 1.0
 
 
+def softplus_density(raw: torch.Tensor, scale, shift) -> torch.Tensor:
+    """``scale * softplus(raw + shift)`` of raw densities (any shape): the density activation."""
+    return scale * F.softplus(raw + shift)
+
+
 def activated_sigma(raw: torch.Tensor, coords: torch.Tensor, scale, shift, min_sigma) -> torch.Tensor:
-    """sigma (n,) = ``scale * softplus(raw + shift)`` of raw densities (n,) at box coords (n, 3),
-    set to exactly 0 outside the box and below ``min_sigma``."""
-    sigma = scale * F.softplus(raw + shift)
+    """sigma (n,): :func:`softplus_density` of raw densities (n,) at box coords (n, 3), set to
+    exactly 0 outside the box and below ``min_sigma``."""
+    sigma = softplus_density(raw, scale, shift)
     inside = (coords.abs() <= 1.0).all(dim=-1)
     return torch.where(inside & (sigma >= min_sigma), sigma, torch.zeros_like(sigma))
 
@@ -168,9 +173,9 @@ class GridField(Field):
         return vertex_positions(self.bbox_min, self.bbox_max, self.resolution)
 
     def sigma(self, raw: torch.Tensor) -> torch.Tensor:
-        """``density_scale * softplus(raw + density_shift)`` of raw densities (any shape), before the
-        ``min_sigma`` cut and the box."""
-        return self.density_scale * F.softplus(raw + self.density_shift)
+        """:func:`softplus_density` of raw densities (any shape) with this field's scale and shift,
+        before the ``min_sigma`` cut and the box."""
+        return softplus_density(raw, self.density_scale, self.density_shift)
 
     def vertex_sigma(self) -> torch.Tensor:
         """(nz, ny, nx) :meth:`sigma` at the grid's vertices (no ``min_sigma`` cut)."""
