@@ -228,9 +228,10 @@ class GridField(Field):
                                                self.density_constants(), self.n_features)
         first, second, last = self.colour_mlp[0], self.colour_mlp[2], self.colour_mlp[4]
         mlp = (first.weight, first.bias, second.weight, second.bias, last.weight, last.bias, self.view_freqs)
-        dense = (sigma > 0).nonzero()[:, 0]
-        if dense.numel() >= COLOUR_EVERYWHERE * sigma.numel():  # sigma-0 samples carry weight 0 in any render
+        occupied = sigma > 0
+        if int(occupied.sum()) >= COLOUR_EVERYWHERE * sigma.numel():  # sigma-0 samples carry weight 0 in any render
             return colour_on_rays(features, rays, ray_dirs, *mlp, samples_per_ray), sigma
+        dense = occupied.nonzero()[:, 0]
         rgb = points.new_zeros(points.shape[0], 3)
         return rgb.index_copy_(0, dense, colour_on_rays(features[dense], rays[dense], ray_dirs, *mlp)), sigma
 
