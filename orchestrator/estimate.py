@@ -29,7 +29,10 @@ import pandas as pd
 from orchestrator.grid import Grid, TrialSpec, train_settings
 
 MIN_FINISHED = 10
-CALIBRATION_POINTS = 5e6  # forward passes of the larger calibration trials (about a second each on a CPU)
+# Forward passes of the larger calibration trials (2-7 s each on a CPU). A trial's cost per forward
+# pass still grows above 5e6 (BENCHMARKS.md, session 7): lines through 5e6 put a lego seed's 108
+# trials at N_poses 45 at 0.77 of their measured time, through 2e7 at 0.86.
+CALIBRATION_POINTS = 2e7
 
 
 @dataclass(frozen=True)
