@@ -1,11 +1,11 @@
 # The paper's study on the real scenes (issue 10): every sampler, mode, N_pixels, N_pts and N_poses
-# value of the paper's grid (Section 5), two seeds per cell, on every staged real scene.
+# value of the paper's grid (Section 5), three seeds per cell, on every staged real scene.
 #   python -m orchestrator.launch experiments/reproduction.yaml --data-root ../shared/datasets --skip-missing
 # Staged here: lego (nerf_synthetic, 200x200) and fern (nerf_llff_data, images_8, 504x378); drums,
 # chair and flower run wherever a user has them. Results and report: results/reproduction/, compared
 # with the paper in REPRODUCTION.md. Relaunching resumes: add seeds to grow it.
 name: reproduction
-description: The paper's grid on the real scenes, two seeds per cell
+description: The paper's grid on the real scenes, three seeds per cell
 data_root: ../shared/datasets
 datasets:
   - {name: lego, format: blender, image_size: [200, 200]}   # the staged lego is 200x200 already
@@ -20,7 +20,7 @@ modes: [pixel, patch]
 n_pixels: [100, 500, 1000]
 n_pts: [16, 32, 64]
 n_poses: [5, 10, 15, 20, 25, 30, 35, 40, 45, 50, 100]
-seeds: [0, 1]   # seed 1: a second query view on lego, fern's same view with new particles (REPRODUCTION.md)
+seeds: [0, 1, 2]   # seeds 1 and 2: lego's second and third query views; fern's same view with new particles, then its view 2 (REPRODUCTION.md)
 iterations: 20
 sigma_e: 2.0
 trial: {orb_detector: opencv}   # ORB as cv2.ORB_create(nfeatures=N) with OpenCV's defaults (REPRODUCTION.md)

@@ -1,5 +1,5 @@
 name: reproduction
-description: The paper's grid on the real scenes, two seeds per cell
+description: The paper's grid on the real scenes, three seeds per cell
 data_root: ../shared/datasets
 datasets:
 - name: lego

@@ -1,5 +1,5 @@
 name: reproduction
-description: The paper's grid on the real scenes, two seeds per cell
+description: The paper's grid on the real scenes, three seeds per cell
 data_root: ../shared/datasets
 datasets:
 - name: lego
@@ -105,6 +105,7 @@ n_pts:
 seeds:
 - 0
 - 1
+- 2
 resamplers: null
 iterations: 20
 sigma_e: 2.0
