@@ -12,6 +12,8 @@ fitted per dataset by least squares on, in order of preference,
    more distinct sizes;
 2. calibration trials of the grid's own run now on one thread, with the dataset's trained field:
    per sampler and mode, its smallest trial and the one nearest CALIBRATION_POINTS forward passes;
+   for a launch on this machine with more than one worker, beside as many other processes running
+   the same trials (:func:`busy_cores`), since a launch's workers share the CPU's caches and memory;
 
 and summed over the trials not yet done, divided by the worker slots. Datasets with neither
 (missing data, a field not trained yet) are timed from a synthetic render (the launch's older
@@ -20,6 +22,8 @@ estimate, ``points_per_second``), and the line says so.
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing
 import time
 from dataclasses import dataclass
 
@@ -29,6 +33,7 @@ import pandas as pd
 from orchestrator.grid import Grid, TrialSpec, train_settings
 
 MIN_FINISHED = 10
+MAX_BUSY = 15  # at most this many busy processes beside a calibration (a dry run stays light on big machines)
 # Forward passes of the larger calibration trials (2-7 s each on a CPU). A trial's cost per forward
 # pass still grows above 5e6 (BENCHMARKS.md, session 7): lines through 5e6 put a lego seed's 108
 # trials at N_poses 45 at 0.77 of their measured time, through 2e7 at 0.86.
@@ -106,6 +111,55 @@ def cost_from_calibration(trials: list[TrialSpec], field, dataset) -> TrialCost:
     if len(set(sizes)) == 1:
         return TrialCost(0.0, sum(seconds) / sum(sizes), f"{len(chosen)} calibration trial(s) now")
     return fit_cost(sizes, seconds, f"{len(chosen)} calibration trials now")
+
+
+@contextlib.contextmanager
+def busy_cores(processes: int, scene: dict, trials: list[TrialSpec], ready_timeout: float = 180.0):
+    """While the block runs, ``processes`` other processes run ``trials`` of ``scene`` (a worker's
+    plain-data scene, :mod:`orchestrator.runner`) over and over on one thread each, as a launch's
+    other workers would beside the one being timed; the block starts once each has finished its
+    first trial (or after ``ready_timeout`` seconds). They are stopped, by PID, when it ends."""
+    if processes <= 0:
+        yield
+        return
+    context = multiprocessing.get_context("spawn")
+    ready = context.Queue()
+    workers = [context.Process(target=keep_running, args=(scene, [t.params for t in trials], ready), daemon=True)
+               for _ in range(processes)]
+    for worker in workers:
+        worker.start()
+    try:
+        deadline = time.monotonic() + ready_timeout
+        for _ in workers:
+            ready.get(timeout=max(0.1, deadline - time.monotonic()))
+    except Exception:  # noqa: BLE001 - a slow or failed load process only leaves the timing quieter
+        pass
+    try:
+        yield
+    finally:
+        for worker in workers:
+            worker.terminate()
+        for worker in workers:
+            worker.join(timeout=10)
+
+
+def keep_running(scene: dict, trials: list[dict], ready) -> None:
+    """:func:`busy_cores`'s process: the scene's trials (TrialConfig kwargs) in a loop, compiled as
+    a worker's, saying ``ready`` after the first."""
+    import torch
+
+    from nerfloc_core.compiling import steady_state
+    from nerfloc_core.localise import TrialConfig, run_trial
+    from orchestrator.runner import load_scene_dataset, load_scene_field
+
+    torch.set_num_threads(1)
+    field, dataset = load_scene_field(scene, "cpu"), load_scene_dataset(scene)
+    with steady_state():
+        run_trial(TrialConfig(**trials[0]), field, dataset)
+        ready.put(True)
+        while True:
+            for params in trials:
+                run_trial(TrialConfig(**params), field, dataset)
 
 
 def borrowed_cost(grid: Grid, spec, costs: dict) -> TrialCost | None:

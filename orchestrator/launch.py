@@ -18,7 +18,7 @@ from pathlib import Path
 
 import yaml
 
-from orchestrator.estimate import cost_from_calibration, estimate_lines
+from orchestrator.estimate import MAX_BUSY, busy_cores, calibration_trials, cost_from_calibration, estimate_lines
 from orchestrator.grid import DatasetSpec, Grid, GridError, TrialSpec, canonical_hash, expand, load_grid, train_settings
 from orchestrator.recorder import Recorder
 
@@ -134,13 +134,14 @@ def points_per_second(grid: Grid, dataset: DatasetSpec) -> float | None:
     return 4096 * 64 / elapsed
 
 
-def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False) -> str:
+def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False, address: str | None = None) -> str:
     from orchestrator.fields_cache import cached_field_of, needs_training, scene_for
     from orchestrator.storage import ResultStore
 
     grid, trials = plan.grid, plan.trials
     total_fp = sum(t.forward_passes for t in trials)
     slots = workers or grid.resources.workers or max(1, int((os.cpu_count() or 1) / grid.resources.num_cpus))
+    beside = 0 if address else min(slots, os.cpu_count() or 1, MAX_BUSY + 1) - 1  # the other local workers a calibration shares the CPU with
     store = ResultStore(plan.results)
     recorded = store.trials()  # one read: what a relaunch skips, and the finished trials the estimate fits
     done = set(recorded["trial_id"]) & {t.trial_id for t in trials} if len(recorded) else set()
@@ -170,8 +171,12 @@ def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False) 
             note = f", with the cached field {stand_in.parent.name} (other training settings: this grid's is not trained yet)"
         from orchestrator.runner import load_scene_dataset, load_scene_field
 
-        print(f"dry run: timing {spec.name} (calibration trials, one thread) ...", file=sys.stderr, flush=True)
-        cost = cost_from_calibration(dataset_trials, load_scene_field(scene, "cpu"), load_scene_dataset(scene))
+        print(f"dry run: timing {spec.name} (calibration trials, one thread, beside {beside} busy process(es)) ...",
+              file=sys.stderr, flush=True)
+        with busy_cores(beside, scene, calibration_trials(dataset_trials)):
+            cost = cost_from_calibration(dataset_trials, load_scene_field(scene, "cpu"), load_scene_dataset(scene))
+        if beside:
+            note += f", beside {beside} other process{'es' * (beside > 1)} running them (as the launch's other workers)"
         return replace(cost, source=cost.source + note)
 
     rates = {}  # per training settings: datasets with the same field time the same synthetic render
@@ -393,7 +398,7 @@ def main(argv=None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_BAD_GRID
     if args.dry_run:
-        print(dry_run(plan, args.workers, args.skip_missing))
+        print(dry_run(plan, args.workers, args.skip_missing, args.address))
         return 0
     if plan.missing and not args.skip_missing:
         print(f"error: dataset(s) not found under the data root {plan.data_root}: {', '.join(plan.missing)} "

@@ -11,7 +11,8 @@ import pandas as pd
 import pytest
 import yaml
 
-from orchestrator.estimate import CALIBRATION_POINTS, TrialCost, calibration_trials, cost_from_finished, estimate_lines, fit_cost
+from orchestrator.estimate import (CALIBRATION_POINTS, TrialCost, busy_cores, calibration_trials, cost_from_finished,
+                                  estimate_lines, fit_cost)
 from orchestrator.grid import Grid, expand
 
 REPO = Path(__file__).resolve().parents[1]
@@ -82,6 +83,36 @@ def test_a_dry_run_times_calibration_trials_of_the_grid_itself(tmp_path):
     assert "estimate:" in out.stdout and "on 1 worker for the 8 trials left" in out.stdout
     assert out.stdout.count("2 calibration trials now") == 2  # rand pixel's smallest, and its nearest the target size
     assert "timing procedural" in out.stderr
+
+
+def test_a_dry_run_on_two_local_workers_calibrates_beside_a_busy_process(tmp_path):
+    grid = tmp_path / "est.yaml"
+    grid.write_text(yaml.safe_dump({**GRID, "datasets": GRID["datasets"][:1],
+                                    "results": {"dir": str(tmp_path / "results"), "models": str(tmp_path / "m")}}))
+    out = subprocess.run([sys.executable, "-m", "orchestrator.launch", str(grid), "--dry-run", "--workers", "2"],
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "on 2 workers for the 4 trials left" in out.stdout
+    assert "beside 1 other process running them" in out.stdout
+
+
+def test_busy_cores_runs_the_trials_in_other_processes_while_the_block_runs_and_stops_them():
+    import multiprocessing
+    import os
+
+    from orchestrator.fields_cache import scene_for
+
+    grid = Grid(**{**GRID, "datasets": GRID["datasets"][:1]})
+    scene = scene_for(grid, grid.datasets[0], "unused", "unused-models")
+    with busy_cores(1, scene, expand(grid)[:1]):
+        children = multiprocessing.active_children()
+        assert len(children) == 1 and children[0].is_alive()
+        pid = children[0].pid
+    assert multiprocessing.active_children() == []
+    with pytest.raises(ProcessLookupError):  # stopped and reaped
+        os.kill(pid, 0)
+    with busy_cores(0, scene, expand(grid)[:1]):  # none beside a single worker
+        assert multiprocessing.active_children() == []
 
 
 def test_a_dry_run_with_skip_missing_leaves_the_missing_datasets_out_of_the_estimate():
