@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing
+import queue
 import time
 from dataclasses import dataclass
 
@@ -129,12 +130,7 @@ def busy_cores(processes: int, scene: dict, trials: list[TrialSpec], ready_timeo
     for worker in workers:
         worker.start()
     try:
-        deadline = time.monotonic() + ready_timeout
-        for _ in workers:
-            ready.get(timeout=max(0.1, deadline - time.monotonic()))
-    except Exception:  # noqa: BLE001 - a slow or failed load process only leaves the timing quieter
-        pass
-    try:
+        wait_until_ready(workers, ready, ready_timeout)
         yield
     finally:
         for worker in workers:
@@ -143,9 +139,22 @@ def busy_cores(processes: int, scene: dict, trials: list[TrialSpec], ready_timeo
             worker.join(timeout=10)
 
 
+def wait_until_ready(workers: list, ready, timeout: float) -> None:
+    """Until every one of ``workers`` has said it is ready (or failed), none of them is alive any
+    more, or ``timeout`` seconds have passed: a slow or failed one only leaves the timing quieter."""
+    deadline, waiting = time.monotonic() + timeout, len(workers)
+    while waiting and time.monotonic() < deadline:
+        try:
+            ready.get(timeout=0.5)
+            waiting -= 1
+        except queue.Empty:
+            if not any(worker.is_alive() for worker in workers):
+                return
+
+
 def keep_running(scene: dict, trials: list[dict], ready) -> None:
     """:func:`busy_cores`'s process: the scene's trials (TrialConfig kwargs) in a loop, compiled as
-    a worker's, saying ``ready`` after the first."""
+    a worker's, saying ``ready`` after the first (or when it fails, so that nobody waits for it)."""
     import torch
 
     from nerfloc_core.compiling import steady_state
@@ -153,13 +162,16 @@ def keep_running(scene: dict, trials: list[dict], ready) -> None:
     from orchestrator.runner import load_scene_dataset, load_scene_field
 
     torch.set_num_threads(1)
-    field, dataset = load_scene_field(scene, "cpu"), load_scene_dataset(scene)
-    with steady_state():
-        run_trial(TrialConfig(**trials[0]), field, dataset)
-        ready.put(True)
-        while True:
-            for params in trials:
-                run_trial(TrialConfig(**params), field, dataset)
+    try:
+        field, dataset = load_scene_field(scene, "cpu"), load_scene_dataset(scene)
+        with steady_state():
+            run_trial(TrialConfig(**trials[0]), field, dataset)
+            ready.put(True)
+            while True:
+                for params in trials:
+                    run_trial(TrialConfig(**params), field, dataset)
+    finally:  # reached only when a trial fails: terminate() ends the loop without it
+        ready.put(False)
 
 
 def borrowed_cost(grid: Grid, spec, costs: dict) -> TrialCost | None:

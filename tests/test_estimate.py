@@ -115,6 +115,20 @@ def test_busy_cores_runs_the_trials_in_other_processes_while_the_block_runs_and_
         assert multiprocessing.active_children() == []
 
 
+def test_a_busy_process_that_cannot_load_its_scene_does_not_hold_up_the_calibration(tmp_path):
+    import time
+
+    from orchestrator.fields_cache import scene_for
+
+    grid = Grid(**{**GRID, "datasets": GRID["datasets"][:1]})
+    scene = scene_for(grid, grid.datasets[0], "unused", "unused-models")
+    scene = {**scene, "field": {"type": "checkpoint", "location": str(tmp_path / "missing" / "field.pt")}}
+    start = time.monotonic()
+    with busy_cores(1, scene, expand(grid)[:1], ready_timeout=120):
+        waited = time.monotonic() - start
+    assert waited < 60  # it failed, said so, and was not waited for
+
+
 def test_a_dry_run_with_skip_missing_leaves_the_missing_datasets_out_of_the_estimate():
     out = subprocess.run([sys.executable, "-m", "orchestrator.launch", "experiments/full_grid.yaml", "--dry-run",
                           "--skip-missing", "--data-root", str(REPO / "no-such-root")],
