@@ -106,6 +106,7 @@ seeds:
 - 0
 - 1
 - 2
+- 3
 resamplers: null
 iterations: 20
 sigma_e: 2.0
