@@ -96,14 +96,14 @@ def test_a_dry_run_on_two_local_workers_calibrates_beside_a_busy_process(tmp_pat
     assert "beside 1 other process running them" in out.stdout
 
 
-def test_busy_cores_runs_the_trials_in_other_processes_while_the_block_runs_and_stops_them():
+def test_busy_cores_runs_the_trials_in_other_processes_while_the_block_runs_and_stops_them(tmp_path):
     import multiprocessing
     import os
 
     from orchestrator.fields_cache import scene_for
 
     grid = Grid(**{**GRID, "datasets": GRID["datasets"][:1]})
-    scene = scene_for(grid, grid.datasets[0], "unused", "unused-models")
+    scene = scene_for(grid, grid.datasets[0], "unused", str(tmp_path / "models"))
     with busy_cores(1, scene, expand(grid)[:1]):
         children = multiprocessing.active_children()
         assert len(children) == 1 and children[0].is_alive()
@@ -121,7 +121,7 @@ def test_a_busy_process_that_cannot_load_its_scene_does_not_hold_up_the_calibrat
     from orchestrator.fields_cache import scene_for
 
     grid = Grid(**{**GRID, "datasets": GRID["datasets"][:1]})
-    scene = scene_for(grid, grid.datasets[0], "unused", "unused-models")
+    scene = scene_for(grid, grid.datasets[0], "unused", str(tmp_path / "models"))
     scene = {**scene, "field": {"type": "checkpoint", "location": str(tmp_path / "missing" / "field.pt")}}
     start = time.monotonic()
     with busy_cores(1, scene, expand(grid)[:1], ready_timeout=120):
