@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -85,6 +86,7 @@ def test_a_dry_run_times_calibration_trials_of_the_grid_itself(tmp_path):
     assert "timing procedural" in out.stderr
 
 
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="a busy process needs a second core (the dry run caps them at the CPUs)")
 def test_a_dry_run_on_two_local_workers_calibrates_beside_a_busy_process(tmp_path):
     grid = tmp_path / "est.yaml"
     grid.write_text(yaml.safe_dump({**GRID, "datasets": GRID["datasets"][:1],
@@ -98,7 +100,6 @@ def test_a_dry_run_on_two_local_workers_calibrates_beside_a_busy_process(tmp_pat
 
 def test_busy_cores_runs_the_trials_in_other_processes_while_the_block_runs_and_stops_them(tmp_path):
     import multiprocessing
-    import os
 
     from orchestrator.fields_cache import scene_for
 
