@@ -32,6 +32,7 @@ STAGES = [
     ("nerfloc_core.renderer", "render_chunk", "sample points, scatter"),
     ("nerfloc_core.renderer", "sample_depths", "sample points, scatter"),
     ("nerfloc_core.renderer", "composite", "compositing"),
+    ("nerfloc_core.fields.grid", "GridField.rendered", "field: native render (points, lookup, MLP, compositing)"),
     ("nerfloc_core.fields.grid", "GridField.forward", "field: masks and scatter"),
     ("nerfloc_core.fields.grid", "GridField.along_rays", "field: masks and scatter"),
     ("nerfloc_core.fields.grid", "density_and_features", "field: density + features lookup"),

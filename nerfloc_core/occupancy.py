@@ -9,8 +9,10 @@ field itself returns there, so the render is unchanged (nerfacc's estimators pla
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from nerfloc_core.compiling import compiled_when_it_pays
@@ -25,6 +27,13 @@ class OccupancyGrid:
     box_min: torch.Tensor
     box_max: torch.Tensor
     occupied: torch.Tensor
+
+    @functools.cached_property
+    def bits(self) -> torch.Tensor:
+        """(ceil(cells / 8),) uint8: the occupied cells flattened, eight to a byte (cell i is bit
+        i % 8 of byte i // 8): a grid small enough to stay in a core's cache."""
+        flat = self.occupied.reshape(-1).cpu().numpy()
+        return torch.from_numpy(np.packbits(flat, bitorder="little"))
 
     @property
     def cells(self) -> torch.Tensor:

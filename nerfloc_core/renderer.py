@@ -101,8 +101,12 @@ def render_chunk(field: Field, origins: torch.Tensor, directions: torch.Tensor, 
     per ray (n_rays,) long.
 
     With an ``occupancy`` grid only the samples in its occupied cells go to the field; the others
-    have sigma 0 and no colour, as the field would return there.
+    have sigma 0 and no colour, as the field would return there. A field that renders rays itself
+    (``Field.rendered``, a fused native kernel) does all of this in one pass.
     """
+    own = field.rendered(origins, directions, view_dirs, depths, white_background)
+    if own is not None:
+        return own
     if occupancy is None:
         points = origins[:, None, :] + directions[:, None, :] * depths[..., None]  # (n_rays, n_pts, 3)
         rays = torch.arange(depths.shape[0], device=depths.device).repeat_interleave(depths.shape[1])

@@ -105,6 +105,7 @@ def test_compiled_kernels_render_and_localise_as_the_eager_ones(scene, skipping,
     and the same trial outcomes, with empty-space skipping and without (the dense path, where
     every ray's samples go to the field together)."""
     dataset, field = scene
+    monkeypatch.setenv("NERFLOC_NATIVE", "off")  # the torch path, whose kernels these are
     if not skipping:
         without_skipping(monkeypatch)
     poses, pixels = dataset.poses["train"][:6], image_pixels(dataset.camera)[::7]

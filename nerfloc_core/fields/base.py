@@ -32,6 +32,14 @@ class Field(nn.Module):
         then ``arange(n_rays).repeat_interleave(samples_per_ray)``)."""
         return self(points, ray_dirs[rays])
 
+    def rendered(self, origins: torch.Tensor, directions: torch.Tensor, view_dirs: torch.Tensor,
+                 depths: torch.Tensor, white_background: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """Rays rendered by the field itself in one pass, where it can: colours (n_rays, 3) of rays
+        (n_rays, 3) at depths (n_rays, n_pts) as the renderer would composite them, and the
+        samples evaluated per ray (n_rays,) long; None (the default): the renderer samples the
+        field with :meth:`along_rays` and composites."""
+        return None
+
     def occupancy_grid(self):
         """An :class:`~nerfloc_core.occupancy.OccupancyGrid` outside whose occupied cells sigma is
         exactly 0 (the renderer then skips those samples), or None where the field does not know."""

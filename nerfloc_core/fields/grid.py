@@ -17,9 +17,11 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from nerfloc_core import native
 from nerfloc_core.compiling import compiled_when_it_pays
 from nerfloc_core.fields.base import Field
 from nerfloc_core.fields.nerf_mlp import dense
+from nerfloc_core.native import grid_render
 from nerfloc_core.occupancy import OccupancyGrid
 
 
@@ -94,6 +96,13 @@ def density_and_features(points: torch.Tensor, box: torch.Tensor, table: torch.T
     return activated_sigma(values[:, 0], coords, *density.unbind()), values[:, 1:1 + n_features].contiguous()
 
 
+def direction_terms(ray_dirs: torch.Tensor, w1: torch.Tensor, b1: torch.Tensor, n_features: int,
+                    view_freqs: int) -> torch.Tensor:
+    """(n_rays, hidden): the colour MLP's first layer (weight w1 (hidden, C + PE), bias b1) applied to
+    the direction encoding of ray_dirs (n_rays, 3), bias included: the part shared by a ray's samples."""
+    return F.linear(direction_encoding(ray_dirs, view_freqs), w1[:, n_features:], b1)
+
+
 def colour_on_rays(features: torch.Tensor, rays: torch.Tensor, ray_dirs: torch.Tensor, w1: torch.Tensor,
                    b1: torch.Tensor, w2: torch.Tensor, b2: torch.Tensor, w3: torch.Tensor, b3: torch.Tensor,
                    view_freqs: int, samples_per_ray: int | None = None) -> torch.Tensor:
@@ -103,7 +112,7 @@ def colour_on_rays(features: torch.Tensor, rays: torch.Tensor, ray_dirs: torch.T
     term is computed once per ray, and added by broadcasting when every ray has
     ``samples_per_ray`` consecutive samples (no gather)."""
     c = features.shape[1]
-    ray_term = F.linear(direction_encoding(ray_dirs, view_freqs), w1[:, c:], b1)  # (n_rays, hidden)
+    ray_term = direction_terms(ray_dirs, w1, b1, c, view_freqs)
     if samples_per_ray is None:
         hidden = torch.addmm(ray_term[rays], features, w1[:, :c].t())
     else:
@@ -234,6 +243,24 @@ class GridField(Field):
         dense = occupied.nonzero()[:, 0]
         rgb = points.new_zeros(points.shape[0], 3)
         return rgb.index_copy_(0, dense, colour_on_rays(features[dense], rays[dense], ray_dirs, *mlp)), sigma
+
+    def rendered(self, origins: torch.Tensor, directions: torch.Tensor, view_dirs: torch.Tensor,
+                 depths: torch.Tensor, white_background: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """Colours (n_rays, 3) and evaluated samples (n_rays,) of rays (n_rays, 3) at depths (n_rays,
+        n_pts), rendered in one native pass (:mod:`nerfloc_core.native.grid_render`: points, lookup,
+        colour MLP and compositing fused, samples outside the occupied cells skipped), or None where
+        it does not run: gradients, a GPU, ``NERFLOC_NATIVE=off``, no C compiler, sizes beyond the
+        kernel's."""
+        if torch.is_grad_enabled() or origins.device.type != "cpu" or not native.enabled():
+            return None
+        occupancy, table = self.occupancy_grid(), self.inference_grids()[1]
+        first, second, last = self.colour_mlp[0], self.colour_mlp[2], self.colour_mlp[4]
+        c = self.n_features
+        mlp = (first.weight[:, :c], second.weight, second.bias, last.weight, last.bias)
+        ray_terms = direction_terms(view_dirs, first.weight, first.bias, c, self.view_freqs)
+        return grid_render.render_rays(table, self.resolution, self.box(), self.density_constants(),
+                                       None if occupancy is None else occupancy.bits, mlp, origins,
+                                       directions, depths, ray_terms, white_background)
 
     def box(self) -> torch.Tensor:
         """(2, 3): bbox_min, bbox_max."""
