@@ -20,9 +20,10 @@ SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 
 # Ubuntu 24.04's own Python 3.12 (22.04's apt python3.11 is the 3.11.0 release candidate, which
 # torch's compiler stack does not import). The base image's tag fixes the Ubuntu release; apt package
-# versions within a release change only by security updates, so they are not pinned here. g++ and
-# the Python headers: CPU workers compile the grid field's kernels with torch.compile
-# (nerfloc_core/compiling.py; without a compiler they warn and run eagerly).
+# versions within a release change only by security updates, so they are not pinned here. g++ (and
+# the gcc it brings) and the Python headers: CPU workers build the grid field's native kernel
+# (nerfloc_core/native) and the torch path's torch.compile kernels (nerfloc_core/compiling.py);
+# without a compiler they warn and run the torch path eagerly.
 # hadolint ignore=DL3008
 RUN apt-get update \
     && apt-get install -y --no-install-recommends python3.12 python3.12-venv python3.12-dev g++ \

@@ -229,8 +229,8 @@ def test_a_relaunch_sets_unreadable_parts_aside_and_reruns_their_trials(tmp_path
 @pytest.mark.slow
 def test_sigkill_mid_grid_then_relaunch_gives_every_trial_once_and_a_second_launch_is_refused(tmp_path):
     results = tmp_path / "results"
-    grid = small_grid(tmp_path, str(results), seeds=[0, 1, 2, 3], iterations=12,
-                      resources={"num_cpus": 1, "trials_per_call": 1})
+    grid = small_grid(tmp_path, str(results), seeds=[0, 1, 2, 3], iterations=12, n_pixels=[200], n_pts=[32],
+                      resources={"num_cpus": 1, "trials_per_call": 1})  # trials long enough to be killed mid-grid
     n_trials = len(expand(load_grid(grid)))
     driver = start("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", log=tmp_path / "driver.log")
     try:
