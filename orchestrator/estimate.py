@@ -86,6 +86,14 @@ def calibration_trials(trials: list[TrialSpec]) -> list[TrialSpec]:
     return chosen
 
 
+def calibration_device(num_gpus: float) -> str:
+    """Where the dry run times its calibration trials: on the GPU where the grid gives its trials
+    one (``resources.num_gpus``) and this machine has CUDA, else on the CPU."""
+    import torch
+
+    return "cuda" if num_gpus > 0 and torch.cuda.is_available() else "cpu"
+
+
 def cost_from_calibration(trials: list[TrialSpec], field, dataset) -> TrialCost:
     """Time the calibration trials now, one thread (after one warm-up trial of the smallest), with
     the kernels a worker runs after its first trials (:func:`nerfloc_core.compiling.steady_state`:

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import yaml
 
-from orchestrator.estimate import MAX_BUSY, busy_cores, calibration_trials, cost_from_calibration, estimate_lines
+from orchestrator.estimate import (MAX_BUSY, busy_cores, calibration_device, calibration_trials, cost_from_calibration,
+                                   estimate_lines)
 from orchestrator.grid import DatasetSpec, Grid, GridError, TrialSpec, canonical_hash, expand, load_grid, train_settings
 from orchestrator.recorder import Recorder
 
@@ -141,7 +142,8 @@ def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False, 
     grid, trials = plan.grid, plan.trials
     total_fp = sum(t.forward_passes for t in trials)
     slots = workers or grid.resources.workers or max(1, int((os.cpu_count() or 1) / grid.resources.num_cpus))
-    beside = 0 if address else min(slots, os.cpu_count() or 1, MAX_BUSY + 1) - 1  # the other local workers a calibration shares the CPU with
+    device = calibration_device(grid.resources.num_gpus)
+    beside = 0 if address or device != "cpu" else min(slots, os.cpu_count() or 1, MAX_BUSY + 1) - 1  # the other local workers a CPU calibration shares the CPU with
     store = ResultStore(plan.results)
     recorded = store.trials()  # one read: what a relaunch skips, and the finished trials the estimate fits
     done = set(recorded["trial_id"]) & {t.trial_id for t in trials} if len(recorded) else set()
@@ -171,10 +173,13 @@ def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False, 
             note = f", with the cached field {stand_in.parent.name} (other training settings: this grid's is not trained yet)"
         from orchestrator.runner import load_scene_dataset, load_scene_field
 
-        print(f"dry run: timing {spec.name} (calibration trials, one thread, beside {beside} busy process(es)) ...",
+        where = "one CPU thread" if device == "cpu" else device
+        print(f"dry run: timing {spec.name} (calibration trials, {where}, beside {beside} busy process(es)) ...",
               file=sys.stderr, flush=True)
         with busy_cores(beside, scene, calibration_trials(dataset_trials)):
-            cost = cost_from_calibration(dataset_trials, load_scene_field(scene, "cpu"), load_scene_dataset(scene))
+            cost = cost_from_calibration(dataset_trials, load_scene_field(scene, device), load_scene_dataset(scene))
+        if device != "cpu":
+            note += f", on {device}"
         if beside:
             note += f", beside {beside} other process{'es' * (beside > 1)} running them (as the launch's other workers)"
         return replace(cost, source=cost.source + note)

@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 import yaml
 
-from orchestrator.estimate import (CALIBRATION_POINTS, TrialCost, busy_cores, calibration_trials, cost_from_finished,
-                                  estimate_lines, fit_cost)
+from orchestrator.estimate import (CALIBRATION_POINTS, TrialCost, busy_cores, calibration_device, calibration_trials,
+                                  cost_from_finished, estimate_lines, fit_cost)
 from orchestrator.grid import Grid, expand
 
 REPO = Path(__file__).resolve().parents[1]
@@ -183,3 +183,13 @@ def test_the_dry_run_calibrates_with_another_cached_field_of_the_scene_when_its_
     assert "to train: procedural" in out.stdout
     assert ("2 calibration trials now, with the cached field procedural-0123456789abcdef (other training settings: "
             "this grid's is not trained yet)") in out.stdout
+
+
+def test_the_calibration_runs_where_the_trials_will(monkeypatch):
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert calibration_device(0.25) == "cuda"  # a GPU machine: the trials get (a share of) a GPU
+    assert calibration_device(0) == "cpu"  # the grid asks for none
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert calibration_device(0.25) == "cpu"

@@ -229,12 +229,14 @@ static void composite(const Hit *hits, int64_t m, int64_t first, int64_t n_rays,
 /* Colours (n_rays, 3) of rays origins + depth * directions ((n_rays, 3) each) at depths
  * (n_rays, n_pts), composited as renderer.composite (white background if asked) with ray lengths
  * norms (n_rays,) and direction terms ray_terms (n_rays, H); evaluated (n_rays,): the samples
- * whose density was looked up. Returns 0, or -1 for a field whose sizes the kernel lacks (rows
- * other than ROW floats, more than MAX_HIDDEN hidden units or not a multiple of 4, under 3 features). */
+ * whose density was looked up. Returns 0; -1 for sizes the kernel lacks (rows other than ROW
+ * floats, more than MAX_HIDDEN hidden units or not a multiple of 4, under 3 features, no samples);
+ * -2 where the hits' buffer cannot be allocated. */
 int render_rays(const GridField *f, int64_t n_rays, int64_t n_pts, const float *origins, const float *directions,
                 const float *depths, const float *norms, const float *ray_terms, int white_background,
                 float *colours, int64_t *evaluated) {
-    if (f->width != ROW || f->n_features + 1 > ROW || f->n_features < 3 || f->hidden > MAX_HIDDEN || f->hidden % 4)
+    if (f->width != ROW || f->n_features + 1 > ROW || f->n_features < 3 || f->hidden > MAX_HIDDEN || f->hidden % 4 ||
+        n_pts < 1)
         return -1;
     /* Rays go in groups of about GROUP_SAMPLES samples: every hit of a group is found, then
      * coloured (BLOCK hits to a vector, whichever rays they lie on), then composited. Colouring
