@@ -151,3 +151,14 @@ def test_builds_are_cached_by_source(monkeypatch, tmp_path):
     (tmp_path / "k.c").write_text("int k(void) { return 2; }\n")
     second = native.build("k")
     assert second != first and second.exists()
+
+
+def test_a_point_that_is_not_a_number_is_no_hit_and_no_crash():
+    field = random_field()
+    origins, directions, view_dirs, depths = random_rays(4, 16)
+    origins[1] = float("nan")
+    directions[2, 0] = float("inf")
+    with torch.no_grad():
+        colours, evaluated = field.rendered(origins, directions, view_dirs, depths, True)
+    assert torch.equal(colours[1], torch.ones(3))  # nothing hit: the white background
+    assert torch.isfinite(colours).all()

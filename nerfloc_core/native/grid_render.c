@@ -62,8 +62,8 @@ static inline Cell cell_of(const GridField *f, const float p[3]) {
         float cells = (float)f->shape[a] - 1.0f;
         float position = (coord + 1.0f) * (0.5f * cells);
         float lowest = floorf(position);
-        lowest = lowest < 0.0f ? 0.0f : lowest;
-        lowest = lowest > cells - 1.0f ? cells - 1.0f : lowest;
+        lowest = lowest >= 0.0f ? lowest : 0.0f;  /* (a NaN point: cell 0, outside the box, never a hit) */
+        lowest = lowest <= cells - 1.0f ? lowest : cells - 1.0f;
         cell.frac[a] = position - lowest;
         low[a] = (int64_t)lowest;
     }
