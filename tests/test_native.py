@@ -162,3 +162,10 @@ def test_a_point_that_is_not_a_number_is_no_hit_and_no_crash():
         colours, evaluated = field.rendered(origins, directions, view_dirs, depths, True)
     assert torch.equal(colours[1], torch.ones(3))  # nothing hit: the white background
     assert torch.isfinite(colours).all()
+
+
+def test_a_double_precision_field_takes_the_torch_path():
+    field = random_field().double()
+    origins, directions, view_dirs, depths = (t.double() for t in random_rays(10, 16))
+    with torch.no_grad():
+        assert field.rendered(origins, directions, view_dirs, depths, True) is None

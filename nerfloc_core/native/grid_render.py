@@ -38,16 +38,17 @@ def render_rays(table: torch.Tensor, shape: list[int], box: torch.Tensor, densit
                 white_background: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
     """Colours (n_rays, 3) and evaluated samples (n_rays,) long of rays origins, directions
     (n_rays, 3) at depths (n_rays, n_pts), or None where the kernel cannot be built here or the
-    field's sizes are not the kernel's (at least 3 and at most 15 features, at most 128 hidden
-    units, a multiple of 4).
+    field's sizes are not the kernel's (a float32 table; at least 3 and at most 15 features; at most
+    128 hidden units, a multiple of 4).
 
-    table: (vertices, width) density then features, float32; shape: vertices along x, y, z; box:
-    (2, 3) corners; density: (3,) scale, shift, min_sigma; occupied: the (nz-1, ny-1, nx-1) cells'
-    bits (``OccupancyGrid.bits``) or None (every sample evaluated); mlp: w1 (H, C) feature columns, w2, b2, w3, b3; ray_terms:
-    (n_rays, H) the first layer's direction term and bias per ray.
+    table: (vertices, width) density then features; shape: vertices along x, y, z; box: (2, 3)
+    corners; density: (3,) scale, shift, min_sigma; occupied: the (nz-1, ny-1, nx-1) cells' bits
+    (``OccupancyGrid.bits``) or None (every sample evaluated); mlp: w1 (H, C) the first layer's
+    feature columns, w2, b2, w3, b3; ray_terms: (n_rays, H) the first layer's direction term and
+    bias per ray.
     """
     function = kernel()
-    if function is None:
+    if function is None or table.dtype != torch.float32 or not table.is_contiguous():
         return None
     f32 = [t.detach().to(torch.float32).contiguous() for t in (origins, directions, depths, ray_terms, *mlp)]
     origins, directions, depths, ray_terms, w1, w2, b2, w3, b3 = f32
