@@ -12,10 +12,10 @@ from nerfloc_core.fields.grid import GridField
 from nerfloc_core.localise import TrialConfig, run_trial
 from nerfloc_core.native import grid_render
 from nerfloc_core.rays import image_pixels
-from nerfloc_core.renderer import render_pixels
+from nerfloc_core.renderer import render_chunk, render_pixels
 from tests.test_occupancy import COLOUR_TOLERANCE, scene, without_skipping  # noqa: F401 (scene: the fixture)
 
-pytestmark = pytest.mark.skipif(grid_render.kernel() is None, reason="no C compiler here: the torch path runs")
+pytestmark = pytest.mark.skipif(grid_render.kernel() is None, reason="the native kernel is off or cannot be built here: the torch path runs")
 
 
 @pytest.fixture(autouse=True)
@@ -58,7 +58,6 @@ def random_rays(n_rays, n_pts, seed=1):
 @pytest.mark.parametrize("n_pts", [16, 24, 7])
 @pytest.mark.parametrize("white_background", [True, False])
 def test_native_rays_match_the_torch_path(n_pts, white_background):
-    from nerfloc_core.renderer import render_chunk
     field = random_field()
     origins, directions, view_dirs, depths = random_rays(300, n_pts)
     with torch.no_grad():
@@ -97,7 +96,7 @@ def test_native_renders_and_localises_as_the_torch_path(scene, skipping, monkeyp
 def test_fields_beyond_the_kernels_sizes_take_the_torch_path():
     origins, directions, view_dirs, depths = random_rays(50, 16)
     with torch.no_grad():
-        assert random_field(hidden=30).rendered(origins, directions, view_dirs, depths, True) is None  # not 4k
+        assert random_field(hidden=30).rendered(origins, directions, view_dirs, depths, True) is None  # not a multiple of 4
         assert random_field(n_features=16).rendered(origins, directions, view_dirs, depths, True) is None  # 17 > 16
         assert random_field(n_features=5, hidden=8).rendered(origins, directions, view_dirs, depths, True) is not None
 

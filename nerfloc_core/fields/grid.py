@@ -17,7 +17,6 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from nerfloc_core import native
 from nerfloc_core.compiling import compiled_when_it_pays
 from nerfloc_core.fields.base import Field
 from nerfloc_core.fields.nerf_mlp import dense
@@ -251,7 +250,7 @@ class GridField(Field):
         colour MLP and compositing fused, samples outside the occupied cells skipped), or None where
         it does not run: gradients, a GPU, ``NERFLOC_NATIVE=off``, no C compiler, sizes beyond the
         kernel's."""
-        if torch.is_grad_enabled() or origins.device.type != "cpu" or not native.enabled():
+        if torch.is_grad_enabled() or origins.device.type != "cpu":
             return None
         occupancy, table = self.occupancy_grid(), self.inference_grids()[1]
         first, second, last = self.colour_mlp[0], self.colour_mlp[2], self.colour_mlp[4]

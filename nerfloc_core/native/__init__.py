@@ -2,8 +2,9 @@
 (``-march=native``) the first time a process needs them, cached on disk, loaded with ctypes.
 
 One kernel so far, ``grid_render.c``: a grid field's rays rendered in one pass (sample points,
-lookup, colour MLP, compositing), 2-4x faster than the torch path on one core (BENCHMARKS.md,
-session 8), where inductor and numba were not faster than torch. The torch path stays the reference:
+lookup, colour MLP, compositing): the grid's largest trials 2.2x (fern) and 2.6x (lego) faster
+than on the compiled torch path, on one core (BENCHMARKS.md, session 8), where inductor and
+numba had not beaten torch. The torch path stays the reference:
 ``NERFLOC_NATIVE=off`` turns the kernels off (default ``on``), and where no compiler works they
 warn once and the torch path runs.
 

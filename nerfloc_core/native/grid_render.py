@@ -21,8 +21,9 @@ class GridFieldArgs(ctypes.Structure):
 
 
 def kernel():
-    """The loaded ``render_rays`` function, or None where the kernel cannot be built here."""
-    lib = native.library("grid_render")
+    """The loaded ``render_rays`` function, or None under ``NERFLOC_NATIVE=off`` or where the kernel
+    cannot be built here."""
+    lib = native.library("grid_render") if native.enabled() else None
     if lib is None:
         return None
     function = lib.render_rays
@@ -37,7 +38,8 @@ def render_rays(table: torch.Tensor, shape: list[int], box: torch.Tensor, densit
                 directions: torch.Tensor, depths: torch.Tensor, ray_terms: torch.Tensor,
                 white_background: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
     """Colours (n_rays, 3) and evaluated samples (n_rays,) long of rays origins, directions
-    (n_rays, 3) at depths (n_rays, n_pts), or None where the kernel cannot be built here or the
+    (n_rays, 3) at depths (n_rays, n_pts), or None under ``NERFLOC_NATIVE=off``, where the kernel
+    cannot be built here, or where the
     field's sizes are not the kernel's (a float32 table; at least 3 and at most 15 features; at most
     128 hidden units, a multiple of 4).
 
