@@ -18,9 +18,14 @@ beyond the paper, "mcl" (Loc-NeRF's Monte Carlo localisation, both kinds) and "c
 (CEM with a smoothed update, object scenes).
 
 Randomness: a trial's query view, pixels and particles come from three ``numpy`` generators
-spawned from ``SeedSequence([seed, crc32(dataset)])`` (see :func:`trial_generators`). The same
-config and seed give identical results on CPU, batched or not; trials that differ only in sampler
-or mode start from the same query view and the same initial particles.
+(see :func:`trial_generators`). With ``replicate`` unset (every grid written before replicates) they
+are spawned from ``SeedSequence([seed, crc32(dataset)])`` and the seed also draws the query view,
+so a seed is one start on one view. With ``replicate = r`` the query view is stated, test view
+``r mod n_views`` (every view is used before any repeats), and the start (pixels and initial
+particles) comes from its own stream, ``SeedSequence([seed, crc32(dataset), REPLICATE_STREAM, r])``:
+replicates are independent starts by design. The same config gives identical results on CPU, batched or not;
+trials that differ only in sampler or mode share the query view and the initial particles, so
+comparisons between samplers are paired within a replicate.
 
 Run one trial from the command line::
 
@@ -67,6 +72,7 @@ RESAMPLER_SETTINGS = {"paper": (), "mcl": ("mcl_rotation_deg", "mcl_translation"
 OBJECT_ONLY_RESAMPLERS = ("cem_smoothed",)  # CEM's Gaussian is over spherical particles
 QUERY_SPLIT = "test"
 TEN_PERCENT = 10.0
+REPLICATE_STREAM = zlib.crc32(b"replicate")  # tags the entropy of a replicate's streams
 DEFAULT_MAX_POINTS_PER_CALL = 1 << 22  # points per batched render call in run_trials_batched
 
 
@@ -89,8 +95,11 @@ class TrialConfig(BaseModel):
     iterations: PositiveInt = 20
     sigma_e: PositiveFloat = 2.0
     colour_scale: PositiveFloat = 255.0  # errors computed on colours * colour_scale
-    seed: int = 0
-    query_view: int | None = None  # index into the test split; chosen from the seed when None
+    seed: Annotated[int, pydantic.Field(ge=0, lt=2**32)] = 0
+    # an independent start: test view replicate mod n_views and its own pixel and particle stream
+    # (None: the seed draws the view and the start, as before replicates existed)
+    replicate: Annotated[int, pydantic.Field(ge=0, lt=2**32)] | None = None
+    query_view: int | None = None  # index into the test split; else from the replicate, else from the seed
     n_top: PositiveInt = 5  # particles averaged by the metrics
     # The paper's ambiguities, as switches (REPRODUCTION.md measures each):
     error_metric: Literal[ERROR_METRICS] = "mae"  # Eq. 2 as written ("mae", mean absolute difference) or the text's "mse"
@@ -216,17 +225,23 @@ class Trace:
 # ---- randomness -------------------------------------------------------------------------------
 
 def trial_generators(config: TrialConfig) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
-    """(query view, pixels, particles) generators from ``SeedSequence([seed, crc32(dataset)])``."""
-    sequence = np.random.SeedSequence([config.seed, zlib.crc32(config.dataset.encode())])
-    query, pixels, particles = (np.random.default_rng(child) for child in sequence.spawn(3))
+    """(query view, pixels, particles) generators: spawned from ``SeedSequence([seed, crc32(dataset)])``,
+    or, for a replicate r, from ``SeedSequence([seed, crc32(dataset), REPLICATE_STREAM, r])`` (its own start)."""
+    entropy = [config.seed, zlib.crc32(config.dataset.encode())]
+    if config.replicate is not None:  # a tag first: SeedSequence ignores trailing zeros, so [s, c, 0] == [s, c]
+        entropy += [REPLICATE_STREAM, config.replicate]
+    query, pixels, particles = (np.random.default_rng(child) for child in np.random.SeedSequence(entropy).spawn(3))
     return query, pixels, particles
 
 
 def resolve_query_view(config: TrialConfig, dataset: SceneDataset) -> int:
-    """The configured test view, or one drawn uniformly from the seed."""
+    """The configured test view; else replicate mod n_views; else one drawn uniformly from the seed."""
+    n_views = dataset.split(QUERY_SPLIT)[0].shape[0]
     if config.query_view is not None:
         return config.query_view
-    return int(trial_generators(config)[0].integers(dataset.split(QUERY_SPLIT)[0].shape[0]))
+    if config.replicate is not None:
+        return config.replicate % n_views
+    return int(trial_generators(config)[0].integers(n_views))
 
 
 # ---- the pieces Algorithm 1 calls -------------------------------------------------------------

@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 from dashboards.page import render_page
 from nerfloc_core.files import replace_path
 from orchestrator.grid import Grid, GridError, expand, parse_yaml
-from orchestrator.report import compare, figures, paper_tables, stats
+from orchestrator.report import compare, figures, paper_tables, replicates
 from orchestrator.report.order import PAPER_ORDER, by_resampler, ordered
 from orchestrator.report.results import Results, read_results
 from orchestrator.report.table import Table
@@ -80,17 +80,23 @@ def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Re
         ("Progress", [] if planned is None else [progress_table(results, planned)]),
         ("The paper's tables", [t for t in ours.values() if not t.data.empty]),  # the notes say why not
         ("Figures", plots),
-        ("Comparison with the paper", comparison_tables(ours, n_pixels, n_poses) if ours else []),
-        ("Statistics beyond the paper", [stats.sampler_pairs_table(trials)]
-         + ([stats.against_best_table(trials)] if "MSERrand" in set(trials["sampler"]) else [])
-         if ours and trials["sampler"].nunique() > 1 else []),  # pairs need two samplers
+        ("Comparison with the paper", comparison_tables(ours, trials, n_pixels, n_poses) if ours else []),
+        ("Statistics over replicates", replicate_tables(results) if ours else []),
         ("Failed trials", [failed_table(results.failed)] if not results.failed.empty else []),
     ]
     report.sections = [(title, items) for title, items in sections if items]
+    if ours and not report_has(report, "compare_mean_error"):
+        report.notes.append("None of our datasets is in the paper's tables (lego, drums, chair, fern, flower): "
+                            "no comparison with the paper.")
     return report
 
 
-def comparison_tables(ours: dict[str, Table], n_pixels: int, n_poses: int) -> list[Table]:
+def report_has(report: Report, table_name: str) -> bool:
+    return any(table.name == table_name for table in report.tables)
+
+
+def comparison_tables(ours: dict[str, Table], trials: pd.DataFrame, n_pixels: int, n_poses: int) -> list[Table]:
+    """Ours beside the paper's published tables, for the datasets both have (none where none)."""
     data = {"mean_error": ours["mean_error"].data, "te": ours["te_re"].data, "re": ours["te_re"].data,
             "forward_passes": ours["forward_passes"].data}  # fmt: skip
     settings = {
@@ -100,7 +106,26 @@ def comparison_tables(ours: dict[str, Table], n_pixels: int, n_poses: int) -> li
     }
     settings["re"] = settings["te"]
     tables = [compare.comparison_table(data[q.name], q, settings[q.name]) for q in compare.QUANTITIES]
-    return tables + [compare.rank_agreement(data)]
+    agreement = compare.rank_agreement(data)
+    tables = [t for t in tables if t is not None] + ([agreement] if agreement is not None else [])
+    if tables:
+        tables.append(replicates.rank_agreement_table(trials, compare.reference("mean_error")))
+    return [t for t in tables if not t.data.empty]
+
+
+def replicate_tables(results: Results) -> list[Table]:
+    """Replicate-level tests, the per-replicate table, the variance split and convergence by start
+    (pairs need two samplers)."""
+    trials = results.trials
+    tables = []
+    if trials["sampler"].nunique() > 1:
+        tables.append(replicates.sampler_pairs_table(trials))
+        if "MSERrand" in set(trials["sampler"]):
+            tables.append(replicates.against_best_table(trials))
+    tables += [replicates.per_replicate_table(trials), replicates.variance_table(trials)]
+    if not results.iterations.empty:
+        tables.append(replicates.convergence_table(trials, results.iterations))
+    return [t for t in tables if not t.data.empty]
 
 
 def trial_figures(results: Results) -> list[ReportFigure]:

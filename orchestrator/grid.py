@@ -39,7 +39,8 @@ RESAMPLERS = tuple(RESAMPLER_SETTINGS)
 DEFAULT_FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data", "nerfstudio": "nerfstudio"}
 AXES = ("samplers", "modes", "n_poses", "n_pixels", "n_pts", "seeds")
 # TrialConfig keys that come from the grid's own axes and settings (never from `trial:`).
-TRIAL_KEYS_FROM_GRID = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed", "iterations", "sigma_e")
+TRIAL_KEYS_FROM_GRID = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed", "replicate", "iterations",
+                        "sigma_e")
 
 PositiveInt = Annotated[int, Field(gt=0)]
 MAX_GRID_BYTES = 1_000_000  # a grid file is a few kB; the full grid is under 2 kB
@@ -191,6 +192,9 @@ class Grid(Strict):
     n_pts: Annotated[list[PositiveInt], Field(min_length=1)]
     seeds: Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=1)]
     resamplers: Annotated[list[Literal[RESAMPLERS]], Field(min_length=1)] | None = None  # default: the paper's
+    # independent starts per seed: replicate r runs test view r mod n_views from its own start
+    # (TrialConfig.replicate); unset, a seed is one start on one view, as in grids written before
+    replicates: PositiveInt | None = None
     iterations: int = TrialConfig.model_fields["iterations"]  # TrialConfig's default and check
     sigma_e: float = TrialConfig.model_fields["sigma_e"]
     trial: TrialSettings = {}  # further TrialConfig settings shared by every trial
@@ -236,6 +240,11 @@ class Grid(Strict):
 def dataset_resamplers(grid: Grid, dataset: DatasetSpec) -> list[str | None]:
     """The resamplers a dataset's trials run: its own, else the grid's, else [None] (unstated: the paper's)."""
     return dataset.resamplers or grid.resamplers or [None]
+
+
+def grid_replicates(grid: Grid) -> list[int | None]:
+    """The replicates every seed runs: 0 .. replicates - 1, else [None] (unstated: the seed's own start)."""
+    return [None] if grid.replicates is None else list(range(grid.replicates))
 
 
 @dataclass(frozen=True)
@@ -441,12 +450,13 @@ def expand(grid: Grid) -> list[TrialSpec]:
     trials = []
     for dataset in grid.datasets:
         key = field_key(grid, dataset)
-        axes = [getattr(grid, a) for a in AXES] + [dataset_resamplers(grid, dataset)]
-        for sampler, mode, n_poses, n_pixels, n_pts, seed, resampler in itertools.product(*axes):
+        axes = [getattr(grid, a) for a in AXES] + [grid_replicates(grid), dataset_resamplers(grid, dataset)]
+        for sampler, mode, n_poses, n_pixels, n_pts, seed, replicate, resampler in itertools.product(*axes):
             params = {
                 "dataset": dataset.name, "sampler": sampler, "mode": mode, "n_poses": n_poses,
                 "n_pixels": n_pixels, "n_pts": n_pts, "seed": seed, "iterations": grid.iterations,
                 "sigma_e": grid.sigma_e, **grid.trial, **dataset.trial,
+                **({} if replicate is None else {"replicate": replicate}),
                 **({} if resampler is None else {"resampler": resampler}),
             }
             params = with_resampler_settings(with_sampler_settings(params))

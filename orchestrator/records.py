@@ -35,6 +35,7 @@ class Column:
 
 
 STRING, INT, FLOAT = pa.string(), pa.int64(), pa.float64()
+NULL = object()  # a params column's default that reads as null where a trial's params lack the setting
 # Section 5.1's errors (nerfloc_core.metrics.PoseErrors): of the final estimate, and of each iteration's
 POSE_ERRORS = tuple(Column(name, FLOAT, "result", "metric")
                     for name in ("error_pct", "translation_error_pct", "rotation_error_pct", "rotation_error_deg"))
@@ -67,6 +68,7 @@ TRIAL_COLUMNS = (
     Column("worker", STRING, "launch"),  # "<node id>/<pid>"
     Column("finished_at", pa.timestamp("us", tz="UTC"), "launch"),
     Column("resampler", STRING, "params", default="paper"),  # null in rows written before it existed: the paper's
+    Column("replicate", INT, "params", default=NULL),  # null: the seed's own start
 )
 
 ITERATION_COLUMNS = (
@@ -92,8 +94,12 @@ def names(columns: tuple[Column, ...], source: str | None = None, mlflow: str | 
 
 def from_params(params: dict) -> dict:
     """The trials row's ``params`` columns of a trial's params (KeyError for a required one missing)."""
-    return {c.name: params[c.name] if c.default is None else params.get(c.name, c.default)
-            for c in TRIAL_COLUMNS if c.source == "params"}
+    def value(column: Column):
+        if column.default is None:
+            return params[column.name]
+        return params.get(column.name, None if column.default is NULL else column.default)
+
+    return {c.name: value(c) for c in TRIAL_COLUMNS if c.source == "params"}
 
 
 TRIALS_SCHEMA, ITERATIONS_SCHEMA = schema(TRIAL_COLUMNS), schema(ITERATION_COLUMNS)

@@ -35,8 +35,8 @@ from orchestrator.grid import GridError
 from orchestrator.report.compare import QUANTITIES, _spearman, paired
 from orchestrator.report.order import ordered
 from orchestrator.report.paper_tables import mean_error_data
+from orchestrator.report import replicates
 from orchestrator.report.results import read_results
-from orchestrator.report.stats import CELL
 
 
 def load_plan(path: Path) -> dict:
@@ -99,15 +99,15 @@ def variant_rows(name: str, trials: pd.DataFrame) -> list[dict]:
 
 
 def mser_rand_beats_orb(trials: pd.DataFrame) -> dict:
-    """Paired cells of MSERrand and ORB: their count, MSERrand's share of lower errors and the
-    one-sided Wilcoxon signed-rank p-value of MSERrand erring less."""
-    cell = [c for c in CELL if c in trials]
-    wide = trials.pivot_table(index=cell, columns="sampler", values="error_pct", observed=True)
-    if not {"MSERrand", "ORB"} <= set(wide.columns):
-        return {"pairs": 0, "MSERrand_lower_share": np.nan, "p_MSERrand_below_ORB": np.nan}
-    diff = (wide["MSERrand"] - wide["ORB"]).dropna()
-    p = stats.wilcoxon(diff, alternative="less").pvalue if diff.ne(0).any() else np.nan
-    return {"pairs": len(diff), "MSERrand_lower_share": float((diff < 0).mean()), "p_MSERrand_below_ORB": p}
+    """MSERrand against ORB over replicates (each seed or replicate one start on one view): their
+    number, in how many MSERrand errs less on average over its matched cells, and the one-sided
+    Wilcoxon signed-rank p-value of MSERrand erring less."""
+    diff = replicates.differences(replicates.by_sampler(trials), "MSERrand", "ORB")["difference"].to_numpy()
+    if not len(diff):
+        return {"replicates": 0, "MSERrand_lower_in": 0, "p_MSERrand_below_ORB": np.nan}
+    test = replicates.paired_test(diff, "less")
+    return {"replicates": test["n_replicates"], "MSERrand_lower_in": test["a_lower"],
+            "p_MSERrand_below_ORB": test["p_wilcoxon"]}
 
 
 def with_baseline_cells(trials: pd.DataFrame, baseline: pd.DataFrame | None) -> pd.DataFrame:
@@ -147,8 +147,10 @@ def report(plan: dict, results: Path) -> pd.DataFrame:
             shown[column] = shown[column].map(lambda v: "" if pd.isna(v) else f"{v:.3g}")
     text = ["# Sensitivity of the results to the paper's ambiguous choices", "",
             "Mean final error (%) per sampler and mode; `spearman_vs_paper`: rank agreement of those cells "
-            "with the paper's mean-error table (which aggregates over all settings); `p_MSERrand_below_ORB`: "
-            "one-sided paired Wilcoxon test on matched cells. A variant of some samplers only is shown with "
+            "with the paper's mean-error table (which aggregates over all settings); `replicates`: independent "
+            "starts (seeds) of the variant, `MSERrand_lower_in`: in how many of them MSERrand erred less than ORB "
+            "over its matched cells, `p_MSERrand_below_ORB`: one-sided Wilcoxon signed-rank test over those "
+            "replicates (with 5 of them, p cannot go below 0.031). A variant of some samplers only is shown with "
             "the baseline's cells for the other samplers.", "", shown.to_markdown(index=False), "",
             "Variants:", *notes, ""]
     (results / "report.md").write_text("\n".join(text))

@@ -19,7 +19,7 @@ from orchestrator.aggregate import build_report, main
 from orchestrator.grid import expand, load_grid
 from orchestrator.report.compare import REFERENCE
 from orchestrator.report.results import read_results
-from orchestrator.report.stats import holm, sampler_pairs
+from orchestrator.report.replicates import against_best, holm, sampler_pairs
 
 KEYS = ["mode", "sampler", "dataset"]
 REPO = Path(__file__).resolve().parents[1]
@@ -58,21 +58,27 @@ def test_reader_keeps_last_ok_attempt_and_reports_failed(synthetic):
     assert len(results.iterations) == 5 * len(rows)
 
 
-def test_mean_error_equals_student_t_interval(synthetic, report):
+def test_mean_error_interval_is_over_replicates_and_the_t_interval_only_for_the_paper(synthetic, report):
     rows, _ = synthetic
     data = table(report, "mean_error").data.astype({k: str for k in KEYS}).set_index(KEYS)
     assert len(data) == rows.groupby(KEYS).ngroups
     for key, group in rows.groupby(KEYS):
         errors = group["error_pct"].to_numpy()
-        mean = errors.mean()
-        low, high = stats.t.interval(0.95, len(errors) - 1, loc=mean, scale=stats.sem(errors))
-        assert data.loc[key, "mean_error_pct"] == pytest.approx(mean)
-        assert data.loc[key, "ci95_low_pct"] == pytest.approx(low)
-        assert data.loc[key, "ci95_high_pct"] == pytest.approx(high)
-        assert data.loc[key, "n_trials"] == len(errors)
+        seed_means = group.groupby("seed")["error_pct"].mean()  # every seed is one start on one view
+        assert data.loc[key, "mean_error_pct"] == pytest.approx(errors.mean())
+        assert data.loc[key, "n_replicates"] == 3 and data.loc[key, "n_trials"] == len(errors)
+        low, high = data.loc[key, ["ci95_low_pct", "ci95_high_pct"]]
+        assert seed_means.min() - 1e-9 <= low < errors.mean() < high <= seed_means.max() + 1e-9  # within the replicates' means
+        half = stats.t.ppf(0.975, len(errors) - 1) * stats.sem(errors)
+        assert data.loc[key, "paper_t_ci95_halfwidth_pct"] == pytest.approx(half)
     shown = table(report, "mean_error").display
     key = ("pixel", "MSER", "lego")
-    assert shown.loc[key[:2], key[2]] == f"{data.loc[key, 'mean_error_pct']:.2f} ± {data.loc[key, 'ci95_halfwidth_pct']:.2f}"
+    assert shown.loc[key[:2], key[2]] == (f"{data.loc[key, 'mean_error_pct']:.2f} [{data.loc[key, 'ci95_low_pct']:.2f}, "
+                                          f"{data.loc[key, 'ci95_high_pct']:.2f}] n=3")
+    compared = table(report, "compare_mean_error")
+    assert compared.display.loc[key[:2], (key[2], "ours")] == \
+        f"{data.loc[key, 'mean_error_pct']:.2f} ± {data.loc[key, 'paper_t_ci95_halfwidth_pct']:.2f}"
+    assert "the paper's 95% confidence half-width" in compared.caption
 
 
 def test_best_cell_per_dataset_and_mode_is_marked(synthetic, report):
@@ -116,21 +122,30 @@ def test_comparison_with_paper_and_missing_datasets(synthetic, report):
     paper = pd.read_csv(REFERENCE / "paper_table_mean_error.csv").set_index(KEYS)["mean_error_pct"]
     compared = table(report, "compare_mean_error")
     data = compared.data.astype({k: str for k in KEYS}).set_index(KEYS)
-    assert len(data) == len(paper) == 60  # every paper cell, ours or not
+    assert len(data) == 2 * 12  # the paper's cells of the datasets both have: lego and drums
     ours = rows.groupby(KEYS)["error_pct"].mean()
     key = ("patch", "MSERrand", "drums")
     assert data.loc[key, "difference"] == pytest.approx(ours[key] - paper[key])
-    assert (data.xs("chair", level="dataset")["n_trials"] == 0).all()
-    assert (compared.display[("chair", "ours")] == "missing").all()
-    assert "procedural" not in compared.display.columns.get_level_values(0)  # not in the paper
+    assert list(dict.fromkeys(compared.display.columns.get_level_values(0))) == ["lego", "drums"]  # not chair, procedural
+    assert any("No results for the paper's datasets: chair, fern, flower" in note for note in report.notes)
 
     agreement = table(report, "rank_agreement").data.set_index(["quantity", "dataset"])
     lego = ours.xs("lego", level="dataset")
     paper_lego = paper.xs("lego", level="dataset").loc[lego.index]
     rho = stats.spearmanr(lego.to_numpy(), paper_lego.to_numpy()).statistic
     assert agreement.loc[("Mean error (%)", "lego"), "spearman_rho"] == pytest.approx(rho)
-    assert agreement.loc[("Mean error (%)", "fern"), "n_cells"] == 0
-    assert table(report, "rank_agreement").display.loc["Mean error (%)", "fern"] == "missing"
+    assert set(agreement.index.get_level_values("dataset")) == {"lego", "drums"}
+    over_replicates = table(report, "rank_agreement_replicates").data.set_index("dataset")
+    assert over_replicates.loc["lego", "spearman_rho"] == pytest.approx(rho)  # the same cells, balanced
+    assert over_replicates.loc["lego", "n_replicates"] == 3
+    assert over_replicates.loc["lego", "ci95_low"] <= rho <= over_replicates.loc["lego", "ci95_high"]
+
+
+def test_a_scene_the_paper_does_not_have_gets_no_comparison_tables_and_one_note(tmp_path):
+    write_results(tmp_path, trial_rows(datasets=("procedural",), samplers=["ORB", "rand"]))
+    report = build_report(read_results(tmp_path))
+    assert not [t for t in report.tables if t.name.startswith(("compare_", "rank_agreement"))]
+    assert sum("no comparison with the paper" in note for note in report.notes) == 1
 
 
 def test_holm_matches_hand_computation():
@@ -140,18 +155,22 @@ def test_holm_matches_hand_computation():
     assert holm(np.array([0.5, 0.6])).tolist() == [1.0, 1.0]
 
 
-def test_wilcoxon_on_matched_cells(synthetic):
+def test_wilcoxon_over_replicates(synthetic):
     rows, location = synthetic
-    pairs = sampler_pairs(read_results(location).trials).set_index(["sampler_a", "sampler_b"])
-    assert len(pairs) == 15
-    cell = ["mode", "dataset", "n_poses", "n_pixels", "n_pts", "seed", "query_view"]
-    a = rows[rows["sampler"] == "ORB"].set_index(cell)["error_pct"]
-    b = rows[rows["sampler"] == "MSERrand"].set_index(cell)["error_pct"].loc[a.index]
-    result = pairs.loc[("ORB", "MSERrand")]
-    assert result["n_cells"] == len(a)
-    assert result["p_value"] == pytest.approx(stats.wilcoxon(a.to_numpy() - b.to_numpy()).pvalue)
-    assert result["p_holm"] == pytest.approx(holm(pairs["p_value"].to_numpy())[pairs.index.get_loc(("ORB", "MSERrand"))])
-    assert result["median_difference_pct"] > 0  # MSERrand is better
+    pairs = sampler_pairs(read_results(location).trials).set_index(["dataset", "sampler_a", "sampler_b"])
+    assert len(pairs) == 3 * 15  # per dataset, every pair
+    lego = rows[rows["dataset"] == "lego"]
+    cell = ["mode", "n_poses", "n_pixels", "n_pts", "seed"]
+    a = lego[lego["sampler"] == "ORB"].set_index(cell)["error_pct"]
+    b = lego[lego["sampler"] == "MSERrand"].set_index(cell)["error_pct"].loc[a.index]
+    per_seed = (a - b).groupby(level="seed").mean().to_numpy()  # one difference per replicate
+    result = pairs.loc[("lego", "ORB", "MSERrand")]
+    assert result["n_replicates"] == 3 and result["a_lower"] == 0
+    assert result["mean_difference_pct"] == pytest.approx(per_seed.mean())
+    assert result["p_wilcoxon"] == pytest.approx(stats.wilcoxon(per_seed).pvalue)
+    lego_pairs = pairs.loc["lego"]
+    assert result["p_holm"] == pytest.approx(holm(lego_pairs["p_wilcoxon"].to_numpy())[
+        lego_pairs.index.get_loc(("ORB", "MSERrand"))])
 
 
 @pytest.mark.slow
@@ -169,9 +188,10 @@ def test_partial_results_aggregate_and_say_what_is_missing(tmp_path):
     main([str(tmp_path / "results"), "--out", str(tmp_path / "out")])
 
     out = tmp_path / "out"
-    assert not (out / "tables" / "te_re.csv").exists()  # no trials at its setting: the notes say so
-    for name in ["mean_error", "forward_passes", "compare_mean_error", "compare_te", "rank_agreement",
-                 "sampler_pairs", "failed_trials"]:  # fmt: skip
+    for name in ("te_re", "compare_te", "compare_re"):
+        assert not (out / "tables" / f"{name}.csv").exists()  # no trials at its setting: the notes say so
+    for name in ["mean_error", "forward_passes", "compare_mean_error", "compare_forward_passes", "rank_agreement",
+                 "sampler_pairs_replicates", "per_replicate", "failed_trials"]:  # fmt: skip
         for suffix in ("md", "tex", "csv"):
             assert (out / "tables" / f"{name}.{suffix}").stat().st_size > 0
     for name in ["heatmap_16pt", "heatmap_64pt", "convergence", "likelihood"]:
@@ -246,7 +266,7 @@ def test_any_grid_shape_aggregates(tmp_path, shape):
     assert (tmp_path / "out" / "index.html").is_file()
     mean = pd.read_csv(tmp_path / "out" / "tables" / "mean_error.csv")
     assert mean["n_trials"].sum() == len(rows)
-    assert (tmp_path / "out" / "tables" / "sampler_pairs.csv").exists() == (len(SHAPES[shape]["samplers"]) > 1)
+    assert (tmp_path / "out" / "tables" / "sampler_pairs_replicates.csv").exists() == (len(SHAPES[shape]["samplers"]) > 1)
 
 
 @pytest.mark.slow
@@ -271,7 +291,7 @@ def test_a_failed_aggregate_leaves_the_previous_report_whole(tmp_path, monkeypat
     monkeypatch.undo()
     write_results(tmp_path / "other", trial_rows(datasets=("lego",), samplers=["rand"]))
     main([str(tmp_path / "other"), "--out", str(out)])  # a new report replaces the old one whole
-    assert not (out / "tables" / "sampler_pairs.csv").exists() and (out / "notes.txt").read_text() == "mine"
+    assert not (out / "tables" / "sampler_pairs_replicates.csv").exists() and (out / "notes.txt").read_text() == "mine"
 
 
 def test_an_unreadable_part_is_skipped_and_named(tmp_path):
@@ -288,14 +308,14 @@ def test_an_unreadable_part_is_skipped_and_named(tmp_path):
     assert 0 < n_left < len(rows) and pd.read_csv(tmp_path / "out" / "tables" / "mean_error.csv")["n_trials"].sum() == n_left
 
 
-def test_mserrand_against_each_sampler_per_dataset(tmp_path):
-    from orchestrator.report.stats import against_best
-
+def test_mserrand_against_each_sampler_per_dataset_and_mode_over_replicates():
     rows = trial_rows(datasets=("lego", "fern"))
-    data = against_best(pd.DataFrame(rows)).set_index(["dataset", "sampler"])
+    data = against_best(pd.DataFrame(rows)).set_index(["dataset", "mode", "against"])
     assert set(data.index.get_level_values(0)) == {"lego", "fern"}
-    assert data.loc[("lego", "ORB"), "n_cells"] == 2 * 2 * 2 * 2 * 3  # modes x n_poses x n_pixels x n_pts x seeds
-    assert data.loc[("lego", "ORB"), "best_lower_share"] == 1.0 and data.loc[("lego", "ORB"), "p_best_lower"] < 1e-6
+    assert set(data.index.get_level_values(1)) == {"pixel", "patch", "both"}
+    orb = data.loc[("lego", "both", "ORB")]
+    assert orb["n_replicates"] == 3 and orb["a_lower"] == 3  # the seeds, not the 48 cells
+    assert orb["p_wilcoxon"] == pytest.approx(1 / 8) and orb["p_sign"] == pytest.approx(1 / 8)  # all 3 of 3 one way
 
 
 def test_a_launched_grid_that_is_an_alias_bomb_is_not_expanded(tmp_path):

@@ -290,3 +290,25 @@ def test_a_dataset_may_run_resamplers_of_its_own(tmp_path):
     ran = {(t.params["dataset"], t.params.get("resampler", "paper")) for t in trials}
     assert ran == {("procedural", "paper"), ("procedural", "cem_smoothed"), ("procedural_forward", "paper"),
                    ("procedural_forward", "mcl")}
+
+
+def test_a_replicates_count_adds_replicate_trials_and_grids_without_it_keep_their_ids(tmp_path):
+    plain = {t.trial_id: t for t in expand(load_grid(write(tmp_path, GOOD)))}
+    trials = expand(load_grid(write(tmp_path, {**GOOD, "replicates": 3})))
+    assert len(trials) == 3 * len(plain) and len({t.trial_id for t in trials}) == len(trials)
+    assert {t.params["replicate"] for t in trials} == {0, 1, 2}
+    assert not {t.trial_id for t in trials} & set(plain)  # a replicate is a new start, a new trial
+    assert all("replicate" not in t.params for t in plain.values())  # unstated, as before replicates
+    more = {t.trial_id: t.params for t in expand(load_grid(write(tmp_path, {**GOOD, "replicates": 5})))}
+    assert {t.trial_id for t in trials} <= set(more)  # growing the count keeps the replicates already run
+
+
+@pytest.mark.parametrize("replicates", [0, -1, "many"])
+def test_a_bad_replicates_count_is_refused(tmp_path, replicates):
+    with pytest.raises(GridError, match="replicates"):
+        load_grid(write(tmp_path, {**GOOD, "replicates": replicates}))
+
+
+def test_replicate_is_not_a_trial_setting_of_the_grid(tmp_path):
+    with pytest.raises(GridError, match="set by the grid's own keys"):
+        load_grid(write(tmp_path, {**GOOD, "trial": {"replicate": 1}}))

@@ -233,3 +233,39 @@ def test_mcl_localises_a_forward_facing_scene_and_smoothed_cem_is_refused_there(
 def test_bad_resampler_settings_are_refused_naming_them(setting, value):
     with pytest.raises(ValueError, match=setting):
         TrialConfig(dataset="procedural", **{setting: value})
+
+
+def test_replicates_cover_every_view_before_repeating_one(scene):
+    from nerfloc_core.localise import resolve_query_view
+
+    n_views = scene.split("test")[0].shape[0]
+    views = [resolve_query_view(TrialConfig(dataset="procedural", replicate=r), scene) for r in range(3 * n_views)]
+    for start in range(0, len(views), n_views):
+        assert sorted(views[start:start + n_views]) == list(range(n_views))  # each round uses every view once
+    assert resolve_query_view(TrialConfig(dataset="procedural", replicate=1, query_view=0), scene) == 0  # stated wins
+
+
+def test_each_replicate_is_its_own_start_shared_by_its_samplers_and_modes(scene, field):
+    from nerfloc_core.localise import particle_search, trial_generators
+
+    def start(**settings):
+        config = TrialConfig(dataset="procedural", n_poses=8, **settings)
+        return particle_search(config, scene).initial(trial_generators(config)[2])
+
+    legacy = start(seed=0)
+    assert np.array_equal(start(seed=0), legacy)  # reproducible
+    replicates = [start(seed=0, replicate=r) for r in range(3)]
+    assert all(not np.allclose(r, legacy) for r in replicates)  # not the seed's own start
+    assert not np.allclose(replicates[0], replicates[1]) and not np.allclose(replicates[1], replicates[2])
+    assert np.array_equal(start(seed=0, replicate=1, sampler="ORB", mode="patch"), replicates[1])  # paired
+    a = run_trial(TrialConfig(dataset="procedural", sampler="rand", n_poses=8, n_pixels=50, n_pts=8, iterations=2,
+                              replicate=1), field, scene)
+    b = run_trial(TrialConfig(dataset="procedural", sampler="rand", n_poses=8, n_pixels=50, n_pts=8, iterations=2,
+                              replicate=1), field, scene)
+    assert comparable(a) == comparable(b) and a.query_view == 1 % scene.split("test")[0].shape[0]
+
+
+@pytest.mark.parametrize(("setting", "value"), [("replicate", -1), ("seed", -1), ("seed", 2**32)])
+def test_seeds_and_replicates_out_of_range_are_refused(setting, value):
+    with pytest.raises(ValueError, match=setting):
+        TrialConfig(dataset="procedural", **{setting: value})

@@ -50,8 +50,9 @@ def test_the_report_gives_cell_means_rank_agreement_and_the_paired_test(tmp_path
     write_results(tmp_path / "out" / "one", trial_rows(datasets=("lego", "fern")))
     table = report(plan, tmp_path / "out").set_index("dataset")
     assert list(table["variant"]) == ["one", "one"]
-    # the synthetic errors fall in the paper's order, so MSERrand is lower on every matched cell
-    assert (table["MSERrand_lower_share"] == 1.0).all() and (table["p_MSERrand_below_ORB"] < 1e-6).all()
+    # the synthetic errors fall in the paper's order, so MSERrand is lower in each of the 3 seeds (replicates)
+    assert (table["replicates"] == 3).all() and (table["MSERrand_lower_in"] == 3).all()
+    assert table["p_MSERrand_below_ORB"].tolist() == pytest.approx([1 / 8, 1 / 8])  # the smallest p 3 replicates give
     assert table.loc["lego", "cells"] == 12 and -1 <= table.loc["lego", "spearman_vs_paper"] <= 1
     assert "pixel MSERrand" in table.columns
     assert pd.read_csv(tmp_path / "out" / "sensitivity.csv").shape[0] == 2
@@ -77,4 +78,4 @@ def test_two_variants_launch_and_report(tmp_path):
     table = pd.read_csv(tmp_path / "out" / "sensitivity.csv")
     assert sorted(zip(table["variant"], table["dataset"])) == [
         ("baseline", "procedural"), ("baseline", "procedural_forward"), ("mse", "procedural")]
-    assert (table["trials"] == 4).all() and (table["pairs"] == 2).all()
+    assert (table["trials"] == 4).all() and (table["replicates"] == 2).all()

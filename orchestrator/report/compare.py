@@ -29,10 +29,14 @@ class Quantity:
     reference: str  # reference CSV file name
     fmt: Callable[[float], str] = "{:.2f}".format
     target: bool = False  # NaN means "never reached the target": ranks last, shown as "–"
+    # the paper's 95% half-width in the reference CSV, and ours as a Student t over trials (for the comparison only)
+    paper_spread: str | None = None
+    our_spread: str | None = None
 
 
 QUANTITIES = [
-    Quantity("mean_error", "Mean error (%)", "mean_error_pct", "paper_table_mean_error.csv"),
+    Quantity("mean_error", "Mean error (%)", "mean_error_pct", "paper_table_mean_error.csv",
+             paper_spread="ci95_halfwidth_pct", our_spread="paper_t_ci95_halfwidth_pct"),
     Quantity("te", "Translation error (%)", "translation_error_pct", "paper_table_te_re_100px_45poses.csv"),
     Quantity("re", "Rotation error (%)", "rotation_error_pct", "paper_table_te_re_100px_45poses.csv"),
     Quantity(
@@ -42,54 +46,82 @@ QUANTITIES = [
 ]  # fmt: skip
 
 
+def reference(name: str) -> pd.DataFrame:
+    """The paper's published table of the quantity ``name`` (``orchestrator/reference/``)."""
+    quantity = next(q for q in QUANTITIES if q.name == name)
+    return pd.read_csv(REFERENCE / quantity.reference)
+
+
 def paired(ours: pd.DataFrame, quantity: Quantity) -> pd.DataFrame:
-    """Every paper cell with ours beside it: columns KEYS, paper, ours, difference, n_trials.
+    """Every paper cell with ours beside it: columns KEYS, paper, ours, difference, n_trials (and
+    paper_spread, ours_spread where the quantity has them).
 
     `n_trials` is 0 where we have no trials for the cell (ours "missing").
     """
-    paper = pd.read_csv(REFERENCE / quantity.reference)[KEYS + [quantity.column]]
-    merged = paper.merge(ours[KEYS + [quantity.column, "n_trials"]].astype({k: str for k in KEYS}),
-                         on=KEYS, how="left", suffixes=("_paper", "_ours"))  # fmt: skip
+    spreads = {quantity.paper_spread: "paper_spread"} if quantity.paper_spread else {}
+    paper = reference(quantity.name)[KEYS + [quantity.column, *spreads]].rename(columns=spreads)
+    extra = [quantity.our_spread] if quantity.our_spread else []
+    ours = ours[KEYS + [quantity.column, "n_trials", *extra]].rename(columns={quantity.our_spread: "ours_spread"})
+    merged = paper.merge(ours.astype({k: str for k in KEYS}), on=KEYS, how="left", suffixes=("_paper", "_ours"))
     merged = merged.rename(columns={f"{quantity.column}_paper": "paper", f"{quantity.column}_ours": "ours"})
     merged["ours"] = merged["ours"].astype(float)  # counts come as nullable integers
     merged["n_trials"] = merged["n_trials"].fillna(0).astype(int)
     merged["difference"] = merged["ours"] - merged["paper"]
-    return ordered(merged[KEYS + ["paper", "ours", "difference", "n_trials"]])
+    spread_columns = ["paper_spread", "ours_spread"] if quantity.paper_spread else []
+    return ordered(merged[KEYS + ["paper", "ours", "difference", "n_trials", *spread_columns]])
 
 
-def comparison_table(ours: pd.DataFrame, quantity: Quantity, setting: str) -> Table:
+def datasets_in_both(data: pd.DataFrame) -> list[str]:
+    """The paper's datasets (in its order) for which we have trials."""
+    present = data.loc[data["n_trials"] > 0, "dataset"].astype(str)
+    return [d for d in data["dataset"].cat.categories if d in set(present)]
+
+
+def comparison_table(ours: pd.DataFrame, quantity: Quantity, setting: str) -> Table | None:
+    """Ours beside the paper's, for the datasets both have (None where there is none)."""
     data = paired(ours, quantity)
+    shared = datasets_in_both(data)
+    if not shared:
+        return None
+    data = data[data["dataset"].astype(str).isin(shared)].reset_index(drop=True)
+    spread = quantity.paper_spread is not None
 
-    def cell(value: float, have: bool = True) -> str:
+    def cell(value: float, half: float = np.nan, have: bool = True) -> str:
         if not have:
             return MISSING
         if pd.isna(value):
             return NONE_REACHED if quantity.target else ""
-        return quantity.fmt(value)
+        return quantity.fmt(value) + ("" if pd.isna(half) else f" ± {quantity.fmt(half)}")
 
+    ours_half = data["ours_spread"] if spread else pd.Series(np.nan, index=data.index)
+    paper_half = data["paper_spread"] if spread else pd.Series(np.nan, index=data.index)
     shown = pd.DataFrame({
-        "ours": [cell(v, n > 0) for v, n in zip(data["ours"], data["n_trials"])],
-        "paper": [cell(v) for v in data["paper"]],
+        "ours": [cell(v, h, n > 0) for v, h, n in zip(data["ours"], ours_half, data["n_trials"])],
+        "paper": [cell(v, h) for v, h in zip(data["paper"], paper_half)],
         "difference": [
             MISSING if n == 0 else ("" if pd.isna(v) else ("+" if v >= 0 else "−") + quantity.fmt(abs(v)))
             for v, n in zip(data["difference"], data["n_trials"])
         ],
     })  # fmt: skip
     wide = shown.assign(**data[KEYS]).pivot(index=["mode", "sampler"], columns="dataset")
-    wide = wide.swaplevel(axis=1)[list(data["dataset"].cat.remove_unused_categories().cat.categories)]
+    wide = wide.swaplevel(axis=1)[shared]
+    t_note = (" ±: the paper's 95% confidence half-width (over its runs; the method is not stated) and ours "
+              "computed as the paper's table suggests, a Student-t over trials, for this comparison only: it "
+              "counts every trial as independent, which they are not (the replicate-level intervals are in "
+              "the mean error table).") if spread else ""
     return Table(
         name=f"compare_{quantity.name}",
         title=f"{quantity.label}: ours and the paper's",
         caption=(
             f"{setting} Difference = ours − paper. {MISSING}: no trials of ours for the cell"
-            + (f"; {NONE_REACHED}: no trial reached ≤ 10%." if quantity.target else ".")
+            + (f"; {NONE_REACHED}: no trial reached ≤ 10%." if quantity.target else ".") + t_note
         ),
         data=data,
         display=wide.rename_axis(columns=[None, None]),
     )
 
 
-def rank_agreement(ours: dict[str, pd.DataFrame]) -> Table:
+def rank_agreement(ours: dict[str, pd.DataFrame]) -> Table | None:
     """Spearman correlation between our and the paper's (mode, sampler) values per dataset.
 
     `ours` maps each Quantity name to our data for it. Cells without trials of ours are left
@@ -98,13 +130,16 @@ def rank_agreement(ours: dict[str, pd.DataFrame]) -> Table:
     rows = []
     for quantity in QUANTITIES:
         data = paired(ours[quantity.name], quantity)
+        shared = datasets_in_both(data)
         data = data[data["n_trials"] > 0]
         if quantity.target:
             data = data.fillna({"ours": np.inf, "paper": np.inf})
-        for dataset in data["dataset"].cat.categories:
+        for dataset in shared:
             cells = data[data["dataset"] == dataset].dropna(subset=["ours", "paper"])
             rows.append({"quantity": quantity.label, "dataset": dataset, "n_cells": len(cells),
                          "spearman_rho": _spearman(cells["ours"], cells["paper"])})  # fmt: skip
+    if not rows:
+        return None
     data = pd.DataFrame(rows)
     shown = data.assign(
         cell=[
@@ -113,7 +148,7 @@ def rank_agreement(ours: dict[str, pd.DataFrame]) -> Table:
         ]
     )
     display = shown.pivot(index="quantity", columns="dataset", values="cell")
-    display = display.loc[[q.label for q in QUANTITIES], list(dict.fromkeys(data["dataset"]))]
+    display = display.loc[[q.label for q in QUANTITIES if q.label in display.index], list(dict.fromkeys(data["dataset"]))]
     return Table(
         name="rank_agreement",
         title="Sampler ranking agreement with the paper",

@@ -11,6 +11,7 @@ from __future__ import annotations
 import pandas as pd
 from scipy import stats
 
+from orchestrator.report import replicates
 from orchestrator.report.order import KEYS, ordered
 from orchestrator.report.table import MISSING, NONE_REACHED, Table
 
@@ -21,14 +22,16 @@ METRICS = {
 
 
 def mean_error_data(trials: pd.DataFrame) -> pd.DataFrame:
-    """Mean final error and its 95% Student-t confidence interval over trials."""
+    """Mean final error per (mode, sampler, dataset), with its 95% interval over independent
+    replicates (``replicates.mean_error_data``: ci95_low_pct, ci95_high_pct, n_replicates) and,
+    for the comparison with the paper only, the paper's own Student-t half-width over trials
+    (``paper_t_ci95_halfwidth_pct``: it counts every trial as independent)."""
     groups = ordered(trials).groupby(KEYS, observed=True)["error_pct"]
     data = groups.agg(mean_error_pct="mean", sem="sem", n_trials="count").reset_index()
-    half = data["sem"] * stats.t.ppf(0.975, data["n_trials"] - 1)
-    data["ci95_halfwidth_pct"] = half
-    data["ci95_low_pct"] = data["mean_error_pct"] - half
-    data["ci95_high_pct"] = data["mean_error_pct"] + half
-    return data.drop(columns="sem")
+    data["paper_t_ci95_halfwidth_pct"] = data.pop("sem") * stats.t.ppf(0.975, data["n_trials"] - 1)
+    over_replicates = replicates.mean_error_data(trials).drop(columns="mean_error_pct").astype({k: str for k in KEYS})
+    data = data.astype({k: str for k in KEYS}).merge(over_replicates, on=KEYS, how="left")
+    return ordered(data)
 
 
 def te_re_data(trials: pd.DataFrame, n_pixels: int, n_poses: int) -> pd.DataFrame:
@@ -54,16 +57,16 @@ def forward_pass_data(trials: pd.DataFrame) -> pd.DataFrame:
 
 def mean_error_table(trials: pd.DataFrame) -> Table:
     data = mean_error_data(trials)
-    cells = data["mean_error_pct"].map("{:.2f}".format) + data["ci95_halfwidth_pct"].map(
-        lambda half: "" if pd.isna(half) else f" ± {half:.2f}"
-    )
+    cells = [replicates.format_interval(mean, low, high, n) if pd.notna(n) else f"{mean:.2f}"
+             for mean, low, high, n in data[["mean_error_pct", "ci95_low_pct", "ci95_high_pct",
+                                             "n_replicates"]].itertuples(index=False)]
     return Table(
         name="mean_error",
         title="Average percentage pose error",
         caption=(
-            "Mean final pose error (%) ± the half-width of its 95% confidence interval "
-            "(Student t over trials; none with one trial), aggregated over the N_pixels, N_pts, "
-            "N_poses and seeds present. Best per dataset and mode in bold."
+            "Mean final pose error (%) over the N_pixels, N_pts, N_poses and replicates present, with its 95% "
+            "percentile-bootstrap interval over the n independent replicates (a replicate, or a seed of a grid "
+            "without replicates, is one start on one view). Best per dataset and mode in bold."
         ),
         data=data,
         display=_layout(data.assign(cell=cells), "cell"),
