@@ -15,7 +15,7 @@ body { font-family: system-ui, sans-serif; margin: 1.5em auto; max-width: 1500px
 h1 { margin-bottom: 0.2em; } h2 { border-bottom: 2px solid #ccc; padding-bottom: 0.2em; margin-top: 2em; }
 nav a { margin-right: 1em; }
 table.report, table.meta { border-collapse: collapse; margin: 0.5em 0; font-size: 0.9em; }
-table.report th, table.report td, table.meta th, table.meta td { border: 1px solid #ddd; padding: 0.25em 0.6em; text-align: center; }
+table.report th, table.report td, table.meta th, table.meta td { border: 1px solid #ddd; padding: 0.25em 0.4em; text-align: center; }
 table.meta th, table.meta td { text-align: left; } table.meta th { background: #f4f4f4; }
 table.report thead th { background: #f4f4f4; }
 table.report tbody th { text-align: left; background: #fafafa; }

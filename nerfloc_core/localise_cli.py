@@ -45,7 +45,8 @@ def summary(result: TrialResult) -> str:
     c = result.config
     return "\n".join([
         f"{c.dataset} view {result.query_view}: {c.sampler} {c.mode}, {c.n_poses} poses x "
-        f"{result.n_pixels_rendered} pixels x {c.n_pts} pts, {c.iterations} iterations, seed {c.seed}",
+        f"{result.n_pixels_rendered} pixels x {c.n_pts} pts, {c.iterations} iterations, seed {c.seed}"
+        + ("" if c.replicate is None else f", replicate {c.replicate}"),
         f"error {result.error_pct:.2f}%  TE {result.translation_error_pct:.2f}%  RE {result.rotation_error_pct:.2f}%"
         f"  rotation {result.rotation_error_deg:.2f} deg",
         f"forward passes {result.forward_passes:,} (to <=10%: "
@@ -105,6 +106,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--iterations", type=int, default=defaults.iterations)
     parser.add_argument("--sigma-e", type=float, default=defaults.sigma_e)
     parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--replicate", type=int, default=None,
+                        help="an independent start: test view REPLICATE mod n_views and its own particles and pixels")
     parser.add_argument("--resampler", default=defaults.resampler, choices=sorted(RESAMPLER_SETTINGS))
     parser.add_argument("--query-view", type=int, default=None)
     parser.add_argument("--image", default=None, help="localise this photo instead of a test view (no ground truth)")
@@ -120,7 +123,8 @@ def main(argv=None) -> TrialResult:
     try:
         config = TrialConfig(dataset=args.dataset, sampler=args.sampler, mode=args.mode, n_poses=args.poses,
                              n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
-                             seed=args.seed, query_view=args.query_view, resampler=args.resampler)
+                             seed=args.seed, replicate=args.replicate, query_view=args.query_view,
+                             resampler=args.resampler)
         dataset = load_trial_dataset(args.dataset, args.format, args.data_root, query_images=args.image is None)
         field = load_trial_field(args, dataset, args.device)
         if args.image is not None:

@@ -51,7 +51,7 @@ def load_plan(path: Path) -> dict:
     if any(not isinstance(n, str) or not n for n in names) or len(set(names)) != len(names):
         raise GridError(f"{path}: every variant needs a distinct 'name', got {names}")
     for variant in plan["variants"]:
-        unknown = set(variant) - {"name", "note", "datasets", "samplers", "trial"}
+        unknown = set(variant) - {"name", "note", "datasets", "samplers", "trial", "iterations"}
         if unknown:
             raise GridError(f"{path}: variant {variant['name']!r}: unknown keys {sorted(unknown)}")
     plan["base"] = str((path.parent / plan["base"]).resolve())
@@ -59,13 +59,14 @@ def load_plan(path: Path) -> dict:
 
 
 def variant_grid(base: dict, variant: dict) -> dict:
-    """The base grid (raw YAML mapping) with the variant's datasets, samplers and trial settings."""
+    """The base grid (raw YAML mapping) with the variant's datasets, samplers, iterations and trial settings."""
     grid = {**base, "name": f"{base['name']}-{variant['name']}"}
     chosen = variant.get("datasets")
     datasets = [d for d in base["datasets"] if chosen is None or d["name"] in chosen]
     grid["datasets"] = [{**d, "trial": {**d.get("trial", {}), **variant.get("trial", {})}} for d in datasets]
-    if "samplers" in variant:
-        grid["samplers"] = variant["samplers"]
+    for key in ("samplers", "iterations"):
+        if key in variant:
+            grid[key] = variant[key]
     return grid
 
 
@@ -90,6 +91,7 @@ def variant_rows(name: str, trials: pd.DataFrame) -> list[dict]:
         ours = compared[(compared["dataset"] == dataset) & (compared["n_trials"] > 0)]
         row = {"variant": name, "dataset": dataset, "trials": len(group),
                "mean_error_pct": group["error_pct"].mean(),
+               "converged_share": float((group["error_pct"] <= replicates.TEN_PERCENT).mean()),
                "spearman_vs_paper": _spearman(ours["ours"], ours["paper"]), "cells": len(ours)}
         row |= {f"{mode} {sampler}": value for mode, sampler, value in
                 cells[cells["dataset"] == dataset][["mode", "sampler", "mean_error_pct"]].itertuples(index=False)}
@@ -147,7 +149,8 @@ def report(plan: dict, results: Path) -> pd.DataFrame:
             shown[column] = shown[column].map(lambda v: "" if pd.isna(v) else f"{v:.3g}")
     text = ["# Sensitivity of the results to the paper's ambiguous choices", "",
             "Mean final error (%) per sampler and mode; `spearman_vs_paper`: rank agreement of those cells "
-            "with the paper's mean-error table (which aggregates over all settings); `replicates`: independent "
+            "with the paper's mean-error table (which aggregates over all settings); `converged_share`: trials ending "
+            "at <= 10% error; `replicates`: independent "
             "starts (seeds) of the variant, `MSERrand_lower_in`: in how many of them MSERrand erred less than ORB "
             "over its matched cells, `p_MSERrand_below_ORB`: one-sided Wilcoxon signed-rank test over those "
             "replicates (with 5 of them, p cannot go below 0.031). A variant of some samplers only is shown with "

@@ -79,3 +79,8 @@ def test_two_variants_launch_and_report(tmp_path):
     assert sorted(zip(table["variant"], table["dataset"])) == [
         ("baseline", "procedural"), ("baseline", "procedural_forward"), ("mse", "procedural")]
     assert (table["trials"] == 4).all() and (table["replicates"] == 2).all()
+
+
+def test_a_variant_may_change_the_iteration_count():
+    grid = variant_grid(BASE, {"name": "long", "iterations": 60})
+    assert grid["iterations"] == 60 and BASE.get("iterations") != 60
