@@ -18,6 +18,7 @@ from pathlib import Path
 
 import yaml
 
+from nerfloc_core import native
 from orchestrator.estimate import (MAX_BUSY, busy_cores, calibration_device, calibration_trials, cost_from_calibration,
                                    estimate_lines)
 from orchestrator.grid import DatasetSpec, Grid, GridError, TrialSpec, canonical_hash, expand, load_grid, train_settings
@@ -393,6 +394,11 @@ def aggregate(results: str, grid_name: str) -> bool:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    try:
+        native.setting()  # refused here, not in every trial
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_BAD_GRID
     if not args.address:
         os.environ[RAY_LOOPBACK_ENV] = "0"  # before ray is imported: see start_ray
     try:

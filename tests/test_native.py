@@ -1,8 +1,14 @@
 """The native grid-field renderer (nerfloc_core/native): renders and trial outcomes equal to the
-torch path's, its build cache, and the torch path wherever it does not run (no compiler, sizes
-beyond its own, NERFLOC_NATIVE=off, gradients)."""
+torch path's at every vector width it has (AVX-512, AVX2, SSE builds), the choice of path from a
+measurement (faked here), NERFLOC_NATIVE's spellings, its private and verified build cache, and the
+torch path wherever it does not run (no compiler, sizes beyond its own, off, gradients)."""
 
 from __future__ import annotations
+
+import json
+import os
+import platform
+import stat
 
 import pytest
 import torch
@@ -15,7 +21,37 @@ from nerfloc_core.rays import image_pixels
 from nerfloc_core.renderer import render_chunk, render_pixels
 from tests.test_occupancy import COLOUR_TOLERANCE, scene, without_skipping  # noqa: F401 (scene: the fixture)
 
-pytestmark = pytest.mark.skipif(grid_render.kernel() is None, reason="the native kernel is off or cannot be built here: the torch path runs")
+pytestmark = pytest.mark.skipif(grid_render.loaded() is None, reason="the native kernel cannot be built here: the torch path runs")
+X86 = platform.machine() in ("x86_64", "AMD64")
+# every vector width of the kernel this CPU can run: 16 lanes (AVX-512), 8 (AVX2), 4 (SSE)
+MARCHES = ["native", "x86-64-v3", "x86-64-v2"] if X86 else ["native"]
+
+
+@pytest.fixture(autouse=True)
+def kernel_on(monkeypatch):
+    """The kernel runs in these tests wherever it builds (the choice under auto is tested apart)."""
+    monkeypatch.setenv(native.NATIVE_ENV, "on")
+
+
+@pytest.fixture
+def march(request, monkeypatch):
+    """The kernel built for ``-march=<param>`` (cleared before and after)."""
+    monkeypatch.setenv(native.MARCH_ENV, request.param)
+    native.library.cache_clear()
+    yield request.param
+    native.library.cache_clear()
+
+
+@pytest.fixture
+def private_cache(monkeypatch, tmp_path):
+    """An empty private cache folder, and no cached libraries or choices in this process."""
+    folder = tmp_path / "cache"
+    monkeypatch.setenv(native.CACHE_ENV, str(folder))
+    native.library.cache_clear()
+    native.auto_choice.cache_clear()
+    yield folder
+    native.library.cache_clear()
+    native.auto_choice.cache_clear()
 
 
 @pytest.fixture(autouse=True)
@@ -55,9 +91,10 @@ def random_rays(n_rays, n_pts, seed=1):
     return origins, directions, directions / directions.norm(dim=-1, keepdim=True), depths
 
 
+@pytest.mark.parametrize("march", MARCHES, indirect=True)
 @pytest.mark.parametrize("n_pts", [16, 24, 7])
 @pytest.mark.parametrize("white_background", [True, False])
-def test_native_rays_match_the_torch_path(n_pts, white_background):
+def test_native_rays_match_the_torch_path(n_pts, white_background, march):
     field = random_field()
     origins, directions, view_dirs, depths = random_rays(300, n_pts)
     with torch.no_grad():
@@ -111,7 +148,7 @@ def test_gradients_and_the_setting_turn_it_off(monkeypatch):
         monkeypatch.setenv("NERFLOC_NATIVE", "on")
         assert field.rendered(*rays, True) is not None
         monkeypatch.setenv("NERFLOC_NATIVE", "maybe")
-        with pytest.raises(ValueError, match=r"\$NERFLOC_NATIVE must be on or off, got 'maybe'"):
+        with pytest.raises(ValueError, match=r"\$NERFLOC_NATIVE must be on, off or auto .*got 'maybe'"):
             field.rendered(*rays, True)
 
 
@@ -168,3 +205,175 @@ def test_a_double_precision_field_takes_the_torch_path():
     origins, directions, view_dirs, depths = (t.double() for t in random_rays(10, 16))
     with torch.no_grad():
         assert field.rendered(origins, directions, view_dirs, depths, True) is None
+
+
+@pytest.mark.parametrize("raw, value", [("on", "on"), (" ON ", "on"), ("1", "on"), ("True", "on"), ("yes", "on"),
+                                        ("off", "off"), ("0", "off"), ("FALSE", "off"), (" no", "off"),
+                                        ("auto", "auto"), ("Auto ", "auto"), ("", "auto"), (None, "auto")])
+def test_the_setting_reads_on_off_auto_and_booleans(raw, value, monkeypatch):
+    if raw is None:
+        monkeypatch.delenv(native.NATIVE_ENV, raising=False)
+    else:
+        monkeypatch.setenv(native.NATIVE_ENV, raw)
+    assert native.setting() == value
+
+
+@pytest.mark.parametrize("raw", ["maybe", "2", "o n", "enabled"])
+def test_any_other_setting_is_refused_naming_the_variable(raw, monkeypatch):
+    monkeypatch.setenv(native.NATIVE_ENV, raw)
+    with pytest.raises(ValueError, match=rf"\$NERFLOC_NATIVE must be on, off or auto .*got '{raw}'"):
+        native.setting()
+
+
+def test_the_rule_takes_native_only_where_it_measured_faster():
+    assert native.prefer_native(0.5, 1.0) and not native.prefer_native(1.0, 0.5)
+    assert not native.prefer_native(1.0, 1.0)  # a tie: the torch path, the reference
+
+
+def test_auto_follows_the_measurement_made_once_and_cached_beside_the_library(private_cache, monkeypatch):
+    monkeypatch.setenv(native.NATIVE_ENV, "auto")
+    calls = []
+
+    def slower():  # fake timings: native 2 s, torch 1 s
+        calls.append(1)
+        return 2.0, 1.0
+
+    assert native.use_native("grid_render", slower) is False and len(calls) == 1
+    record = json.loads(next(private_cache.glob("grid_render-*.choice.json")).read_text())
+    assert record["native"] is False and record["native_seconds"] == 2.0 and record["torch"] == torch.__version__
+    native.auto_choice.cache_clear()  # a new process: the record is read, nothing measured
+    assert native.use_native("grid_render", slower) is False and len(calls) == 1
+    monkeypatch.setenv(native.NATIVE_ENV, "on")  # the setting overrides the measurement
+    assert native.use_native("grid_render", slower) is True
+    monkeypatch.setenv(native.NATIVE_ENV, "off")
+    assert native.use_native("grid_render", lambda: (0.1, 1.0)) is False
+
+
+def test_a_record_from_another_torch_or_unreadable_is_measured_again(private_cache, monkeypatch):
+    native.measured_choice("grid_render", lambda: (2.0, 1.0))
+    path = next(private_cache.glob("grid_render-*.choice.json"))
+    path.write_text(json.dumps({"native": False, "torch": "0.0"}))
+    assert native.measured_choice("grid_render", lambda: (1.0, 2.0))["native"] is True
+    path.write_text("{not json")
+    assert native.measured_choice("grid_render", lambda: (2.0, 1.0))["native"] is False
+
+
+def test_under_auto_a_kernel_measured_slower_leaves_the_torch_path(private_cache, monkeypatch):
+    monkeypatch.setenv(native.NATIVE_ENV, "auto")
+    monkeypatch.setattr(grid_render, "measure", lambda: (2.0, 1.0))
+    field = random_field()
+    with torch.no_grad():
+        assert field.rendered(*random_rays(20, 16), True) is None
+        native.auto_choice.cache_clear()
+        next(private_cache.glob("grid_render-*.choice.json")).unlink()
+        monkeypatch.setattr(grid_render, "measure", lambda: (1.0, 2.0))
+        assert field.rendered(*random_rays(20, 16), True) is not None
+
+
+def test_the_real_measurement_times_both_paths(private_cache):
+    native_seconds, torch_seconds = grid_render.measure(rounds=1)
+    assert 0 < native_seconds < 5 and 0 < torch_seconds < 5
+
+
+def test_the_march_is_part_of_the_key_and_checked(private_cache, monkeypatch):
+    keys = set()
+    for value in ("native", "x86-64-v3"):
+        monkeypatch.setenv(native.MARCH_ENV, value)
+        keys.add(native.build_key("grid_render"))
+        assert f"-march={value}" in native.flags()
+    assert len(keys) == 2
+    monkeypatch.setenv(native.MARCH_ENV, "native -o /tmp/x")
+    with pytest.raises(ValueError, match=r"\$NERFLOC_NATIVE_MARCH must be a -march name"):
+        native.flags()
+
+
+def test_the_cache_is_made_private(private_cache):
+    assert native.cache_dir() == private_cache
+    assert stat.S_IMODE(private_cache.stat().st_mode) == 0o700 and private_cache.stat().st_uid == os.getuid()
+    private_cache.chmod(0o755)  # an older cache: tightened, not refused (no one else could write it)
+    assert native.cache_dir() == private_cache and stat.S_IMODE(private_cache.stat().st_mode) == 0o700
+
+
+@pytest.mark.parametrize("mode", [0o770, 0o777, 0o1777], ids=["770", "777", "1777"])
+def test_a_cache_others_can_write_is_refused_for_a_fresh_private_one(private_cache, mode):
+    private_cache.mkdir()
+    private_cache.chmod(mode)
+    with pytest.warns(RuntimeWarning, match=r"refused: it is writable by group or others .*; building in .* instead"):
+        folder = native.cache_dir()
+    assert folder != private_cache and stat.S_IMODE(folder.stat().st_mode) == 0o700
+    assert folder.name.startswith("nerfloc-native-") and folder.name != f"nerfloc-native-{os.getuid()}"
+
+
+def test_a_cache_owned_by_another_user_or_a_symlink_is_refused(private_cache, monkeypatch, tmp_path):
+    private_cache.mkdir(mode=0o700)
+    real_lstat = os.lstat
+    stranger = os.getuid() + 4242
+
+    def owned_by_a_stranger(path, *args, **kwargs):
+        info = real_lstat(path, *args, **kwargs)
+        if os.fspath(path) != os.fspath(private_cache):
+            return info
+        fields = list(info)
+        fields[stat.ST_UID] = stranger
+        return os.stat_result(fields)
+
+    monkeypatch.setattr(os, "lstat", owned_by_a_stranger)
+    assert native.private_problem(private_cache) == f"is owned by uid {stranger}, not this user (uid {os.getuid()})"
+    with pytest.warns(RuntimeWarning, match="refused: it is owned by uid"):
+        assert native.cache_dir() != private_cache
+    monkeypatch.setattr(os, "lstat", real_lstat)
+    link = tmp_path / "link"
+    link.symlink_to(private_cache)
+    monkeypatch.setenv(native.CACHE_ENV, str(link))
+    with pytest.warns(RuntimeWarning, match="refused: it is not a directory"):
+        assert native.cache_dir() != link
+
+
+def test_each_build_records_its_hash_and_a_truncated_library_is_rebuilt_not_loaded(private_cache):
+    path = native.build("grid_render")
+    sidecar = path.with_name(path.name + ".sha256")
+    assert sidecar.read_text().strip() == native.sha256_of(path)
+    whole = path.read_bytes()
+    path.write_bytes(whole[:4000])  # what crashed every worker with SIGBUS when it was loaded
+    assert not native.verified(path)
+    assert native.library("grid_render", "render_rays") is not None
+    assert path.read_bytes() == whole and native.verified(path)
+
+
+def test_a_tampered_or_unrecorded_library_is_rebuilt(private_cache):
+    path = native.build("grid_render")
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 1
+    path.write_bytes(bytes(data))
+    assert native.build("grid_render") == path and native.verified(path) and path.read_bytes() != bytes(data)
+    path.with_name(path.name + ".sha256").unlink()  # no record: never loaded as it is
+    assert not native.verified(path)
+    native.build("grid_render")
+    assert native.verified(path)
+
+
+def test_a_library_without_the_symbol_is_rebuilt(private_cache, tmp_path):
+    path = native.build("grid_render")
+    other = tmp_path / "other.c"
+    other.write_text("int something_else(void) { return 1; }\n")
+    os.system(f"cc -shared -fPIC -o {path} {other}")
+    path.with_name(path.name + ".sha256").write_text(native.sha256_of(path) + "\n")  # even recorded as built
+    lib = native.library("grid_render", "render_rays")
+    assert lib is not None and hasattr(lib, "render_rays")
+
+
+def test_a_library_that_never_has_the_symbol_warns_and_the_torch_path_runs(private_cache, monkeypatch, tmp_path):
+    (tmp_path / "k.c").write_text("int k(void) { return 1; }\n")
+    monkeypatch.setattr(native, "SOURCE_DIR", tmp_path)
+    with pytest.warns(RuntimeWarning, match="native kernel k: the library built from k.c has no symbol render_rays"):
+        assert native.library("k", "render_rays") is None
+
+
+def test_a_launch_refuses_a_bad_setting_before_any_trial(monkeypatch, tmp_path, capsys):
+    from orchestrator import launch
+
+    monkeypatch.setenv(native.NATIVE_ENV, "maybe")
+    results = tmp_path / "results"
+    assert launch.main(["experiments/quickstart.yaml", "--results", str(results), "--no-mlflow"]) == 2
+    assert "$NERFLOC_NATIVE must be on, off or auto" in capsys.readouterr().err
+    assert not results.exists()  # nothing planned, started or written

@@ -248,18 +248,27 @@ class GridField(Field):
         """Colours (n_rays, 3) and evaluated samples (n_rays,) of rays (n_rays, 3) at depths (n_rays,
         n_pts), rendered in one native pass (:mod:`nerfloc_core.native.grid_render`: points, lookup,
         colour MLP and compositing fused, samples outside the occupied cells skipped), or None where
-        it does not run: gradients, a GPU, ``NERFLOC_NATIVE=off``, no C compiler, sizes beyond the
-        kernel's."""
+        it does not run: gradients, a GPU, ``NERFLOC_NATIVE=off`` (or ``auto`` on a CPU where the
+        kernel measured slower than the torch path), no C compiler, sizes beyond the kernel's."""
         if torch.is_grad_enabled() or origins.device.type != "cpu":
             return None
+        function = grid_render.kernel()
+        if function is None:
+            return None
+        return grid_render.render_rays(*self.native_inputs(view_dirs), origins, directions, depths, white_background,
+                                       function=function)
+
+    def native_inputs(self, view_dirs: torch.Tensor) -> tuple:
+        """The field's arguments of :func:`grid_render.render_rays` for rays with view directions
+        (n_rays, 3): table, shape, box, density constants, occupancy bits (or None), the colour
+        MLP's (first-layer feature columns, w2, b2, w3, b3) and the direction terms (n_rays, H)."""
         occupancy, table = self.occupancy_grid(), self.inference_grids()[1]
         first, second, last = self.colour_mlp[0], self.colour_mlp[2], self.colour_mlp[4]
         c = self.n_features
         mlp = (first.weight[:, :c], second.weight, second.bias, last.weight, last.bias)
         ray_terms = direction_terms(view_dirs, first.weight, first.bias, c, self.view_freqs)
-        return grid_render.render_rays(table, self.resolution, self.box(), self.density_constants(),
-                                       None if occupancy is None else occupancy.bits, mlp, origins,
-                                       directions, depths, ray_terms, white_background)
+        return (table, self.resolution, self.box(), self.density_constants(),
+                None if occupancy is None else occupancy.bits, mlp, ray_terms)
 
     def box(self) -> torch.Tensor:
         """(2, 3): bbox_min, bbox_max."""

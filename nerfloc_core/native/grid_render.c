@@ -9,7 +9,9 @@
  * Only samples in occupied cells are looked up, and only those with sigma > 0 (hits) are
  * coloured: a sample's eight table rows are summed as whole vectors (a row, ROW floats, is one
  * 64-byte cache line); hits are gathered across rays and taken BLOCK at a time channel-major
- * (value[c][s]), so that each multiply-add of the MLP serves BLOCK hits. On a forward-facing
+ * (value[c][s]), so that each multiply-add of the MLP serves BLOCK hits. BLOCK is the target's
+ * vector width in floats: 16 with AVX-512, 8 with AVX/AVX2, 4 otherwise (SSE, NEON), so that a
+ * block is one register and an AVX2 build does not work two 8-wide halves of each. On a forward-facing
  * scene the eight rows' cache misses are most of the time; software prefetching did not help
  * (BENCHMARKS.md, session 8).
  */
@@ -18,15 +20,22 @@
 #include <stdlib.h>
 #include <string.h>
 
+#if defined(__AVX512F__)
 #define BLOCK 16            /* lanes of a vector: samples looked up, or hits coloured, together */
+#elif defined(__AVX__)
+#define BLOCK 8
+#else
+#define BLOCK 4
+#endif
 #define ROW 16              /* floats a table row: density, features, zeros */
 #define MAX_HIDDEN 128
 #define GROUP_SAMPLES 2048  /* samples whose hits go through the MLP together */
 
-/* BLOCK lanes of float (int): GCC's and clang's vector extension, lowered to the CPU's widest
- * vectors (one AVX-512 register, two AVX2 ones, four NEON ones) */
+/* BLOCK lanes of float (int), one register; and a table row, ROW floats (one AVX-512 register,
+ * two AVX2 ones, four NEON ones): GCC's and clang's vector extension */
 typedef float vfloat __attribute__((vector_size(4 * BLOCK)));
 typedef int32_t vint __attribute__((vector_size(4 * BLOCK)));
+typedef float vrow __attribute__((vector_size(4 * ROW)));
 
 typedef struct {
     const float *table;      /* (nz * ny * nx, width): density, features, zeros */
@@ -91,28 +100,33 @@ static inline vfloat fma_lanes(float w, vfloat x, vfloat acc) {
     return acc;
 }
 
+static inline vrow fma_row(float w, vrow x, vrow acc) {
+    for (int c = 0; c < ROW; c++) acc[c] = fmaf(w, x[c], acc[c]);
+    return acc;
+}
+
 static inline vfloat relu(vfloat x) {
     vint positive = x > (vfloat){0.0f};  /* lanes all ones where x > 0 */
     return (vfloat)((vint)x & positive);
 }
 
-static inline vfloat load_row(const float *row) {
-    vfloat v;
+static inline vrow load_row(const float *row) {
+    vrow v;
     memcpy(&v, row, sizeof v);
     return v;
 }
 
 /* The trilinear interpolation of the table at a cell: density, then features (ROW floats). */
-static inline vfloat interpolate(const GridField *f, const Cell *cell) {
+static inline vrow interpolate(const GridField *f, const Cell *cell) {
     int64_t nx = f->shape[0], ny = f->shape[1];
     const float *frac = cell->frac;
     float wx[2] = {1.0f - frac[0], frac[0]}, wy[2] = {1.0f - frac[1], frac[1]}, wz[2] = {1.0f - frac[2], frac[2]};
-    vfloat sum = {0.0f};
+    vrow sum = {0.0f};
     for (int dz = 0; dz < 2; dz++)
         for (int dy = 0; dy < 2; dy++)
             for (int dx = 0; dx < 2; dx++) {
                 const float *row = f->table + (cell->row + (dz * ny + dy) * nx + dx) * ROW;
-                sum = fma_lanes(wz[dz] * wy[dy] * wx[dx], load_row(row), sum);
+                sum = fma_row(wz[dz] * wy[dy] * wx[dx], load_row(row), sum);
             }
     return sum;
 }
@@ -162,7 +176,7 @@ static void colour_block(const GridField *f, const vfloat value[ROW], const int6
 
 /* A sample with sigma > 0: its interpolated row, where it is, and its colour's logits. */
 typedef struct {
-    vfloat row;
+    vrow row;
     int64_t ray, sample;
     float sigma, logit[3];
 } Hit;
@@ -182,7 +196,7 @@ static void find_hits(const GridField *f, int64_t r, int64_t start, int64_t n_pt
         if (cell.evaluated) cells[kept] = cell, samples[kept++] = start + s;
     }
     evaluated[r] += kept;
-    vfloat rows[BLOCK];
+    vrow rows[BLOCK];
     for (int s = 0; s < kept; s++) rows[s] = interpolate(f, &cells[s]);
     for (int s = 0; s < kept; s++) {
         float sigma = f->density_scale * softplus(rows[s][0] + f->density_shift);
