@@ -14,6 +14,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from nerfloc_core.fields import nerf_mlp
 from nerfloc_core.fields.nerf_mlp import NeRFMLP, load_nerf_pytorch
 from nerfloc_core.renderer import render_pixels
 from nerfloc_core.scene import Camera
@@ -272,9 +273,11 @@ def test_packed_weights_follow_parameter_changes_and_survive_pickling(checkpoint
     assert not torch.allclose(changed_rgb, packed_rgb, atol=1e-3)
 
 
-def test_auto_precision_takes_bf16_only_on_amx_and_only_where_it_renders_within_40_db(checkpoint, monkeypatch):
-    from nerfloc_core.fields import nerf_mlp
+NO_BF16 = pytest.mark.skipif(not nerf_mlp.cpu_does_bf16(), reason="this CPU has no bf16 matrix products (detected)")
 
+
+@NO_BF16
+def test_auto_precision_takes_bf16_only_on_amx_and_only_where_it_renders_within_40_db(checkpoint, monkeypatch):
     smooth = NeRFMLP().eval()  # default initialisation: outputs of moderate size ...
     with torch.no_grad():
         smooth.alpha_linear.bias.fill_(3.0)  # ... and density well above 0, so bf16 turns none on or off
@@ -292,6 +295,7 @@ def test_auto_precision_takes_bf16_only_on_amx_and_only_where_it_renders_within_
     assert smooth.inference_dtype(points) == torch.float32  # grad on: always fp32
 
 
+@NO_BF16
 def test_bf16_renders_match_fp32_within_40_db():
     field = NeRFMLP().eval()
     pose = lego_pose()
@@ -303,3 +307,31 @@ def test_bf16_renders_match_fp32_within_40_db():
         field.precision = "bf16"
         bf16 = render_pixels(field, LEGO_CAMERA, pose[None], pixels, 32).rgb
     assert psnr(bf16, fp32) >= 40 and not torch.equal(bf16, fp32)
+
+
+def test_cpu_features_can_be_reported_absent(monkeypatch):
+    monkeypatch.setenv(nerf_mlp.CPU_HIDE_ENV, "amx, AVX512")
+    assert not any(f.startswith(("amx", "avx512")) for f in nerf_mlp.cpu_features())
+    assert not nerf_mlp.cpu_has_amx()
+    monkeypatch.delenv(nerf_mlp.CPU_HIDE_ENV)
+    if "avx2" in nerf_mlp.listed_cpu_features():
+        assert "avx2" in nerf_mlp.cpu_features()
+
+
+def test_bf16_on_a_cpu_without_bf16_runs_in_fp32_with_a_warning(monkeypatch):
+    monkeypatch.setenv(nerf_mlp.CPU_HIDE_ENV, "amx,avx512,avx_ne_convert")  # an AVX2-only CPU, as this code sees it
+    assert not nerf_mlp.cpu_does_bf16()
+    field = NeRFMLP().eval()
+    pose = lego_pose()
+    rows, cols = pixel_grid(LEGO_CAMERA, 8)
+    pixels = torch.stack([rows, cols], -1)
+    with torch.no_grad():
+        field.precision = "fp32"
+        fp32 = render_pixels(field, LEGO_CAMERA, pose[None], pixels, 8).rgb
+        field.precision = "bf16"
+        with pytest.warns(RuntimeWarning, match="precision bf16: this CPU has no bf16 matrix products.*running in fp32"):
+            fallback = render_pixels(field, LEGO_CAMERA, pose[None], pixels, 8).rgb
+        field.precision = "auto"
+        monkeypatch.setattr(nerf_mlp, "cpu_has_amx", lambda: True)  # even where AMX were reported
+        assert field.inference_dtype(pixels.float()) == torch.float32
+    assert torch.equal(fallback, fp32)

@@ -14,6 +14,8 @@ unused ``views_linears`` then). The raw outputs become
 from __future__ import annotations
 
 import functools
+import os
+import warnings
 from pathlib import Path
 
 import torch
@@ -30,16 +32,51 @@ FUSED_CPU = (torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, 
 PRECISIONS = ("auto", "fp32", "bf16")
 
 
+CPU_HIDE_ENV = "NERFLOC_CPU_HIDE"  # e.g. "amx,avx512": CPU features reported absent (to test other CPUs' paths)
+
+
 @functools.cache
+def listed_cpu_features(hidden: str = "") -> frozenset[str]:
+    """The CPU's feature flags in ``/proc/cpuinfo`` (empty where there is none), less every flag
+    that starts with one of the comma-separated prefixes ``hidden``."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return frozenset()
+    flags = {flag for line in lines if line.startswith(("flags", "Features")) for flag in line.split(":", 1)[1].split()}
+    prefixes = tuple(p.strip().lower() for p in hidden.split(",") if p.strip())
+    return frozenset(flag for flag in flags if not (prefixes and flag.startswith(prefixes)))
+
+
+def cpu_features() -> frozenset[str]:
+    """This CPU's feature flags, less those ``$NERFLOC_CPU_HIDE`` reports absent (prefixes: ``amx``
+    hides amx_bf16, amx_tile, ...; ``avx512`` every AVX-512 flag)."""
+    return listed_cpu_features(os.environ.get(CPU_HIDE_ENV, ""))
+
+
 def cpu_has_amx() -> bool:
     """Whether this CPU multiplies bf16 matrices on AMX tiles (detected at run time, never assumed)."""
     check = getattr(torch.cpu, "_is_amx_tile_supported", None)
-    if check is not None:
-        return bool(check())
+    return "amx_bf16" in cpu_features() and (check is None or bool(check()))
+
+
+@functools.cache
+def onednn_packs_bf16() -> bool:
+    """Whether oneDNN packs a bf16 weight here (it raises on CPUs without AVX-512 BW/VL/DQ or
+    AVX-NE-CONVERT)."""
     try:
-        return "amx_bf16" in Path("/proc/cpuinfo").read_text()
-    except OSError:
+        pack_weight(torch.zeros(16, 16, dtype=torch.bfloat16), 16)
+        return True
+    except RuntimeError:
         return False
+
+
+def cpu_does_bf16() -> bool:
+    """Whether bf16 inference runs on this CPU: oneDNN's bf16 products need AVX-512 BW, VL and DQ
+    or AVX-NE-CONVERT (the flags of :func:`cpu_features`, then a real bf16 weight packing)."""
+    flags = cpu_features()
+    listed = {"avx512bw", "avx512vl", "avx512dq"} <= flags or "avx_ne_convert" in flags
+    return listed and (not FUSED_CPU or onednn_packs_bf16())
 
 
 def uses_onednn(x: torch.Tensor) -> bool:
@@ -134,13 +171,18 @@ class NeRFMLP(Field):
 
     def inference_dtype(self, x: torch.Tensor) -> torch.dtype:
         """The dtype of an inference pass over ``x``: fp32 whenever grad is on or ``precision`` is
-        "fp32"; bf16 when it is "bf16"; for "auto", bf16 on a CPU with AMX (about 7x fp32's matrix
+        "fp32"; bf16 when it is "bf16" (fp32, with a warning, on a CPU without bf16 products:
+        :func:`cpu_does_bf16`); for "auto", bf16 on a CPU with AMX (about 7x fp32's matrix
         throughput there) if this network's bf16 outputs pass :meth:`bf16_psnr`, else fp32."""
         if torch.is_grad_enabled() or self.precision == "fp32":
             return torch.float32
         if self.precision == "bf16":
+            if x.device.type == "cpu" and not cpu_does_bf16():
+                warnings.warn("precision bf16: this CPU has no bf16 matrix products (oneDNN needs AVX-512 BW, VL "
+                              "and DQ, or AVX-NE-CONVERT); running in fp32", RuntimeWarning, stacklevel=2)
+                return torch.float32
             return torch.bfloat16
-        if x.device.type != "cpu" or not cpu_has_amx():
+        if x.device.type != "cpu" or not (cpu_has_amx() and cpu_does_bf16()):
             return torch.float32
         key = tuple((p.data_ptr(), None if p.is_inference() else p._version) for p in self.parameters())
         if getattr(self, "_auto_key", None) != key:
