@@ -42,11 +42,11 @@ def kernel():
 
 
 def measure(rounds: int = 5) -> tuple[float, float]:
-    """Seconds (native, torch) of the fastest of ``rounds`` alternating renders, on one thread, of
+    """CPU seconds (native, torch) of the fastest of ``rounds`` alternating renders, on one thread, of
     2,048 rays x 16 samples through a random grid field of a forward-facing scene's kind: a 38 MB
     table (96 x 96 x 64 vertices, 12 features, 32 hidden units), no empty space to skip. That is
     where the kernel gains least (its time is the table's cache misses), so the kernel runs only
-    where it beats torch there. About 0.5 s."""
+    where it beats torch there. About 1-2 s, most of it making the field."""
     import time
 
     from nerfloc_core.fields.grid import GridField
@@ -71,12 +71,12 @@ def measure(rounds: int = 5) -> tuple[float, float]:
     try:
         with torch.no_grad():
             for _ in range(rounds + 1):  # the first round warms both up
-                start = time.perf_counter()
+                start = time.thread_time()
                 render_rays(*inputs, origins, directions, depths, True, function=loaded())
-                native_seconds.append(time.perf_counter() - start)
-                start = time.perf_counter()
+                native_seconds.append(time.thread_time() - start)
+                start = time.thread_time()
                 render_chunk(field, origins, directions, directions, depths, True, field.occupancy_grid())
-                torch_seconds.append(time.perf_counter() - start)
+                torch_seconds.append(time.thread_time() - start)
     finally:
         torch.set_num_threads(threads)
     return min(native_seconds[1:]), min(torch_seconds[1:])
