@@ -3,6 +3,8 @@ one process per build, for the native build (``-march=native``) and an AVX2 buil
 (``-march=x86-64-v3``), and which path ``NERFLOC_NATIVE=auto`` picks on each.
 
     python benchmarks/bench_paths.py --data-root ../shared/datasets [--datasets lego fern] [--rounds 5]
+    git show e66597e:nerfloc_core/native/grid_render.c > /tmp/before.c   # an earlier kernel, same binding
+    python benchmarks/bench_paths.py --data-root ../shared/datasets --source /tmp/before.c
 
 The fields are grid fields of the trained lego and fern fields' sizes (12 features, 32 hidden
 units; lego 160 vertices along the box's longest side with the object in a tenth of the box,
@@ -19,9 +21,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -67,6 +71,9 @@ def measure_build(args) -> dict:
     from nerfloc_core.native import grid_render
 
     torch.set_num_threads(1)
+    if args.source:  # another version of the kernel, built and cached as its own
+        native.SOURCE_DIR = Path(tempfile.mkdtemp())
+        shutil.copy(args.source, native.SOURCE_DIR / "grid_render.c")
     out = {"march": native.march(), "loaded": grid_render.loaded() is not None,
            "torch_isa": torch.backends.cpu.get_cpu_capability()}
     if out["loaded"]:
@@ -97,6 +104,7 @@ def main(argv=None) -> int:
     parser.add_argument("--datasets", nargs="+", default=["lego", "fern"], choices=sorted(BOXES))
     parser.add_argument("--marches", nargs="+", default=["native", "x86-64-v3"])
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--source", help="another grid_render.c to build instead (e.g. an earlier commit's, from git show)")
     parser.add_argument("--one-build", action="store_true", help=argparse.SUPPRESS)  # the child process
     args = parser.parse_args(argv)
     if args.one_build:
@@ -111,7 +119,7 @@ def main(argv=None) -> int:
         env = {**os.environ, "PYTHONPATH": str(HERE), "OMP_NUM_THREADS": "1", "NERFLOC_NATIVE_MARCH": march,
                "NERFLOC_COMPILE": "never", **ISA_ENV.get(march, {})}
         done = subprocess.run([sys.executable, __file__, "--one-build", "--data-root", args.data_root, "--rounds",
-                               str(args.rounds), "--datasets", *args.datasets], env=env, capture_output=True, text=True)
+                               str(args.rounds), "--datasets", *args.datasets, *(["--source", args.source] if args.source else [])], env=env, capture_output=True, text=True)
         line = next((line for line in done.stdout.splitlines() if line.startswith("RESULT")), None)
         if line is None:
             print(f"| {march} | failed: {done.stderr.strip()[-500:]} |")
