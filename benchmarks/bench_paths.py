@@ -118,8 +118,9 @@ def main(argv=None) -> int:
     for march in args.marches:
         env = {**os.environ, "PYTHONPATH": str(HERE), "OMP_NUM_THREADS": "1", "NERFLOC_NATIVE_MARCH": march,
                "NERFLOC_COMPILE": "never", **ISA_ENV.get(march, {})}
-        done = subprocess.run([sys.executable, __file__, "--one-build", "--data-root", args.data_root, "--rounds",
-                               str(args.rounds), "--datasets", *args.datasets, *(["--source", args.source] if args.source else [])], env=env, capture_output=True, text=True)
+        child = [sys.executable, __file__, "--one-build", "--data-root", args.data_root, "--rounds", str(args.rounds),
+                 "--datasets", *args.datasets, *(["--source", args.source] if args.source else [])]
+        done = subprocess.run(child, env=env, capture_output=True, text=True)
         line = next((line for line in done.stdout.splitlines() if line.startswith("RESULT")), None)
         if line is None:
             print(f"| {march} | failed: {done.stderr.strip()[-500:]} |")

@@ -21,7 +21,8 @@ from nerfloc_core.rays import image_pixels
 from nerfloc_core.renderer import render_chunk, render_pixels
 from tests.test_occupancy import COLOUR_TOLERANCE, scene, without_skipping  # noqa: F401 (scene: the fixture)
 
-pytestmark = pytest.mark.skipif(grid_render.loaded() is None, reason="the native kernel cannot be built here: the torch path runs")
+pytestmark = pytest.mark.skipif(grid_render.loaded() is None,
+                                reason="the native kernel cannot be built here: the torch path runs")
 X86 = platform.machine() in ("x86_64", "AMD64")
 # every vector width of the kernel this CPU can run: 16 lanes (AVX-512), 8 (AVX2), 4 (SSE)
 MARCHES = ["native", "x86-64-v3", "x86-64-v2"] if X86 else ["native"]

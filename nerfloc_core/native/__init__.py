@@ -161,7 +161,8 @@ def write_atomically(path: Path, text: str) -> None:
 def verified(library: Path) -> bool:
     """Whether ``library`` exists and its bytes hash to the SHA-256 its sidecar recorded at build."""
     try:
-        return library.is_file() and sha256_of(library) == library.with_name(library.name + ".sha256").read_text().strip()
+        recorded = library.with_name(library.name + ".sha256").read_text().strip()
+        return library.is_file() and sha256_of(library) == recorded
     except OSError:
         return False
 
