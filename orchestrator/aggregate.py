@@ -113,7 +113,7 @@ def comparison_tables(ours: dict[str, Table], trials: pd.DataFrame, n_pixels: in
     return [t for t in tables if not t.data.empty]
 
 
-def replicate_tables(results: Results) -> list[Table]:
+def replicate_tables(results: Results) -> list[Table | ReportFigure]:
     """Replicate-level tests, the per-replicate table, the variance split and convergence by start
     (pairs need two samplers)."""
     trials = results.trials
@@ -123,9 +123,14 @@ def replicate_tables(results: Results) -> list[Table]:
         if "MSERrand" in set(trials["sampler"]):
             tables.append(replicates.against_best_table(trials))
     tables += [replicates.per_replicate_table(trials), replicates.variance_table(trials)]
-    if not results.iterations.empty:
-        tables.append(replicates.convergence_table(trials, results.iterations))
-    return [t for t in tables if not t.data.empty]
+    if results.iterations.empty:
+        return [t for t in tables if not t.data.empty]
+    convergence = replicates.convergence_table(trials, results.iterations)
+    return [t for t in tables if not t.data.empty] + [convergence, ReportFigure(
+        "start_and_end", "Start and end of each replicate",
+        "Each replicate's mean error after the first iteration against its mean final error, over its matched "
+        "trials of every sampler and mode; grey: no change, red: 10%.",
+        figures.start_and_end(convergence.data))]
 
 
 def trial_figures(results: Results) -> list[ReportFigure]:

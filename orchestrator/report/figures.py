@@ -114,3 +114,19 @@ def likelihood_curves(study: pd.DataFrame) -> Figure:
         panels[1, column].set(xlabel="rotation (degrees)", ylabel="likelihood exp(-e/σ_e) (Eq. 3)", yscale="log")
     figure.legend(*panels[0, 0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
     return figure
+
+
+def start_and_end(by_replicate: pd.DataFrame) -> Figure:
+    """Per dataset a panel: each replicate's mean error after the first iteration (x) against its
+    mean final error (y), the diagonal and the 10% line. ``by_replicate``:
+    ``replicates.convergence_by_replicate``."""
+    datasets = list(dict.fromkeys(by_replicate["dataset"].astype(str)))
+    figure = Figure(figsize=(4.2 * len(datasets), 4.0), layout="constrained")
+    for ax, dataset in zip(np.atleast_1d(figure.subplots(1, len(datasets))), datasets):
+        rows = by_replicate[by_replicate["dataset"].astype(str) == dataset]
+        top = float(max(rows["start_error_pct"].max(), rows["final_error_pct"].max())) * 1.05
+        ax.plot([0, top], [0, top], color="0.6", linewidth=0.8)
+        ax.axhline(10.0, color="C3", linewidth=0.8, linestyle=":")
+        ax.scatter(rows["start_error_pct"], rows["final_error_pct"], s=18)
+        ax.set(title=dataset, xlabel="error after iteration 1 (%)", ylabel="final error (%)", xlim=(0, top), ylim=(0, top))
+    return figure
