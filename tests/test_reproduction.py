@@ -15,6 +15,9 @@ from orchestrator.storage import ResultStore
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS, REPORT = REPO / "reproduction" / "results", REPO / "reproduction" / "report"
+# every committed results location with its committed report: the three-seed grid, the replicates
+COMMITTED = [(RESULTS, REPORT),
+             (REPO / "reproduction" / "replicates" / "results", REPO / "reproduction" / "replicates" / "report")]
 VOLATILE = ("- generated:", "- git commit")
 
 
@@ -23,15 +26,26 @@ def text_lines(path: Path) -> list[str]:
 
 
 @pytest.mark.slow
-def test_the_aggregate_of_the_committed_results_is_the_committed_report(tmp_path, monkeypatch):
-    assert (RESULTS / "trials").is_dir() and (REPORT / "report.md").is_file()
+@pytest.mark.parametrize(("results", "report"), COMMITTED, ids=["three_seeds", "replicates"])
+def test_the_aggregate_of_the_committed_results_is_the_committed_report(tmp_path, monkeypatch, results, report):
+    assert (results / "trials").is_dir() and (report / "report.md").is_file()
     monkeypatch.chdir(REPO)  # the report names its results location as given: the same relative path
-    aggregate([str(RESULTS.relative_to(REPO)), "--out", str(tmp_path)])
-    committed = sorted(p.relative_to(REPORT) for p in REPORT.rglob("*") if p.is_file())
+    aggregate([str(results.relative_to(REPO)), "--out", str(tmp_path)])
+    committed = sorted(p.relative_to(report) for p in report.rglob("*") if p.is_file())
     assert committed == sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
     for relative in committed:
         if relative.suffix in (".md", ".csv", ".tex"):
-            assert text_lines(tmp_path / relative) == text_lines(REPORT / relative), relative
+            assert text_lines(tmp_path / relative) == text_lines(report / relative), relative
+
+
+def test_the_committed_replicates_cover_every_view_of_each_scene_before_repeating_one():
+    trials = ResultStore(str(COMMITTED[1][0])).trials()
+    for dataset, group in trials.groupby("dataset"):
+        views = group.drop_duplicates("replicate").sort_values("replicate")["query_view"].tolist()
+        n_views = max(views) + 1
+        assert len(views) >= 20, dataset
+        for start in range(0, len(views) - n_views + 1, n_views):
+            assert sorted(views[start:start + n_views]) == list(range(n_views)), dataset
 
 
 def test_the_committed_sensitivity_report_is_made_from_the_committed_variants(tmp_path):
