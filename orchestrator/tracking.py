@@ -13,8 +13,10 @@ Default tracking store: ``sqlite:///<results>/mlflow.db`` (results on a local fi
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import re
 import numbers
 import os
 import queue
@@ -23,6 +25,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from urllib.parse import quote
 
 # An unreachable server must fail fast, not retry with back-off for minutes.
 os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
@@ -30,6 +33,7 @@ os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
 os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")  # one line per run otherwise
 
 from mlflow.entities import Metric, Param, RunTag, ViewType  # noqa: E402
+from mlflow.exceptions import MlflowException  # noqa: E402
 from mlflow.tracking import MlflowClient  # noqa: E402
 
 from orchestrator import records  # noqa: E402
@@ -48,7 +52,27 @@ def resolve_tracking_uri(store: ResultStore, configured: str | None = None) -> s
     if uri:
         return uri
     folder = local_path(store.location) or Path.cwd()
-    return f"sqlite:///{folder / 'mlflow.db'}"
+    return sqlite_uri(folder / "mlflow.db")
+
+
+def sqlite_uri(path: Path) -> str:
+    """The sqlite URI of a database file, percent-encoded: SQLAlchemy decodes ``%xx`` and cuts the
+    path at ``?`` and ``#``, so an unescaped ``.../r%41b`` or ``.../r?x=1`` would name another file."""
+    return "sqlite:///" + quote(str(Path(path).absolute()), safe="/")
+
+
+def results_key(results: str) -> str:
+    """The tag value that names a results location in MLflow filters: a hash, so that no path
+    (apostrophes, quotes, crafted clauses) is ever written into a filter string."""
+    return hashlib.sha256(results.encode("utf-8", "surrogateescape")).hexdigest()[:32]
+
+
+def literal(value: str) -> str:
+    """``value`` quoted for an MLflow filter string. MLflow's filters have no escape for quotes, so
+    only ids made of letters, digits and ``._:-`` are accepted (ValueError otherwise)."""
+    if not re.fullmatch(r"[A-Za-z0-9._:-]+", value):
+        raise ValueError(f"{value!r} cannot go into an MLflow filter string")
+    return f"'{value}'"
 
 
 def git_commit() -> str:
@@ -94,6 +118,7 @@ class MlflowLog:
     def __init__(self, tracking_uri: str, experiment: str, results: str, artifact_root: str | None = None):
         self.client = MlflowClient(tracking_uri)
         self.tracking_uri, self.results, self.commit = tracking_uri, results, git_commit()
+        self.key = results_key(results)
         found = self.client.get_experiment_by_name(experiment)
         self.experiment_id = found.experiment_id if found else self.client.create_experiment(
             experiment, artifact_location=artifact_root)
@@ -102,11 +127,11 @@ class MlflowLog:
 
     def parent_run(self, launch_id: str, grid_name: str, n_trials: int) -> str:
         """The parent run of a launch (created once, found again by its launch id)."""
-        found = self.search(f"tags.`{TAG}launch_id` = '{launch_id}' and tags.`{TAG}role` = 'launch'")
+        found = self.search(f"tags.`{TAG}launch_id` = {literal(launch_id)} and tags.`{TAG}role` = 'launch'")
         if found:
             return found[0].info.run_id
         run = self.client.create_run(self.experiment_id, run_name=f"launch-{launch_id}", tags={
-            TAG + "role": "launch", TAG + "launch_id": launch_id, TAG + "results": self.results,
+            TAG + "role": "launch", TAG + "launch_id": launch_id, **self.location_tags(),
             "mlflow.source.git.commit": self.commit})
         self.client.log_batch(run.info.run_id, params=[Param("grid", grid_name), Param("n_trials", str(n_trials))])
         return run.info.run_id
@@ -114,7 +139,7 @@ class MlflowLog:
     def log_trial(self, parent_id: str, row: dict, iteration_rows: list[dict]) -> None:
         params, metrics, tags = trial_payload(row, iteration_rows, self.commit)
         run = self.client.create_run(self.experiment_id, run_name=run_name(json.loads(row["params_json"])), tags={
-            "mlflow.parentRunId": parent_id, TAG + "role": "trial", TAG + "results": self.results})
+            "mlflow.parentRunId": parent_id, TAG + "role": "trial", **self.location_tags()})
         chunks = [metrics[i:i + 1000] for i in range(0, len(metrics), 1000)] or [[]]  # log_batch's limit
         for chunk in chunks[:-1]:
             self.client.log_batch(run.info.run_id, metrics=chunk)
@@ -132,9 +157,21 @@ class MlflowLog:
             self.client.set_terminated(run.info.run_id, "FAILED")
         return len(stale)
 
+    def location_tags(self) -> dict:
+        return {TAG + "results": self.results, TAG + "results_key": self.key}
+
     def search(self, filter_string: str) -> list:
-        """Every active run of this results location matching a filter."""
-        query = f"tags.`{TAG}results` = '{self.results}' and {filter_string}"
+        """Every active run of this results location matching a filter (built from constants and
+        ``literal`` values only). Found by the location's hashed key and checked against its path;
+        runs logged before the key existed are found by their path among the runs without one."""
+        runs = self._pages(f"tags.`{TAG}results_key` = '{self.key}' and {filter_string}")
+        try:
+            runs += self._pages(f"tags.`{TAG}results_key` IS NULL and {filter_string}")
+        except MlflowException:  # a server too old for IS NULL holds no runs without a key
+            pass
+        return [r for r in runs if r.data.tags.get(TAG + "results") == self.results]
+
+    def _pages(self, query: str) -> list:
         runs, token = [], None
         while True:
             page = self.client.search_runs([self.experiment_id], query, ViewType.ACTIVE_ONLY,

@@ -13,7 +13,7 @@ from orchestrator.grid import expand, load_grid
 from orchestrator.recorder import trial_rows
 from orchestrator.storage import ResultStore, utc_now
 from orchestrator.runner import failure
-from orchestrator.tracking import BackgroundTracker, MlflowLog, sync
+from orchestrator.tracking import BackgroundTracker, MlflowLog, literal, resolve_tracking_uri, sqlite_uri, sync
 from orchestrator_support import parquet_rows, run, small_grid, start, stop_group, trial_runs, wait_for
 
 
@@ -197,3 +197,44 @@ def test_the_experiment_opens_on_the_runs_table_in_the_mlflow_ui(tmp_path):
     log = MlflowLog(uri, "kinds", "results")
     experiment = MlflowClient(uri).get_experiment(log.experiment_id)
     assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
+
+
+def test_a_results_path_with_an_apostrophe_is_logged_and_synced(tmp_path):
+    """D10: the path once went into the filter string, which then failed to parse."""
+    store = ResultStore(tmp_path / "it's results")
+    store.makedirs()
+    row = attempt("t1", "ok")
+    store.write([row], [])
+    log = MlflowLog(resolve_tracking_uri(store), "grid", store.canonical)
+    assert sync(store, log) == {"trials": 1, "already_logged": 0, "logged": 1, "deleted": 0}
+    assert sync(store, log)["already_logged"] == 1
+    assert (tmp_path / "it's results" / "mlflow.db").is_file()
+
+
+def test_a_crafted_results_path_cannot_touch_another_locations_runs(tmp_path):
+    """D11: a directory name that closes the quote and adds a clause once made sync delete every
+    run of the other location sharing the tracking store."""
+    uri = sqlite_uri(tmp_path / "shared.db")
+    victim = ResultStore(tmp_path / "r_kill")
+    victim.makedirs()
+    rows = [attempt(f"t{i}", "ok") for i in range(3)]
+    victim.write(rows, [])
+    assert sync(victim, MlflowLog(uri, "grid", victim.canonical))["logged"] == 3
+    evil = ResultStore(tmp_path / "r_kill' and tags.`nerfloc.results` != 'q")
+    evil.makedirs()
+    evil.write([attempt("t9", "ok")], [])
+    assert sync(evil, MlflowLog(uri, "grid", evil.canonical)) == {
+        "trials": 1, "already_logged": 0, "logged": 1, "deleted": 0}
+    assert len(MlflowLog(uri, "grid", victim.canonical).trial_runs()) == 3
+    with pytest.raises(ValueError, match="filter string"):
+        literal("x' or '1' = '1")
+
+
+@pytest.mark.parametrize("name", ["r%41b", "r?x=1", "r#frag"])
+def test_the_default_sqlite_store_lies_inside_the_results_whatever_their_name(tmp_path, name):
+    """D12: SQLAlchemy decodes %xx and cuts at ? and #: the path is percent-encoded."""
+    store = ResultStore(tmp_path / name)
+    store.makedirs()
+    MlflowLog(resolve_tracking_uri(store), "grid", store.canonical)
+    assert (tmp_path / name / "mlflow.db").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name]
