@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 import time
 import uuid
@@ -308,13 +309,38 @@ def start_tracker(plan: Plan, args: argparse.Namespace, store, launch_id: str, n
     grid = plan.grid
     if not n_trials or not grid.mlflow.enabled or args.no_mlflow:
         return None, None
+    uri, connect = mlflow_connection(plan, store)
+    return tracking.BackgroundTracker(connect, launch_id, grid.name, n_trials), uri
+
+
+def mlflow_connection(plan: Plan, store):
+    """(the tracking URI, a function that opens the launch's MLflow experiment for these results)."""
+    from orchestrator import tracking
+
+    grid = plan.grid
     uri = tracking.resolve_tracking_uri(store, grid.mlflow.tracking_uri)
     artifacts = tracking.local_path(store.location)
-    tracker = tracking.BackgroundTracker(
-        lambda: tracking.MlflowLog(uri, grid.mlflow.experiment or grid.name, store.canonical,
-                                   str(artifacts / "mlartifacts") if artifacts else None),
-        launch_id, grid.name, n_trials)
-    return tracker, uri
+    return uri, lambda: tracking.MlflowLog(uri, grid.mlflow.experiment or grid.name, store.canonical,
+                                           str(artifacts / "mlartifacts") if artifacts else None)
+
+
+def report_to_mlflow(plan: Plan, args: argparse.Namespace) -> None:
+    """Attach the aggregated report to the latest launch run (tracking.log_report); a failure is a warning."""
+    from orchestrator import tracking
+    from orchestrator.storage import ResultStore
+
+    if not plan.grid.mlflow.enabled or args.no_mlflow:
+        return
+    store = ResultStore(plan.results)
+    uri, connect = mlflow_connection(plan, store)
+    try:
+        run_id = tracking.log_report(connect(), report_dir(plan.results, plan.grid.name), plan.grid_text)
+    except Exception as error:  # noqa: BLE001 - MLflow never fails the launch
+        print(f"warning: the report was not attached to MLflow ({type(error).__name__}: {error})".splitlines()[0],
+              file=sys.stderr)
+        return
+    if run_id:
+        print(f"MLflow: report, tables, figures and grid.yaml attached to the launch run {run_id}", flush=True)
 
 
 def start_cluster(plan: Plan, args: argparse.Namespace) -> list[dict]:
@@ -372,9 +398,20 @@ def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: fl
     if tracker:
         state = "all logged" if tracker.error is None else f"incomplete ({tracker.error}); run " \
                 f"`python -m orchestrator.sync_mlflow {store.location}`"
-        lines.append(f"MLflow: {tracker.logged} child runs logged to {uri}, {state}; "
-                     f"view with `mlflow ui --backend-store-uri {uri}`")
+        lines.append(f"MLflow: {tracker.logged} child runs logged to {uri}, {state}")
+        if tracker.url:
+            serve = "" if uri.startswith(("http://", "https://")) else \
+                f"`mlflow ui --backend-store-uri {shlex.quote(uri)}`, then "
+            lines.append(f"MLflow runs table: {serve}open {tracker.url}")
     print("\n".join(lines), flush=True)
+
+
+def report_dir(results: str, grid_name: str) -> Path:
+    """Where a launch's aggregate writes: ``<results>/report`` (local results) or ``reports/<grid name>``."""
+    from orchestrator.storage import local_path
+
+    local = local_path(results)
+    return local / "report" if local else Path("reports") / grid_name
 
 
 def aggregate(results: str, grid_name: str) -> bool:
@@ -382,10 +419,7 @@ def aggregate(results: str, grid_name: str) -> bool:
     results) or ``reports/<grid name>``. True when it succeeded."""
     import subprocess
 
-    from orchestrator.storage import local_path
-
-    local = local_path(results)
-    out = str(local / "report" if local else Path("reports") / grid_name)
+    out = str(report_dir(results, grid_name))
     code = subprocess.call([sys.executable, "-m", "orchestrator.aggregate", results, "--out", out])
     print(f"aggregate: {'tables and figures in ' + out if code == 0 else f'failed (exit {code})'}", flush=True)
     return code == 0
@@ -410,8 +444,10 @@ def main(argv=None) -> int:
               "(set --data-root or $NERFLOC_DATA_ROOT, or pass --skip-missing to leave them out)", file=sys.stderr)
         return EXIT_MISSING_DATA
     code = run(plan, args)
-    if code in (0, EXIT_ALL_FAILED) and not args.no_aggregate and not aggregate(plan.results, plan.grid.name):
-        return code or EXIT_AGGREGATE_FAILED
+    if code in (0, EXIT_ALL_FAILED) and not args.no_aggregate:
+        if not aggregate(plan.results, plan.grid.name):
+            return code or EXIT_AGGREGATE_FAILED
+        report_to_mlflow(plan, args)
     return code
 
 

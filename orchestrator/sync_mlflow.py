@@ -13,7 +13,8 @@ import sys
 
 from orchestrator.grid import GridError, parse_yaml
 from orchestrator.storage import LaunchLocked, ResultStore, read_file
-from orchestrator.tracking import MlflowLog, local_path, resolve_tracking_uri, sync
+from orchestrator.launch import report_dir
+from orchestrator.tracking import MlflowLog, local_path, log_report, resolve_tracking_uri, sync
 
 
 def grid_settings(store: ResultStore) -> dict:
@@ -43,11 +44,16 @@ def main(argv=None) -> int:
             log = MlflowLog(uri, args.experiment or settings.get("experiment") or settings["name"], store.canonical,
                             str(artifacts / "mlartifacts") if artifacts else None)
             counts = sync(store, log)
+            report = report_dir(store.location, settings["name"])
+            attached = (report / "index.html").is_file() and log_report(
+                log, report, read_file(store.fs, store.path("grid.yaml")).decode("utf-8", errors="replace"))
     except LaunchLocked as error:
         print(f"error: {error}", file=sys.stderr)
         return 4
     print(f"MLflow at {uri}: {counts['trials']} trials, {counts['already_logged']} already logged, "
-          f"{counts['logged']} logged now, {counts['deleted']} stale runs deleted")
+          f"{counts['logged']} logged now, {counts['deleted']} stale runs deleted"
+          + (f"; the report in {report} attached to the launch run {attached}" if attached else ""))
+    print(f"MLflow runs table: open {log.runs_url()}")
     return 0
 
 

@@ -44,6 +44,18 @@ STEP_METRICS = records.names(records.ITERATION_COLUMNS, mlflow="metric")  # logg
 ROW_PARAMS = [c for c in records.TRIAL_COLUMNS if c.mlflow == "param"]  # params beside the trial's settings
 TAG = "nerfloc."  # prefix of this project's tags
 EXPERIMENT_KIND_TAG, EXPERIMENT_KIND = "mlflow.experimentKind", "custom_model_development"
+# The MLflow 3.18 UI ignores the experiment-kind tag: it takes the experiment's kind from its
+# workflow switch (`?workflowType=` in the URL, else the browser's localStorage, else "genai", whose
+# page is "Send your first trace"; `Fi` and `Z0` in its bundle). A shared view (an experiment tag
+# `mlflow.sharedViewState.<key>`, opened by `?viewStateShareKey=<key>`) chooses the runs table's
+# filter, order and columns; a filter or an order other than by date shows the runs flat, not
+# folded under their launch's run.
+VIEW_KEY = "nerfloc_trials"
+VIEW = {"searchFilter": f"tags.`{TAG}role` = 'trial'", "orderByKey": "params.`sampler`", "orderByAsc": True,
+        "selectedColumns": ["attributes.`Duration`", *(f"params.`{k}`" for k in (
+            "dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed", "resampler")),
+            *(f"metrics.`{k}`" for k in ("error_pct", "translation_error_pct", "rotation_error_deg",
+                                         "forward_passes", "wall_seconds"))]}
 
 
 def resolve_tracking_uri(store: ResultStore, configured: str | None = None) -> str:
@@ -85,17 +97,38 @@ def git_commit() -> str:
 
 
 def run_name(params: dict) -> str:
-    return "{dataset}-{sampler}-{mode}-poses{n_poses}-px{n_pixels}-pts{n_pts}-seed{seed}".format(**params)
+    """A name that reads in the runs table: ``lego MSERrand pixel 45p 100px 16pts s0`` (then the
+    resampler where it is not the paper's, and the replicate where the trial has one)."""
+    name = "{dataset} {sampler} {mode} {n_poses}p {n_pixels}px {n_pts}pts s{seed}".format(**params)
+    if params.get("resampler", "paper") != "paper":
+        name += f" {params['resampler']}"
+    return name + (f" r{params['replicate']}" if "replicate" in params else "")
 
 
-def trial_payload(row: dict, iteration_rows: list[dict], commit: str) -> tuple[list, list, list]:
-    """(params, metrics, tags) of one trial attempt's child run."""
+def trial_params(row: dict) -> dict:
+    """A trial's params: the grid's axes, every setting the trial states (only those its sampler
+    and resampler take: ``orchestrator.grid``), and the row's params columns (query view, field)."""
     params = json.loads(row["params_json"])
+    params.setdefault("resampler", row.get("resampler") or "paper")
     for column in ROW_PARAMS:  # a failed attempt may have no result (query_view)
         value = row.get(column.name)
         if isinstance(value, str) or is_number(value):
             params[column.name] = int(value) if column.type == records.INT else value
-    stamp = int(time.time() * 1000)
+    return params
+
+
+def trial_times(row: dict) -> tuple[int, int]:
+    """(start, end) of a trial in ms since the epoch: it ended at ``finished_at`` after
+    ``wall_seconds`` (a failed attempt without a time: both at its end)."""
+    end = int(row["finished_at"].timestamp() * 1000)
+    seconds = row.get("wall_seconds")
+    return (end - int(seconds * 1000) if is_number(seconds) else end), end
+
+
+def trial_payload(row: dict, iteration_rows: list[dict], commit: str) -> tuple[list, list, list]:
+    """(params, metrics, tags) of one trial attempt's child run."""
+    params = trial_params(row)
+    stamp = trial_times(row)[1]
     metrics = [Metric(key, float(row[key]), stamp, 0) for key in FINAL_METRICS if is_number(row.get(key))]
     metrics += [Metric(f"{key}_by_iteration", float(it[key]), stamp, int(it["iteration"]))
                 for it in iteration_rows for key in STEP_METRICS if is_number(it.get(key))]
@@ -122,8 +155,15 @@ class MlflowLog:
         found = self.client.get_experiment_by_name(experiment)
         self.experiment_id = found.experiment_id if found else self.client.create_experiment(
             experiment, artifact_location=artifact_root)
-        # the MLflow UI (3.x) opens an experiment of this kind on its runs table, not the GenAI overview
         self.client.set_experiment_tag(self.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
+        self.client.set_experiment_tag(self.experiment_id, f"mlflow.sharedViewState.{VIEW_KEY}", json.dumps(VIEW))
+
+    def runs_url(self) -> str:
+        """Where the MLflow UI shows this experiment's trial runs as a table: the tracking server
+        itself, else ``mlflow ui``'s default address."""
+        base = self.tracking_uri if self.tracking_uri.startswith(("http://", "https://")) else "http://127.0.0.1:5000"
+        return (f"{base.rstrip('/')}/#/experiments/{self.experiment_id}/runs"
+                f"?workflowType=machine_learning&viewStateShareKey={VIEW_KEY}")
 
     def parent_run(self, launch_id: str, grid_name: str, n_trials: int) -> str:
         """The parent run of a launch (created once, found again by its launch id)."""
@@ -138,13 +178,14 @@ class MlflowLog:
 
     def log_trial(self, parent_id: str, row: dict, iteration_rows: list[dict]) -> None:
         params, metrics, tags = trial_payload(row, iteration_rows, self.commit)
-        run = self.client.create_run(self.experiment_id, run_name=run_name(json.loads(row["params_json"])), tags={
+        start, end = trial_times(row)
+        run = self.client.create_run(self.experiment_id, start_time=start, run_name=run_name(trial_params(row)), tags={
             "mlflow.parentRunId": parent_id, TAG + "role": "trial", **self.location_tags()})
         chunks = [metrics[i:i + 1000] for i in range(0, len(metrics), 1000)] or [[]]  # log_batch's limit
         for chunk in chunks[:-1]:
             self.client.log_batch(run.info.run_id, metrics=chunk)
         self.client.log_batch(run.info.run_id, metrics=chunks[-1], params=params, tags=tags)  # `complete` last
-        self.client.set_terminated(run.info.run_id, "FINISHED" if row["status"] == "ok" else "FAILED")
+        self.client.set_terminated(run.info.run_id, "FINISHED" if row["status"] == "ok" else "FAILED", end_time=end)
 
     def finish_parent(self, parent_id: str, status: str = "FINISHED") -> None:
         self.client.set_terminated(parent_id, status)
@@ -191,7 +232,7 @@ class BackgroundTracker:
     def __init__(self, connect, launch_id: str, grid_name: str, n_trials: int):
         self._connect, self._launch = connect, (launch_id, grid_name, n_trials)
         self._queue: queue.Queue = queue.Queue()
-        self.logged, self.error = 0, None
+        self.logged, self.error, self.url = 0, None, None
         self._thread = threading.Thread(target=self._work, daemon=True, name="mlflow-tracker")
         self._thread.start()
 
@@ -209,6 +250,7 @@ class BackgroundTracker:
     def _work(self) -> None:
         try:
             log = self._connect()
+            self.url = log.runs_url()
             log.close_stale_runs()
             parent = log.parent_run(*self._launch)
             while True:
@@ -222,6 +264,46 @@ class BackgroundTracker:
             self.error = f"{type(error).__name__}: {error}".splitlines()[0][:300]
             print(f"MLflow logging stopped ({self.error}); the Parquet results stay complete: "
                   "run `python -m orchestrator.sync_mlflow RESULTS` later", file=sys.stderr)
+
+
+REPORT_FILES = ("index.html", "report.md", "tables/*.csv", "tables/*.md", "figures/*.png")
+
+
+def log_report(log: MlflowLog, report: Path, grid_text: str) -> str | None:
+    """Attach an aggregated report to the latest launch run of this results location: its page,
+    tables (CSV, Markdown), figures (PNG) and the launched grid as artifacts, and the mean error
+    of every cell of ``tables/mean_error.csv`` (with the interval columns the table has) as
+    metrics ``<dataset>/<mode>/<sampler>/<column>``. Returns the run id (None: no launch run)."""
+    parents = log.search(f"tags.`{TAG}role` = 'launch'")
+    if not parents:
+        return None
+    parent = max(parents, key=lambda r: r.info.start_time).info.run_id
+    for pattern in REPORT_FILES:
+        for path in sorted(report.glob(pattern)):
+            folder = path.parent.relative_to(report).as_posix()
+            log.client.log_artifact(parent, str(path), "report" if folder == "." else f"report/{folder}")
+    log.client.log_text(parent, grid_text, "grid.yaml")
+    metrics = summary_metrics(report / "tables" / "mean_error.csv")
+    for i in range(0, len(metrics), 1000):
+        log.client.log_batch(parent, metrics=metrics[i:i + 1000])
+    log.client.set_tag(parent, TAG + "report", "true")
+    return parent
+
+
+def summary_metrics(table: Path) -> list:
+    """A metric per cell and numeric column of an aggregate table (its text columns name the cell;
+    counts, ``n_*``, are left out); none when the table is absent."""
+    import pandas as pd
+
+    if not table.is_file():
+        return []
+    frame = pd.read_csv(table)
+    keys = [c for c in ("dataset", "mode", "sampler") if c in frame] + \
+        [c for c in frame if c not in ("dataset", "mode", "sampler") and frame[c].dtype == object]
+    values = [c for c in frame if c not in keys and not c.startswith("n_") and frame[c].dtype.kind in "fi"]
+    stamp = int(time.time() * 1000)
+    return [Metric(re.sub(r"[^\w\-. /]", "_", "/".join(str(row[k]) for k in keys) + f"/{c}"), float(row[c]), stamp, 0)
+            for row in frame.to_dict("records") for c in values if is_number(row[c])]
 
 
 def sync(store: ResultStore, log: MlflowLog) -> dict:

@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
+import html
+import json
+import os
+import re
+import shutil
+import signal
 import socket
+import subprocess
 import urllib.request
 import uuid
 from pathlib import Path
@@ -13,7 +20,8 @@ from orchestrator.grid import expand, load_grid
 from orchestrator.recorder import trial_rows
 from orchestrator.storage import ResultStore, utc_now
 from orchestrator.runner import failure
-from orchestrator.tracking import BackgroundTracker, MlflowLog, literal, resolve_tracking_uri, sqlite_uri, sync
+from orchestrator.tracking import (BackgroundTracker, MlflowLog, literal, log_report, resolve_tracking_uri, run_name,
+                                   sqlite_uri, sync)
 from orchestrator_support import parquet_rows, run, small_grid, start, stop_group, trial_runs, wait_for
 
 
@@ -189,14 +197,115 @@ def test_a_launch_or_sync_closes_the_runs_a_killed_launch_left_running(tmp_path)
     assert killed.client.get_run(again).info.status == "FAILED"
 
 
-def test_the_experiment_opens_on_the_runs_table_in_the_mlflow_ui(tmp_path):
-    """MLflow 3.x's UI reads the experiment-kind tag to choose its view: runs, not GenAI traces."""
-    from mlflow.tracking import MlflowClient
+def logged_trials(tmp_path, n: int = 3) -> tuple[MlflowLog, str, list[dict]]:
+    """An experiment with a launch run and ``n`` trial runs of 12.5 s each (ORB first: it takes a sampler setting)."""
+    log = MlflowLog(sqlite_uri(tmp_path / "mlflow.db"), "quickstart", "results")
+    parent = log.parent_run("20261218T000000-abcdef", "quickstart", n)
+    rows = []
+    for i in range(n):
+        row = attempt(f"t{i}", "ok") | {"wall_seconds": 12.5, "forward_passes": 1000 + i, "points_evaluated": 900,
+                                         "sampler": "ORB" if i == 0 else "rand", "resampler": None}
+        params = {"dataset": "procedural", "mode": "pixel", "n_pixels": 10, "n_poses": 5, "n_pts": 8,
+                  "sampler": row["sampler"], "seed": i, **({"orb_detector": "strongest"} if i == 0 else {})}
+        row["params_json"] = json.dumps(params, sort_keys=True)
+        log.log_trial(parent, row, [])
+        rows.append(row)
+    return log, parent, rows
 
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    log = MlflowLog(uri, "kinds", "results")
-    experiment = MlflowClient(uri).get_experiment(log.experiment_id)
-    assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
+
+def test_a_trial_run_has_its_own_times_the_grid_axes_and_its_results(tmp_path):
+    log, _, rows = logged_trials(tmp_path)
+    runs = {r.data.tags["nerfloc.trial_id"]: r for r in log.trial_runs()}
+    for row in rows:
+        run = runs[row["trial_id"]]
+        end = int(row["finished_at"].timestamp() * 1000)
+        assert (run.info.start_time, run.info.end_time) == (end - 12500, end)
+        assert set(run.data.params) >= {"dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed",
+                                        "resampler", "field"}
+        assert ("orb_detector" in run.data.params) == (row["sampler"] == "ORB")
+        assert "unknown" not in run.data.params.values() and run.data.params["resampler"] == "paper"
+        assert run.data.metrics["wall_seconds"] == 12.5 and run.data.metrics["points_evaluated"] == 900
+        assert run.data.metrics["forward_passes"] == row["forward_passes"] and run.data.metrics["error_pct"] == 1.5
+    assert runs["t1"].info.run_name == "procedural rand pixel 5p 10px 8pts s1"
+
+
+def test_run_names_add_the_resampler_and_replicate_where_there_are_some():
+    params = {"dataset": "lego", "sampler": "MSERrand", "mode": "pixel", "n_poses": 45, "n_pixels": 100, "n_pts": 16,
+              "seed": 0}
+    assert run_name(params) == "lego MSERrand pixel 45p 100px 16pts s0"
+    assert run_name(params | {"resampler": "mcl", "replicate": 2}) == "lego MSERrand pixel 45p 100px 16pts s0 mcl r2"
+
+
+def test_the_report_goes_to_the_latest_launch_run_with_a_metric_per_cell(tmp_path):
+    log, parent, _ = logged_trials(tmp_path, 1)
+    report = tmp_path / "report"
+    (report / "tables").mkdir(parents=True)
+    (report / "figures").mkdir()
+    (report / "index.html").write_text("<html></html>")
+    (report / "tables" / "mean_error.csv").write_text(
+        "mode,sampler,dataset,mean_error_pct,n_trials,ci95_low_pct,ci95_high_pct\n"
+        "pixel,rand,procedural,21.8,4,10.5,33.0\npatch,MSER,procedural,5.0,4,,\n")
+    (report / "tables" / "mean_error.md").write_text("| a |\n")
+    (report / "figures" / "curves.png").write_bytes(b"\x89PNG")
+    (report / "figures" / "curves.svg").write_text("<svg/>")
+    assert log_report(log, report, "name: quickstart\n") == parent
+    run = log.client.get_run(parent)
+    assert run.data.metrics == {"procedural/pixel/rand/mean_error_pct": 21.8, "procedural/pixel/rand/ci95_low_pct": 10.5,
+                                "procedural/pixel/rand/ci95_high_pct": 33.0, "procedural/patch/MSER/mean_error_pct": 5.0}
+    files = {f.path for f in log.client.list_artifacts(parent)} | \
+        {f.path for d in ("report", "report/tables", "report/figures") for f in log.client.list_artifacts(parent, d)}
+    assert {"grid.yaml", "report/index.html", "report/tables/mean_error.csv", "report/tables/mean_error.md",
+            "report/figures/curves.png"} <= files and "report/figures/curves.svg" not in files
+
+
+@pytest.mark.slow
+def test_the_printed_url_opens_on_the_trial_runs_in_the_mlflow_ui(tmp_path):
+    """MLflow 3.18's UI ignores mlflow.experimentKind (a fresh browser gets the GenAI "Send your first
+    trace" page): the URL the launch prints picks the workflow and a shared view of the trial runs."""
+    log, _, rows = logged_trials(tmp_path)
+    if shutil.which("chromium") is None:
+        pytest.fail("chromium not installed: run `bash scripts/system-packages.sh`")
+    port = free_port()
+    server = start("mlflow", "ui", "--host", "127.0.0.1", "--port", str(port), "--workers", "1",
+                   "--backend-store-uri", log.tracking_uri, log=tmp_path / "ui.log",
+                   env={"MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"})
+    try:
+        wait_for(lambda: healthy(f"http://127.0.0.1:{port}"), 120, "mlflow ui")
+        url = log.runs_url().replace("127.0.0.1:5000", f"127.0.0.1:{port}")
+        text = page_text(url, tmp_path / "profile")
+        bare = page_text(f"http://127.0.0.1:{port}/#/experiments/{log.experiment_id}", tmp_path / "profile2")
+    finally:
+        stop_group(server)
+    assert "Send your first trace" in bare  # what the experiment's own link shows a fresh browser
+    assert "Send your first trace" not in text and "3 matching runs" in text, text[:2000]
+    for row in rows:
+        assert f"procedural {row['sampler']} pixel 5p 10px 8pts s{row['params_json'][-2]}" in text, text[:2000]
+    assert "12.5s" in text and "error_pct" in text and "sampler" in text  # the trial's duration, columns
+
+
+def healthy(uri: str) -> bool:
+    try:
+        return urllib.request.urlopen(f"{uri}/health", timeout=2).status == 200
+    except OSError:
+        return False
+
+
+def page_text(url: str, profile: Path) -> str:
+    """The visible text of ``url`` in headless Chromium after 30 s of virtual time (killed after 120 s)."""
+    process = subprocess.Popen(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                                "--disable-background-networking", f"--user-data-dir={profile}",
+                                "--virtual-time-budget=30000", "--window-size=1400,1000", "--dump-dom", url],
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    try:
+        dom, _ = process.communicate(timeout=120)
+    finally:
+        try:
+            os.killpg(process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        process.wait()
+    dom = re.sub(r"<(script|style)[^>]*>.*?</\1>", "", dom, flags=re.S)
+    return re.sub(r"\s+", " ", html.unescape(re.sub(r"<[^>]+>", " ", dom)))
 
 
 def test_a_results_path_with_an_apostrophe_is_logged_and_synced(tmp_path):
