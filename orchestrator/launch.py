@@ -374,14 +374,18 @@ def run_trials(plan: Plan, args: argparse.Namespace, todo: list[TrialSpec], scen
                   lambda p, o: recorder.add(specs[p.trial_id], p, o), recorder.tick, recorder.warn)
 
 
+MLFLOW_CLOSE_SECONDS = {"KILLED": 3.0}  # after Ctrl-C: what is not logged by then, sync_mlflow logs later
+
+
 def stop(recorder: Recorder | None, tracker, status: str) -> None:
-    """Write what the recorder holds, close the MLflow run with ``status``, stop Ray."""
+    """Write what the recorder holds, close the MLflow run with ``status`` (waiting up to 60 s, a
+    few seconds after Ctrl-C), stop Ray."""
     import ray
 
     if recorder:
         recorder.close()
     if tracker:
-        tracker.close(timeout=60.0, status=status)
+        tracker.close(timeout=MLFLOW_CLOSE_SECONDS.get(status, 60.0), status=status)
     if ray.is_initialized():
         ray.shutdown()
 

@@ -9,6 +9,7 @@ does not run beside a launch on the same results.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 from orchestrator.grid import GridError, parse_yaml
@@ -30,7 +31,31 @@ def main(argv=None) -> int:
     parser.add_argument("results", help="results location (path or URI) of a launched grid")
     parser.add_argument("--tracking-uri", help="default: $MLFLOW_TRACKING_URI, the grid's, else sqlite in the results")
     parser.add_argument("--experiment", help="default: the grid's mlflow.experiment, else its name")
+    parser.add_argument("--timeout", type=float, default=3600.0,
+                        help="give up after this many seconds in all (default 3600; a server that trickles never times out a request)")
     args = parser.parse_args(argv)
+    previous = signal.signal(signal.SIGALRM, out_of_time)
+    signal.setitimer(signal.ITIMER_REAL, args.timeout)
+    try:
+        return sync_results(args)
+    except SyncTimeout:
+        print(f"error: MLflow sync of {args.results} not done after {args.timeout:g} s (--timeout); what was logged "
+              "stays, and running it again goes on from there", file=sys.stderr)
+        return 5
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+class SyncTimeout(BaseException):  # not an Exception: MLflow's client wraps those
+    pass
+
+
+def out_of_time(signum, frame):
+    raise SyncTimeout
+
+
+def sync_results(args: argparse.Namespace) -> int:
     store = ResultStore(args.results)
     try:
         settings = grid_settings(store)

@@ -317,15 +317,23 @@ def sync(store: ResultStore, log: MlflowLog) -> dict:
     trials = store.trials()
     iterations = store.iterations()
     kept = dict(zip(trials["attempt_id"], trials.to_dict("records")))
+    recorded = set(trials["trial_id"])
     logged = set()
-    deleted = 0
+    deleted = kept_unread = 0
     for run in log.trial_runs():
-        attempt = run.data.tags.get(TAG + "attempt_id")
-        if run.data.tags.get(TAG + "complete") == "true" and attempt in kept and attempt not in logged:
+        attempt, trial = run.data.tags.get(TAG + "attempt_id"), run.data.tags.get(TAG + "trial_id")
+        complete = run.data.tags.get(TAG + "complete") == "true"
+        if complete and attempt in kept and attempt not in logged:
             logged.add(attempt)
+        elif complete and store.unreadable and trial not in recorded:
+            kept_unread += 1  # its trial may be in a part that did not read: not ours to delete
         else:
             log.client.delete_run(run.info.run_id)
             deleted += 1
+    if store.unreadable:
+        print(f"warning: {len(store.unreadable)} part file(s) of {store.location} did not read "
+              f"({', '.join(sorted(store.unreadable))}); the {kept_unread} MLflow run(s) of trials not in the "
+              "readable parts are kept", file=sys.stderr)
     by_attempt = {a: g.to_dict("records") for a, g in iterations.groupby("attempt_id")}
     parents: dict[str, str] = {}
     missing = [a for a in kept if a not in logged]

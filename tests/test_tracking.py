@@ -10,6 +10,8 @@ import shutil
 import signal
 import socket
 import subprocess
+import threading
+import time
 import urllib.request
 import uuid
 from pathlib import Path
@@ -213,6 +215,7 @@ def logged_trials(tmp_path, n: int = 3) -> tuple[MlflowLog, str, list[dict]]:
     return log, parent, rows
 
 
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
 def test_a_trial_run_has_its_own_times_the_grid_axes_and_its_results(tmp_path):
     log, _, rows = logged_trials(tmp_path)
     runs = {r.data.tags["nerfloc.trial_id"]: r for r in log.trial_runs()}
@@ -236,6 +239,7 @@ def test_run_names_add_the_resampler_and_replicate_where_there_are_some():
     assert run_name(params | {"resampler": "mcl", "replicate": 2}) == "lego MSERrand pixel 45p 100px 16pts s0 mcl r2"
 
 
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
 def test_the_report_goes_to_the_latest_launch_run_with_a_metric_per_cell(tmp_path):
     log, parent, _ = logged_trials(tmp_path, 1)
     report = tmp_path / "report"
@@ -308,6 +312,7 @@ def page_text(url: str, profile: Path) -> str:
     return re.sub(r"\s+", " ", html.unescape(re.sub(r"<[^>]+>", " ", dom)))
 
 
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
 def test_a_results_path_with_an_apostrophe_is_logged_and_synced(tmp_path):
     """D10: the path once went into the filter string, which then failed to parse."""
     store = ResultStore(tmp_path / "it's results")
@@ -320,6 +325,7 @@ def test_a_results_path_with_an_apostrophe_is_logged_and_synced(tmp_path):
     assert (tmp_path / "it's results" / "mlflow.db").is_file()
 
 
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
 def test_a_crafted_results_path_cannot_touch_another_locations_runs(tmp_path):
     """D11: a directory name that closes the quote and adds a clause once made sync delete every
     run of the other location sharing the tracking store."""
@@ -339,6 +345,7 @@ def test_a_crafted_results_path_cannot_touch_another_locations_runs(tmp_path):
         literal("x' or '1' = '1")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["r%41b", "r?x=1", "r#frag"])
 def test_the_default_sqlite_store_lies_inside_the_results_whatever_their_name(tmp_path, name):
     """D12: SQLAlchemy decodes %xx and cuts at ? and #: the path is percent-encoded."""
@@ -347,3 +354,78 @@ def test_the_default_sqlite_store_lies_inside_the_results_whatever_their_name(tm
     MlflowLog(resolve_tracking_uri(store), "grid", store.canonical)
     assert (tmp_path / name / "mlflow.db").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == [name]
+
+
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
+def test_sync_keeps_the_runs_of_trials_whose_part_does_not_read_and_says_so(tmp_path, capsys):
+    """D37: the runs of trials in an unreadable part were deleted without a word."""
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    store.write([attempt("t1", "ok")], [])
+    store.write([attempt("t2", "ok")], [])
+    log = MlflowLog(sqlite_uri(tmp_path / "mlflow.db"), "grid", store.canonical)
+    assert sync(store, log)["logged"] == 2
+    part = sorted((tmp_path / "results" / "trials").glob("*.parquet"))[0]
+    part.write_bytes(part.read_bytes()[:100])
+    store = ResultStore(tmp_path / "results")
+    assert sync(store, log) == {"trials": 1, "already_logged": 1, "logged": 0, "deleted": 0}
+    assert len(log.trial_runs()) == 2
+    assert "did not read" in capsys.readouterr().err
+
+
+def test_ctrl_c_does_not_wait_for_a_slow_tracking_server(tmp_path):
+    """D21: stop() waited up to 60 s for the tracker after Ctrl-C."""
+    import ray  # noqa: F401 - imported by a launch long before it stops
+
+    from orchestrator.launch import stop
+
+    class Slow:  # a tracking server answering in 2 s per request
+        def __getattr__(self, name):
+            return lambda *args, **kwargs: time.sleep(2) or "run"
+
+    tracker = BackgroundTracker(Slow, "launch-1", "grid", 10)
+    for i in range(10):
+        tracker.log({"trial_id": f"t{i}"}, [])
+    started = time.monotonic()
+    stop(None, tracker, "KILLED")
+    assert time.monotonic() - started < 8 and tracker.error == "still logging after 3 s"
+
+
+@pytest.mark.slow  # a Python process importing MLflow: 15-40 s here
+def test_sync_gives_up_on_a_trickling_server_after_its_timeout(tmp_path):
+    """D22: a server that sends a byte every second never trips a request's timeout."""
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    store.write_text("grid.yaml", "name: grid\n")
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen()
+    stopped = threading.Event()
+
+    def trickle():
+        listener.settimeout(1)
+        while not stopped.is_set():
+            try:
+                connection, _ = listener.accept()
+            except OSError:
+                continue
+            connection.sendall(b"HTTP/1.1 200 OK\r\n")
+            while not stopped.wait(1):
+                try:
+                    connection.sendall(b"X")
+                except OSError:
+                    break
+            connection.close()
+
+    thread = threading.Thread(target=trickle, daemon=True)
+    thread.start()
+    try:
+        started = time.monotonic()
+        out = run("orchestrator.sync_mlflow", str(tmp_path / "results"), "--timeout", "4", "--tracking-uri",
+                  f"http://127.0.0.1:{listener.getsockname()[1]}", timeout=120)
+    finally:
+        stopped.set()
+        thread.join(5)
+        listener.close()
+    assert out.returncode == 5 and "not done after 4 s" in out.stderr, out.stderr
+    assert time.monotonic() - started < 60
