@@ -310,7 +310,7 @@ def start_tracker(plan: Plan, args: argparse.Namespace, store, launch_id: str, n
     if not n_trials or not grid.mlflow.enabled or args.no_mlflow:
         return None, None
     uri, connect = mlflow_connection(plan, store)
-    return tracking.BackgroundTracker(connect, launch_id, grid.name, n_trials), uri
+    return tracking.BackgroundTracker(connect, launch_id, grid.name, n_trials, store), uri
 
 
 def mlflow_connection(plan: Plan, store):
@@ -400,6 +400,9 @@ def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: fl
              f"grid {plan.grid.name}: {ok} of {len(wanted)} trials ok, {len(present) - ok} failed; "
              f"results (Parquet): {store.location}/trials, {store.location}/iterations"]
     if tracker:
+        if tracker.repaired and tracker.repaired["logged"] + tracker.repaired["deleted"]:
+            lines.append(f"MLflow: repaired what a killed launch left: {tracker.repaired['logged']} trial run(s) "
+                         f"logged, {tracker.repaired['deleted']} partial run(s) deleted")
         state = "all logged" if tracker.error is None else f"incomplete ({tracker.error}); run " \
                 f"`python -m orchestrator.sync_mlflow {store.location}`"
         lines.append(f"MLflow: {tracker.logged} child runs logged to {uri}, {state}")

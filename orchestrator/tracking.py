@@ -229,10 +229,12 @@ class MlflowLog:
 class BackgroundTracker:
     """Queue trial results for MLflow on a daemon thread; the first failure switches it off."""
 
-    def __init__(self, connect, launch_id: str, grid_name: str, n_trials: int):
-        self._connect, self._launch = connect, (launch_id, grid_name, n_trials)
+    def __init__(self, connect, launch_id: str, grid_name: str, n_trials: int, store: ResultStore | None = None):
+        """``store``: the results, repaired first (``sync``, less this launch's trials) when a
+        killed launch left runs RUNNING: the trial it was logging then is logged, its partial run deleted."""
+        self._connect, self._launch, self._store = connect, (launch_id, grid_name, n_trials), store
         self._queue: queue.Queue = queue.Queue()
-        self.logged, self.error, self.url = 0, None, None
+        self.logged, self.error, self.url, self.repaired = 0, None, None, None
         self._thread = threading.Thread(target=self._work, daemon=True, name="mlflow-tracker")
         self._thread.start()
 
@@ -251,7 +253,8 @@ class BackgroundTracker:
         try:
             log = self._connect()
             self.url = log.runs_url()
-            log.close_stale_runs()
+            if log.close_stale_runs() and self._store is not None:
+                self.repaired = sync(self._store, log, skip_launch=self._launch[0])
             parent = log.parent_run(*self._launch)
             while True:
                 item = self._queue.get()
@@ -306,15 +309,18 @@ def summary_metrics(table: Path) -> list:
             for row in frame.to_dict("records") for c in values if is_number(row[c])]
 
 
-def sync(store: ResultStore, log: MlflowLog) -> dict:
+def sync(store: ResultStore, log: MlflowLog, skip_launch: str | None = None) -> dict:
     """Make the child runs of a results location match its trials table exactly.
 
     Marks FAILED the runs a killed launch left RUNNING, logs the kept attempt of every trial that
     has no complete run, deletes runs of superseded attempts and runs left incomplete by an
-    interruption. Idempotent.
+    interruption. Idempotent. ``skip_launch``: a launch whose trials its own tracker logs (a
+    relaunch repairing what a killed one left).
     """
     log.close_stale_runs()
     trials = store.trials()
+    if skip_launch is not None and len(trials):
+        trials = trials[trials["launch_id"] != skip_launch]
     iterations = store.iterations()
     kept = dict(zip(trials["attempt_id"], trials.to_dict("records")))
     recorded = set(trials["trial_id"])

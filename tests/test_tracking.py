@@ -429,3 +429,29 @@ def test_sync_gives_up_on_a_trickling_server_after_its_timeout(tmp_path):
         listener.close()
     assert out.returncode == 5 and "not done after 4 s" in out.stderr, out.stderr
     assert time.monotonic() - started < 60
+
+
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
+def test_a_relaunch_after_a_kill_logs_the_trial_being_logged_and_drops_its_partial_run(tmp_path):
+    """D38: a SIGKILL in log_trial left a tagless RUNNING run and the trial missing from MLflow;
+    the relaunch closed the run as FAILED and said "all logged"."""
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    done, cut = attempt("t1", "ok"), attempt("t2", "ok")
+    store.write([done, cut], [])
+    uri = sqlite_uri(tmp_path / "mlflow.db")
+    killed = MlflowLog(uri, "grid", store.canonical)
+    parent = killed.parent_run("launch-1", "grid", 2)
+    killed.log_trial(parent, done, [])
+    partial = killed.client.create_run(killed.experiment_id, tags={
+        "mlflow.parentRunId": parent, "nerfloc.role": "trial", **killed.location_tags()})  # the kill came here
+    mine = attempt("t3", "ok", "launch-2")  # the relaunch's own trial, flushed before its tracker repairs
+    store.write([mine], [])
+
+    tracker = BackgroundTracker(lambda: MlflowLog(uri, "grid", store.canonical), "launch-2", "grid", 1, store)
+    tracker.log(mine, [])
+    tracker.close(timeout=120)
+    assert tracker.error is None and tracker.repaired == {"trials": 2, "already_logged": 1, "logged": 1, "deleted": 1}
+    runs = killed.trial_runs()
+    assert sorted(r.data.tags["nerfloc.trial_id"] for r in runs) == ["t1", "t2", "t3"]
+    assert partial.info.run_id not in {r.info.run_id for r in runs}
