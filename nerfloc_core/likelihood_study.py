@@ -157,7 +157,7 @@ def main(argv=None) -> Path:
     dataset = at_width(load_trial_dataset(args.dataset, args.format, args.data_root, **options), args.width)
     if not 0 <= args.view < dataset.split(QUERY_SPLIT)[0].shape[0]:
         raise SystemExit(f"--view {args.view} is outside the {QUERY_SPLIT} split")
-    field = load_trial_field(args, dataset, args.device)
+    field = load_trial_field(args, dataset, args.device)[0]
     angles = np.arange(-args.max_angle, args.max_angle + 0.5 * args.step, args.step)
     rows, pixels = likelihood_curves(field, dataset, args.view, args.samplers, args.pixels, args.pts, angles, args.axes,
                                      args.sigma_e, seed=args.seed)

@@ -189,6 +189,7 @@ class TrialResult:
     top_weights: list[float]
     pixels: list  # (k, 2) [row, col] rendered at the last iteration
     wall_seconds: float
+    final_poses: list = dataclass_field(default_factory=list)  # (n_poses, 4, 4) the last iteration's particles
 
     def to_dict(self) -> dict:
         return asdict(self) | {"config": self.config.model_dump()}
@@ -211,6 +212,7 @@ class Trace:
     top_poses: np.ndarray | None = None  # (n_top, 4, 4)
     top_weights: np.ndarray | None = None  # (n_top,)
     pixels: np.ndarray | None = None  # (k, 2)
+    final_poses: np.ndarray | None = None  # (n_poses, 4, 4): every particle of the last iteration
 
 
 # ---- randomness -------------------------------------------------------------------------------
@@ -366,7 +368,7 @@ def localisation_steps(config: TrialConfig, dataset: SceneDataset, query_image: 
         top = top_indices(relative, config.n_top)
         trace.iterations.append(iteration_record(iteration, poses, weights, top, truth, dataset.max_distance,
                                                  forward_passes, points_evaluated))
-    trace.top_poses, trace.top_weights, trace.pixels = poses[top], weights[top], pixels
+    trace.top_poses, trace.top_weights, trace.pixels, trace.final_poses = poses[top], weights[top], pixels, poses
     return trace
 
 
@@ -387,7 +389,7 @@ def trial_result(config: TrialConfig, query_view: int, trace: Trace, wall_second
                        forward_passes_to_10pct=to_10pct, n_pixels_rendered=len(trace.pixels),
                        iterations=trace.iterations, top_poses=trace.top_poses.tolist(),
                        top_weights=trace.top_weights.tolist(), pixels=trace.pixels.tolist(),
-                       wall_seconds=wall_seconds)
+                       wall_seconds=wall_seconds, final_poses=trace.final_poses.tolist())
 
 
 def start_trial(config: TrialConfig, dataset: SceneDataset):

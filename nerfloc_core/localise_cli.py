@@ -26,19 +26,20 @@ from nerfloc_core.samplers import SAMPLERS
 from nerfloc_core.scene import SceneDataset
 
 
-def load_trial_field(args, dataset: SceneDataset, device) -> Field:
-    """The field named on the command line: ``--checkpoint PATH`` or ``--field exact`` (procedural scenes)."""
+def load_trial_field(args, dataset: SceneDataset, device) -> tuple[Field, dict]:
+    """(the field named on the command line: ``--checkpoint PATH`` or ``--field exact`` (procedural
+    scenes), its checkpoint's metadata: ``{}`` for the exact field)."""
     if args.field == "exact":
         if dataset.source != "procedural":
             raise SystemExit("--field exact is only known for the procedural scenes")
         from nerfloc_core.datasets.procedural import exact_field
 
-        return exact_field(dataset).to(device)
+        return exact_field(dataset).to(device), {}
     if args.checkpoint is None:
         raise SystemExit("give --checkpoint PATH (a trained field) or --field exact (procedural scenes)")
     from nerfloc_core.fields.io import load_field
 
-    return load_field(args.checkpoint, device=device)[0]
+    return load_field(args.checkpoint, device=device)[:2]
 
 
 def summary(result: TrialResult) -> str:
@@ -122,11 +123,11 @@ def main(argv=None) -> TrialResult:
                              n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
                              seed=args.seed, query_view=args.query_view, resampler=args.resampler)
         dataset = load_trial_dataset(args.dataset, args.format, args.data_root, query_images=args.image is None)
-        field = load_trial_field(args, dataset, args.device)
+        field, metadata = load_trial_field(args, dataset, args.device)
         if args.image is not None:
             from nerfloc_core.photo import photo_main
 
-            return photo_main(args, config, field, dataset)
+            return photo_main(args, config, field, dataset, metadata)
         result = run_trial(config, field, dataset, device=args.device)
     except ValidationError as error:  # bad settings, named
         raise SystemExit(f"error: invalid settings:\n{describe(error)}") from None

@@ -20,6 +20,7 @@ render at the estimate, their absolute difference).
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -46,6 +47,8 @@ class PhotoEstimate:
     weight: float  # Eq. 3 weight of the estimate at the last iteration
     spread: PoseErrors  # the top particles' Section 5.1 errors against the estimate
     n_top: int
+    spread_all: PoseErrors  # every final particle's errors against the estimate: near 0 when they collapsed
+    n_particles: int
     camera: dict  # the camera the photo was localised with (its resized size and focal)
     forward_passes: int
 
@@ -96,11 +99,12 @@ def photo_scene(dataset: SceneDataset, image: torch.Tensor, camera: Camera) -> S
 
 def estimate(result: TrialResult, image: str, dataset: SceneDataset) -> PhotoEstimate:
     """The photo's pose estimate from a trial's last-iteration top particles."""
-    top = np.array(result.top_poses)
+    top, final = np.array(result.top_poses), np.array(result.final_poses)
     camera = dataset.camera
     return PhotoEstimate(image=image, pose_opengl=top[0].tolist(), pose_opencv=(top[0] @ OPENGL_TO_OPENCV).tolist(),
                          weight=result.top_weights[0], spread=pose_errors(top[0], top, dataset.max_distance),
-                         n_top=len(top), forward_passes=result.forward_passes,
+                         n_top=len(top), spread_all=pose_errors(top[0], final, dataset.max_distance),
+                         n_particles=len(final), forward_passes=result.forward_passes,
                          camera={"height": camera.height, "width": camera.width, "focal": camera.focal})
 
 
@@ -115,15 +119,35 @@ def localise_photo(config: TrialConfig, field: Field, dataset: SceneDataset, ima
 
 def summary(found: PhotoEstimate) -> str:
     rows = lambda pose: "\n".join("  [" + ", ".join(f"{v: .5f}" for v in row) + "]" for row in pose)  # noqa: E731
-    s = found.spread
+    s, a = found.spread, found.spread_all
     return "\n".join([
         f"{found.image}: estimated camera-to-world pose (OpenGL axes: x right, y up, looking down -z)",
         rows(found.pose_opengl),
         "the same in OpenCV axes (x right, y down, looking down +z)",
         rows(found.pose_opencv),
-        f"weight {found.weight:.4g}; spread of the top {found.n_top} about it: {s.error_pct:.3g}% "
-        f"(TE {s.translation_error_pct:.3g}%, {s.rotation_error_deg:.3g} deg); forward passes {found.forward_passes:,}",
+        f"weight {found.weight:.4g}; forward passes {found.forward_passes:,}",
+        f"spread of the top {found.n_top} about it: {s.error_pct:.3g}% "
+        f"(TE {s.translation_error_pct:.3g}%, {s.rotation_error_deg:.3g} deg); of all {found.n_particles} final "
+        f"particles: {a.error_pct:.3g}% (TE {a.translation_error_pct:.3g}%, {a.rotation_error_deg:.3g} deg)"
+        + ("; the particles collapsed onto one pose: the spread says nothing of the error"
+           if a.error_pct < COLLAPSED_PCT else ""),
     ])
+
+
+COLLAPSED_PCT, LOW_PSNR_DB = 0.01, 20.0
+
+
+def psnr_warning(metadata: dict, n_pts: int) -> str | None:
+    """A warning when the field's recorded test PSNR (at the trial's samples per ray where it was
+    measured, else the best recorded) is below LOW_PSNR_DB; None when it is fine or not recorded."""
+    recorded = metadata.get("test_psnr") or {}
+    if not recorded:
+        return None
+    name = f"n_pts_{n_pts}" if f"n_pts_{n_pts}" in recorded else max(recorded, key=recorded.get)
+    if recorded[name] >= LOW_PSNR_DB:
+        return None
+    return (f"warning: the field's recorded test PSNR is {recorded[name]:.2f} dB ({name}), below {LOW_PSNR_DB:g} dB: "
+            "renders this far from the scene make the pose estimate unreliable, whatever its spread")
 
 
 @torch.no_grad()
@@ -154,12 +178,16 @@ def save_photo_figure(found: PhotoEstimate, field: Field, scene: SceneDataset, n
     plt.close(figure)
 
 
-def photo_main(args, config: TrialConfig, field: Field, dataset: SceneDataset) -> PhotoEstimate:
+def photo_main(args, config: TrialConfig, field: Field, dataset: SceneDataset, metadata: dict | None = None
+               ) -> PhotoEstimate:
     """The ``--image`` branch of ``python -m nerfloc_core.localise``: print the estimate, write
     it as JSON (``--json``, default ``<photo>.pose.json``) and the figure (``--figure``, default
     ``<photo>.pose.png``)."""
     found, scene = localise_photo(config, field, dataset, args.image, args.focal, args.device)
     print(summary(found))
+    warning = psnr_warning(metadata or {}, config.n_pts)
+    if warning:
+        print(warning, file=sys.stderr)
     json_path = Path(args.json or Path(args.image).with_suffix(".pose.json"))
     json_path.parent.mkdir(parents=True, exist_ok=True)
     json_path.write_text(json.dumps(found.to_dict(), indent=1))

@@ -56,6 +56,17 @@ def test_a_held_back_view_is_localised_near_its_true_pose(scene, run, tmp_path, 
     assert (tmp_path / "pose.png").stat().st_size > 10_000
     out = capsys.readouterr().out
     assert "OpenGL axes" in out and "OpenCV axes" in out and "spread of the top 5" in out
+    assert found.n_particles == 40 and f"of all 40 final particles: {found.spread_all.error_pct:.3g}%" in out
+    assert found.spread_all.error_pct >= found.spread.error_pct * 0.5 and saved["n_particles"] == 40
+
+
+def test_a_field_with_a_low_recorded_psnr_is_named_in_a_warning():
+    from nerfloc_core.photo import psnr_warning
+
+    weak = {"test_psnr": {"marched_1_voxels": 12.2, "n_pts_16": 13.04, "n_pts_64": 13.5}}
+    assert "13.04 dB (n_pts_16), below 20 dB" in psnr_warning(weak, 16)
+    assert "13.50 dB (n_pts_64)" in psnr_warning(weak, 32)  # not measured at 32: the best recorded
+    assert psnr_warning({"test_psnr": {"n_pts_16": 27.0}}, 16) is None and psnr_warning({}, 16) is None
 
 
 def test_a_larger_photo_of_another_aspect_is_cropped_resized_and_localised(scene, run, tmp_path):
