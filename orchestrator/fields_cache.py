@@ -145,10 +145,12 @@ def prepare(scenes: list[dict], num_cpus: float, num_gpus: float, progress_bar: 
     has_gpus = ray.cluster_resources().get("GPU", 0) > 0
     options = {"num_cpus": num_cpus, "num_gpus": num_gpus if has_gpus else 0}
     queue = Queue(actor_options={"num_cpus": 0}) if train else None
-    board = FieldsProgress([s["dataset"]["name"] for s in train], progress_bar)
+    board = FieldsProgress([s["dataset"]["name"] for s in train], progress_bar,
+                           rendering=[s["dataset"]["name"] for s in render])
     trained = {train_scene.options(**options).remote(s, queue): s["dataset"]["name"] for s in train}
+    rendered = {cache_dataset.remote(s): s["dataset"]["name"] for s in render}
     try:
-        pending = list(trained) + [cache_dataset.remote(s) for s in render]
+        pending = list(trained) + list(rendered)
         while pending:
             done, pending = ray.wait(pending, num_returns=len(pending), timeout=1.0)
             for update in queue.get_nowait_batch(queue.qsize()) if queue is not None else []:
@@ -157,6 +159,8 @@ def prepare(scenes: list[dict], num_cpus: float, num_gpus: float, progress_bar: 
                 result = ray.get(ref)  # a failed task raises here, as before any trial runs
                 if ref in trained:
                     board.finished(trained[ref], result)
+                else:
+                    board.rendered(rendered[ref])
             board.tick()
     finally:
         board.close()
@@ -168,9 +172,12 @@ def prepare(scenes: list[dict], num_cpus: float, num_gpus: float, progress_bar: 
 class FieldsProgress:
     """The fields stage's progress, per field being trained: one bar each (step, PSNR so far, time
     left), or without bars a line for all of them every ``every`` seconds; a line when each ends.
-    ``update(name, progress)`` takes a ``TrainProgress`` as a dict; ``write`` prints a line."""
+    Datasets ``rendering`` into the cache get a line every ``every`` seconds either way (the time
+    so far) and one when done. ``update(name, progress)`` takes a ``TrainProgress`` as a dict;
+    ``write`` prints a line."""
 
-    def __init__(self, names: list[str], bar: bool, every: float = 30.0, clock=time.monotonic, write=None):
+    def __init__(self, names: list[str], bar: bool, every: float = 30.0, clock=time.monotonic, write=None,
+                 rendering: list[str] = ()):
         from tqdm import tqdm
 
         self.latest: dict[str, dict] = {}
@@ -178,6 +185,7 @@ class FieldsProgress:
                                 dynamic_ncols=True, bar_format="{desc}: {bar} {percentage:3.0f}%{postfix}")
                      for i, name in enumerate(names)} if bar else {}
         self.every, self.clock, self.last_line = every, clock, clock()
+        self.started, self.rendering = clock(), list(rendering)
         self.write = write or (lambda line: tqdm.write(line) if bar else print(line, flush=True))
 
     def update(self, name: str, progress: dict) -> None:
@@ -187,10 +195,21 @@ class FieldsProgress:
             self.bars[name].set_postfix_str(describe(progress))  # refreshes the bar
 
     def tick(self) -> None:
-        if not self.bars and self.latest and self.clock() - self.last_line >= self.every:
+        parts = [] if self.bars else [f"{name} {100 * p['fraction']:.0f}% ({describe(p)})"
+                                      for name, p in self.latest.items()]
+        if self.rendering:
+            parts.append(f"rendering {', '.join(self.rendering)} into the cache, {self.elapsed()} so far")
+        if parts and self.clock() - self.last_line >= self.every:
             self.last_line = self.clock()
-            self.write("fields stage: " + "; ".join(f"{name} {100 * p['fraction']:.0f}% ({describe(p)})"
-                                                    for name, p in self.latest.items()))
+            self.write("fields stage: " + "; ".join(parts))
+
+    def elapsed(self) -> str:
+        seconds = self.clock() - self.started
+        return f"{seconds / 60:.1f} min" if seconds >= 90 else f"{seconds:.0f} s"
+
+    def rendered(self, name: str) -> None:
+        self.rendering.remove(name)
+        self.write(f"fields stage: {name} rendered into the cache in {self.elapsed()}")
 
     def finished(self, name: str, metadata: dict) -> None:
         self.latest.pop(name, None)

@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import asdict
 
 from nerfloc_core.train import TrainProgress
+import pytest
+
 from orchestrator.fields_cache import FieldsProgress, describe, reporter, throttled
 
 
@@ -76,4 +78,27 @@ def test_with_bars_each_field_has_its_own_showing_its_last_report(capsys):
     board.update("fern", asdict(progress(50, 0.4, 30.0, 19.0)))
     assert board.bars["fern"].n == 40.0 and "test PSNR 19.00 dB" in board.bars["fern"].postfix
     assert board.bars["lego"].n == 0
+    board.close()
+
+
+@pytest.mark.parametrize("bar", [False, True])
+def test_a_dataset_rendering_into_the_cache_gets_a_line_every_30_s_and_one_when_done(bar):
+    """The procedural render into the cache once ran for minutes without a word."""
+    clock, lines = Clock(), []
+    board = FieldsProgress([], bar=bar, clock=clock, write=lines.append, rendering=["procedural"])
+    for now in (10.0, 29.0):
+        clock.now = now
+        board.tick()
+    assert lines == []
+    clock.now = 31.0
+    board.tick()
+    clock.now = 125.0
+    board.tick()
+    assert lines == ["fields stage: rendering procedural into the cache, 31 s so far",
+                     "fields stage: rendering procedural into the cache, 2.1 min so far"]
+    board.rendered("procedural")
+    assert lines[-1] == "fields stage: procedural rendered into the cache in 2.1 min"
+    clock.now = 200.0
+    board.tick()
+    assert len(lines) == 3
     board.close()
