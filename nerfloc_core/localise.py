@@ -478,14 +478,19 @@ def run_trials_batched(configs: list[TrialConfig], field: Field, dataset: SceneD
 # ---- loading --------------------------------------------------------------------------------
 
 def load_trial_dataset(name: str, format: str | None = None, data_root=None, query_images: bool = True,
-                       **options) -> SceneDataset:
+                       cache=None, **options) -> SceneDataset:
     """A dataset as a trial needs it: for the procedural scenes, only the test views are rendered
     (a trial reads the train split's poses, never its images), and none without ``query_images``
-    (a photo is the query)."""
+    (a photo is the query); with ``cache`` (a folder: a launch's models location) the rendering is
+    read from there, or rendered once and kept there, the same file a launch renders."""
     from nerfloc_core.datasets import dataset_format, load_dataset
 
     if dataset_format(name, format) == "procedural":
         options = {"splits": (QUERY_SPLIT,) if query_images else (), **options}
+        if cache is not None and options["splits"]:
+            from nerfloc_core.datasets.procedural import cached_rendering
+
+            return cached_rendering(cache, name.endswith("_forward"), **options)
     return load_dataset(name, format, data_root, **options)
 
 

@@ -96,6 +96,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--dataset", required=True, help="scene name: lego, fern, procedural, ...")
     parser.add_argument("--format", default=None, help="blender, llff, nerfstudio or procedural (default: from the name)")
     parser.add_argument("--checkpoint", default=None, help="trained field checkpoint")
+    parser.add_argument("--models", default="models",
+                        help="the launches' models location: a procedural scene's rendering is read from (or kept in) it, "
+                             "as a launch's (default: models)")
     parser.add_argument("--field", choices=["exact"], default=None, help="the procedural scene's exact field")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--sampler", default=defaults.sampler, help=f"one of {sorted(SAMPLERS)}")
@@ -122,7 +125,8 @@ def main(argv=None) -> TrialResult:
         config = TrialConfig(dataset=args.dataset, sampler=args.sampler, mode=args.mode, n_poses=args.poses,
                              n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
                              seed=args.seed, query_view=args.query_view, resampler=args.resampler)
-        dataset = load_trial_dataset(args.dataset, args.format, args.data_root, query_images=args.image is None)
+        dataset = load_trial_dataset(args.dataset, args.format, args.data_root, query_images=args.image is None,
+                                     cache=args.models)
         field, metadata = load_trial_field(args, dataset, args.device)
         if args.image is not None:
             from nerfloc_core.photo import photo_main

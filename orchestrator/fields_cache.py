@@ -4,13 +4,13 @@ Trained fields live under the models location (a local path or a URI) at
 ``<models>/<dataset>-<field key>/field.pt``; a later launch with the same dataset and field
 settings finds and reuses them. Missing ones are trained as Ray tasks, all datasets at once,
 before any trial runs. The procedural scene with ``field: exact`` needs no training; its
-rendered images are cached in the same place (``dataset-<code hash>.pt``) so workers need not
-render them.
+rendered images are cached in the models location too (``procedural-views-<hash>.pt``,
+``nerfloc_core.datasets.procedural.rendering_name``, which the one-trial command reads as well)
+so workers need not render them.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import tempfile
@@ -20,6 +20,7 @@ from pathlib import Path
 
 import ray
 
+from nerfloc_core.datasets.procedural import rendering_name
 from orchestrator.grid import DatasetSpec, Grid, field_key, train_settings
 from orchestrator.runner import exists, load_scene_dataset, write_bytes
 
@@ -42,16 +43,10 @@ def scene_for(grid: Grid, dataset: DatasetSpec, data_root: str, models: str) -> 
         field = {"type": "checkpoint", "location": grid.field.checkpoint.format(dataset=dataset.name)}
     else:
         field = {"type": "checkpoint", "location": join(folder, "field.pt"), "train": train_settings(grid, dataset)}
-    cache = join(folder, f"dataset-{procedural_version()}.pt") if dataset.format == "procedural" else None
+    cache = join(models, rendering_name(dataset.name.endswith("_forward"), **dataset.options)) \
+        if dataset.format == "procedural" else None
     return {"key": key, "dataset": dataset.model_dump(), "data_root": data_root, "field": field,
             "dataset_cache": cache}
-
-
-def procedural_version() -> str:
-    """A hash of the procedural scene's code: a cached rendering is reused only by the same code."""
-    from importlib.util import find_spec
-
-    return hashlib.sha256(Path(find_spec("nerfloc_core.datasets.procedural").origin).read_bytes()).hexdigest()[:12]
 
 
 def needs_training(scene: dict) -> bool:

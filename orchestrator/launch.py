@@ -9,6 +9,7 @@ driver writes each result to Parquet and queues it for MLflow; summarise; aggreg
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shlex
 import sys
@@ -215,13 +216,15 @@ def start_ray(address: str | None) -> None:
     from ray._private.services import resolve_ip_for_localhost
 
     if address:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        ray.init(address=address, include_dashboard=False, log_to_driver=True)
         return
     # always a new local Ray (never a cluster someone else started on this machine), on loopback only
     if resolve_ip_for_localhost("127.0.0.1") != "127.0.0.1":
         raise LaunchError(f"a local Ray would listen on {resolve_ip_for_localhost('127.0.0.1')}, not 127.0.0.1 only: "
                           f"{RAY_LOOPBACK_ENV}=0 must be set before ray is imported (launch.main does this)", 1)
-    ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+    # log_to_driver: workers' warnings (e.g. the native kernel's fallback) reach the user; Ray folds
+    # the same line from many workers into one ("[repeated Nx across cluster]")
+    ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=True)
 
 
 def check_resources(grid: Grid) -> None:
@@ -245,7 +248,7 @@ def run(plan: Plan, args: argparse.Namespace) -> int:
         print(f"error: cannot write results to {store.location}: {error}", file=sys.stderr)
         return EXIT_RESULTS_UNWRITABLE
     try:
-        with store.lock(launch_id):
+        with store.lock(launch_id), launch_log(store):
             return run_locked(plan, args, store, launch_id)
     except LaunchLocked as error:
         print(f"error: {error}", file=sys.stderr)
@@ -253,6 +256,51 @@ def run(plan: Plan, args: argparse.Namespace) -> int:
     except LaunchError as error:
         print(f"error: {error}", file=sys.stderr)
         return error.code
+
+
+class Tee:
+    """A text stream that writes to ``stream`` and to ``copy`` (the launch's log)."""
+
+    def __init__(self, stream, copy):
+        self.stream, self.copy = stream, copy
+
+    def write(self, text: str) -> int:
+        try:
+            self.copy.write(text.replace("\r", "\n") if "\r" in text else text)  # progress bars: one line per redraw
+        except (OSError, ValueError):
+            pass  # the log never stops the launch
+        return self.stream.write(text)
+
+    def flush(self) -> None:
+        self.stream.flush()
+        try:
+            self.copy.flush()
+        except (OSError, ValueError):
+            pass
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
+@contextlib.contextmanager
+def launch_log(store):
+    """Copy the launch's output (stdout and stderr) to ``<results>/launch.log`` (appended; local
+    results only)."""
+    from orchestrator.storage import local_path
+
+    folder = local_path(store.location)
+    if folder is None:
+        yield None
+        return
+    path = folder / "launch.log"
+    with open(path, "a", encoding="utf-8", errors="replace") as log:
+        log.write(f"--- launch at {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}: {' '.join(sys.argv)}\n")
+        out, err = sys.stdout, sys.stderr
+        sys.stdout, sys.stderr = Tee(out, log), Tee(err, log)
+        try:
+            yield path
+        finally:
+            sys.stdout, sys.stderr = out, err
 
 
 def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> int:

@@ -12,7 +12,6 @@ A trial outcome is a dict ``{"trial_id", "status": "ok" | "failed", "metrics", "
 
 from __future__ import annotations
 
-import io
 import math
 import tempfile
 import traceback
@@ -71,30 +70,16 @@ def check_image_size(spec: DatasetSpec, dataset):
     return dataset
 
 
-def dataset_to_bytes(dataset) -> bytes:
-    from dataclasses import asdict
-
-    buffer = io.BytesIO()
-    torch.save({**{k: getattr(dataset, k) for k in ("name", "kind", "images", "poses", "names", "source")},
-                "camera": asdict(dataset.camera)}, buffer)
-    return buffer.getvalue()
-
-
-def dataset_from_bytes(data: bytes):
-    from nerfloc_core.scene import Camera, SceneDataset
-
-    saved = torch.load(io.BytesIO(data), weights_only=True)
-    return SceneDataset(**{**saved, "camera": Camera(**saved["camera"])})
-
-
 def load_scene_dataset(scene: dict):
     """The scene's dataset, from its rendered cache when it has one."""
+    from nerfloc_core.datasets.procedural import rendering_from_bytes, rendering_to_bytes
+
     cache = scene.get("dataset_cache")
     if cache and exists(cache):
-        return dataset_from_bytes(read_bytes(cache))
+        return rendering_from_bytes(read_bytes(cache))
     dataset = load_dataset_spec(DatasetSpec(**scene["dataset"]), scene["data_root"])
     if cache:
-        write_bytes(cache, dataset_to_bytes(dataset))
+        write_bytes(cache, rendering_to_bytes(dataset))
     return dataset
 
 

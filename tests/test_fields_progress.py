@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from dataclasses import asdict
 
-from nerfloc_core.train import TrainProgress
 import pytest
 
+from nerfloc_core.train import TrainProgress
 from orchestrator.fields_cache import FieldsProgress, describe, reporter, throttled
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -117,3 +118,23 @@ def test_forward_field_inverts_ndc():
     assert torch.allclose(field.world_points(ndc).double(), expected, atol=1e-5)
     world = ProceduralField()(expected.float(), expected.float())
     assert torch.allclose(field(ndc, ndc)[1], world[1], atol=1e-3)  # same density where the wall is not nearest
+
+
+def test_the_one_trial_command_and_a_launch_share_the_procedural_rendering(tmp_path, monkeypatch):
+    """The one-trial command rendered the procedural views again at every run."""
+    from nerfloc_core.datasets.procedural import rendering_name
+    from nerfloc_core.localise import load_trial_dataset
+    from orchestrator.fields_cache import scene_for
+    from orchestrator.grid import load_grid
+
+    options = {"resolution": 24, "n_train": 4, "n_test": 2}
+    grid = load_grid("experiments/quickstart.yaml", [f"datasets=[{{name: procedural, format: procedural, "
+                                                     f"options: {{resolution: 24, n_train: 4, n_test: 2, splits: [test]}}}}]"])
+    cache = scene_for(grid, grid.datasets[0], "data", str(tmp_path))["dataset_cache"]
+    assert cache == str(tmp_path / rendering_name(splits=["test"], **options))
+    first = load_trial_dataset("procedural", cache=tmp_path, **options)
+    assert Path(cache).is_file()
+    monkeypatch.setattr("nerfloc_core.datasets.procedural.load_procedural", lambda **kw: pytest.fail("rendered again"))
+    again = load_trial_dataset("procedural", cache=tmp_path, **options)
+    assert torch.equal(first.images["test"], again.images["test"]) and "train" not in again.images
+    assert rendering_name(splits=["test"], **options) != rendering_name(splits=["test"], **{**options, "n_test": 3})

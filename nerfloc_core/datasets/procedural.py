@@ -14,8 +14,13 @@ that share one orientation, in LLFF conventions: poses in the cameras' average f
 
 from __future__ import annotations
 
+import hashlib
+import inspect
+import io
 import json
 import math
+import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -110,6 +115,51 @@ def load_procedural_forward(resolution: int = 100, seed: int = 0,
         names={split: [f"image{j:03d}" for j in i] for split, i in chosen.items()},
         source="procedural",
     )
+
+
+LOAD_SIGNATURE = inspect.signature(load_procedural)
+
+
+def rendering_name(forward: bool = False, **options) -> str:
+    """The file name of a rendering of the procedural scene with these ``load_procedural`` options,
+    the same for a launch's cache and the one-trial command's: a hash of the options (defaults
+    filled in) and of the scene's code, so that other code renders again."""
+    bound = LOAD_SIGNATURE.bind(forward=forward, **options)
+    bound.apply_defaults()
+    settings = {k: list(v) if isinstance(v, tuple) else v for k, v in bound.arguments.items()}
+    code = b"".join(Path(m.__file__).read_bytes() for m in (sys.modules[__name__], sys.modules[ProceduralField.__module__]))
+    digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode() + code).hexdigest()[:16]
+    return f"procedural-views-{digest}.pt"
+
+
+def rendering_to_bytes(dataset: SceneDataset) -> bytes:
+    """A rendered dataset as bytes (``torch.save`` of its tensors and camera); read by rendering_from_bytes."""
+    buffer = io.BytesIO()
+    torch.save({**{k: getattr(dataset, k) for k in ("name", "kind", "images", "poses", "names", "source")},
+                "camera": asdict(dataset.camera)}, buffer)
+    return buffer.getvalue()
+
+
+def rendering_from_bytes(data: bytes) -> SceneDataset:
+    saved = torch.load(io.BytesIO(data), weights_only=True)
+    return SceneDataset(**{**saved, "camera": Camera(**saved["camera"])})
+
+
+def cached_rendering(folder: str | Path, forward: bool = False, **options) -> SceneDataset:
+    """``load_procedural(forward, **options)``, read from ``folder/rendering_name(...)`` when it is
+    there, else rendered and written there (atomically) for the next command or launch."""
+    import os
+    import tempfile
+
+    path = Path(folder) / rendering_name(forward, **options)
+    if path.is_file():
+        return rendering_from_bytes(path.read_bytes())
+    dataset = load_procedural(forward=forward, **options)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.name}.", delete=False) as tmp:
+        tmp.write(rendering_to_bytes(dataset))
+    os.replace(tmp.name, path)
+    return dataset
 
 
 def exact_field(dataset: SceneDataset) -> ProceduralField:

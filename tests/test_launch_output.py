@@ -1,0 +1,49 @@
+"""What a launch says while it runs: never 30 s without a line (with --no-progress), and all of
+it kept in the results' launch.log."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import threading
+import time
+
+import pytest
+from orchestrator_support import REPO, SMALL_SCENE, command, small_grid, stop_group
+
+GAP_SECONDS = 30.0
+
+
+@pytest.mark.slow  # a real launch: Ray, the fields stage (a render into a fresh cache), trials, aggregate
+def test_a_launch_without_progress_bars_is_never_silent_for_30_s_and_keeps_a_log(tmp_path):
+    results = tmp_path / "results"
+    scene = {**SMALL_SCENE, "options": {**SMALL_SCENE["options"], "resolution": 48, "n_test": 6}}
+    grid = small_grid(tmp_path, str(results), models=str(tmp_path / "models"), datasets=[scene],
+                      samplers=["rand", "MSER"], modes=["pixel"], n_poses=[10], seeds=[0])
+    process = subprocess.Popen(command("orchestrator.launch", str(grid), "--no-progress", "--workers", "1"), cwd=REPO,
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                               env=os.environ.copy())
+    stamped = []  # (seconds since start, line)
+    started = time.monotonic()
+
+    def read():
+        for line in process.stdout:
+            stamped.append((time.monotonic() - started, line.rstrip("\n")))
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        process.wait(540)
+    finally:
+        stop_group(process)
+        reader.join(10)
+    ended = time.monotonic() - started
+    output = "\n".join(line for _, line in stamped)
+    assert process.returncode == 0, output
+    times = [0.0] + [t for t, _ in stamped] + [ended]
+    gaps = [(b - a, line) for a, b, (_, line) in zip(times, times[1:], stamped + [(ended, "<exit>")])]
+    worst = max(gaps)
+    assert worst[0] < GAP_SECONDS, f"{worst[0]:.0f} s without a line before {worst[1]!r}:\n{output}"
+    assert "rendered into the cache" in output and "MLflow runs table" in output
+    log = (results / "launch.log").read_text()
+    assert "--- launch at" in log and "MLflow runs table" in log and "done in" in log
