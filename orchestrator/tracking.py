@@ -269,6 +269,7 @@ class BackgroundTracker:
                   "run `python -m orchestrator.sync_mlflow RESULTS` later", file=sys.stderr)
 
 
+PROGRESS_SECONDS = 30.0  # a sync that logs many runs says how far it is at least this often
 REPORT_FILES = ("index.html", "report.md", "tables/*.csv", "tables/*.md", "figures/*.png")
 
 
@@ -343,7 +344,11 @@ def sync(store: ResultStore, log: MlflowLog, skip_launch: str | None = None) -> 
     by_attempt = {a: g.to_dict("records") for a, g in iterations.groupby("attempt_id")}
     parents: dict[str, str] = {}
     missing = [a for a in kept if a not in logged]
-    for attempt in missing:
+    said = time.monotonic()
+    for done, attempt in enumerate(missing):
+        if time.monotonic() - said >= PROGRESS_SECONDS:
+            said = time.monotonic()
+            print(f"MLflow sync: {done} of {len(missing)} trial runs logged", file=sys.stderr, flush=True)
         row = kept[attempt]
         if row["launch_id"] not in parents:
             parents[row["launch_id"]] = log.parent_run(row["launch_id"], "sync", len(trials))

@@ -455,3 +455,13 @@ def test_a_relaunch_after_a_kill_logs_the_trial_being_logged_and_drops_its_parti
     runs = killed.trial_runs()
     assert sorted(r.data.tags["nerfloc.trial_id"] for r in runs) == ["t1", "t2", "t3"]
     assert partial.info.run_id not in {r.info.run_id for r in runs}
+
+
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
+def test_a_long_sync_says_how_far_it_is(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr("orchestrator.tracking.PROGRESS_SECONDS", 0.0)
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    store.write([attempt(f"t{i}", "ok") for i in range(3)], [])
+    sync(store, MlflowLog(sqlite_uri(tmp_path / "mlflow.db"), "grid", store.canonical))
+    assert "MLflow sync: 2 of 3 trial runs logged" in capsys.readouterr().err
