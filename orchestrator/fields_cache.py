@@ -140,7 +140,7 @@ def prepare(scenes: list[dict], num_cpus: float, num_gpus: float, progress_bar: 
     has_gpus = ray.cluster_resources().get("GPU", 0) > 0
     options = {"num_cpus": num_cpus, "num_gpus": num_gpus if has_gpus else 0}
     queue = Queue(actor_options={"num_cpus": 0}) if train else None
-    board = FieldsProgress([s["dataset"]["name"] for s in train], progress_bar,
+    board = FieldsProgress([s["dataset"]["name"] for s in train], progress_bar, every=25.0,
                            rendering=[s["dataset"]["name"] for s in render])
     trained = {train_scene.options(**options).remote(s, queue): s["dataset"]["name"] for s in train}
     rendered = {cache_dataset.remote(s): s["dataset"]["name"] for s in render}

@@ -461,6 +461,19 @@ def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: fl
     print("\n".join(lines), flush=True)
 
 
+HEARTBEAT_SECONDS = 25.0  # a stage with nothing else to say says it is still going this often
+
+
+def wait(process, seconds: float) -> int | None:
+    """The exit code of ``process``, or None if it still runs after ``seconds``."""
+    import subprocess
+
+    try:
+        return process.wait(seconds)
+    except subprocess.TimeoutExpired:
+        return None
+
+
 def report_dir(results: str, grid_name: str) -> Path:
     """Where a launch's aggregate writes: ``<results>/report`` (local results) or ``reports/<grid name>``."""
     from orchestrator.storage import local_path
@@ -475,7 +488,11 @@ def aggregate(results: str, grid_name: str) -> bool:
     import subprocess
 
     out = str(report_dir(results, grid_name))
-    code = subprocess.call([sys.executable, "-m", "orchestrator.aggregate", results, "--out", out])
+    print(f"aggregate: building the report in {out} ...", flush=True)
+    process = subprocess.Popen([sys.executable, "-m", "orchestrator.aggregate", results, "--out", out])
+    started = time.monotonic()
+    while (code := wait(process, HEARTBEAT_SECONDS)) is None:  # never 30 s without a line
+        print(f"aggregate: still building the report ({time.monotonic() - started:.0f} s so far)", flush=True)
     print(f"aggregate: {'tables and figures in ' + out if code == 0 else f'failed (exit {code})'}", flush=True)
     return code == 0
 

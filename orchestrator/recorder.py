@@ -22,6 +22,7 @@ from orchestrator.grid import TrialSpec
 from orchestrator.storage import ResultStore, utc_now
 
 FLUSH_SECONDS, FLUSH_ROWS = 2.0, 256
+LINE_SECONDS = 25.0  # without a progress bar, a line this often
 
 
 def trial_rows(spec, outcome: dict, attempts: int, launch_id: str, field: str) -> tuple[dict, list[dict]]:
@@ -48,7 +49,8 @@ class Recorder:
         self.fallback = None  # where results went when the results location could not be written
         self.last_flush = time.monotonic()
         self.ok = self.failed = self.forward_passes = 0
-        self.started = time.monotonic()
+        self.started = self.last_line = time.monotonic()
+        self.progress, self.total = progress, total
         self.bar = tqdm(total=total, unit="trial", disable=not progress, dynamic_ncols=True, mininterval=0.5)
 
     def add(self, spec: TrialSpec, pending, outcome: dict) -> None:
@@ -72,6 +74,11 @@ class Recorder:
         self.bar.write(f"warning: {message}", file=sys.stderr)
 
     def tick(self) -> None:
+        if not self.progress and time.monotonic() - self.last_line >= LINE_SECONDS:
+            self.last_line = time.monotonic()
+            elapsed = time.monotonic() - self.started
+            print(f"trials: {self.ok + self.failed} of {self.total} done ({self.failed} failed) in {elapsed:.0f} s, "
+                  f"{self.forward_passes / max(elapsed, 1e-9):.3g} forward passes/s", flush=True)
         if self.trials and (len(self.trials) >= FLUSH_ROWS or time.monotonic() - self.last_flush >= FLUSH_SECONDS):
             self.flush()
 

@@ -465,3 +465,21 @@ def test_a_long_sync_says_how_far_it_is(tmp_path, monkeypatch, capsys):
     store.write([attempt(f"t{i}", "ok") for i in range(3)], [])
     sync(store, MlflowLog(sqlite_uri(tmp_path / "mlflow.db"), "grid", store.canonical))
     assert "MLflow sync: 2 of 3 trial runs logged" in capsys.readouterr().err
+
+
+def test_without_a_progress_bar_the_trials_get_a_line_every_25_s(tmp_path, monkeypatch, capsys):
+    from orchestrator import recorder
+
+    class Store:
+        def write(self, trials, iterations):
+            pass
+
+    clock = [0.0]
+    monkeypatch.setattr(recorder.time, "monotonic", lambda: clock[0])
+    board = recorder.Recorder(Store(), None, "launch-1", "exact", 48, progress=False)
+    clock[0] = 20.0
+    board.tick()
+    assert capsys.readouterr().out == ""
+    clock[0] = 26.0
+    board.tick()
+    assert capsys.readouterr().out.startswith("trials: 0 of 48 done (0 failed) in 26 s")
