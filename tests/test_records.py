@@ -50,8 +50,8 @@ def test_mlflow_gets_the_params_and_metrics_the_definition_names():
     row, iterations = rows_of(PARAMS)
     params, metrics, _ = trial_payload(row, iterations, "commit")
     logged = {p.key: p.value for p in params}
-    assert logged == {k: str(v) for k, v in json.loads(row["params_json"]).items()} | {"field": "grid:key",
-                                                                                       "query_view": "2"}
+    assert logged == {k: str(v) for k, v in json.loads(row["params_json"]).items()} | {
+        "field": "grid:key", "query_view": "2", "resampler": "paper"}  # an axis: stated where the params leave it out
     final = {m.key for m in metrics if not m.key.endswith("_by_iteration")}
     assert final == set(records.names(records.TRIAL_COLUMNS, mlflow="metric")) and "query_view" not in final
     steps = {m.key for m in metrics if m.key.endswith("_by_iteration")}
