@@ -248,7 +248,7 @@ def run(plan: Plan, args: argparse.Namespace) -> int:
         print(f"error: cannot write results to {store.location}: {error}", file=sys.stderr)
         return EXIT_RESULTS_UNWRITABLE
     try:
-        with store.lock(launch_id), launch_log(store):
+        with store.lock(launch_id):
             return run_locked(plan, args, store, launch_id)
     except LaunchLocked as error:
         print(f"error: {error}", file=sys.stderr)
@@ -284,21 +284,26 @@ class Tee:
 
 @contextlib.contextmanager
 def launch_log(store):
-    """Copy the launch's output (stdout and stderr) to ``<results>/launch.log`` (appended; local
-    results only)."""
+    """Copy the launch's output (stdout and stderr; not the aggregate step's own) to
+    ``<results>/launch.log`` (appended; local results only)."""
     from orchestrator.storage import local_path
 
     folder = local_path(store.location)
-    if folder is None:
+    try:
+        if folder is not None:
+            folder.mkdir(parents=True, exist_ok=True)
+        log = open(folder / "launch.log", "a", encoding="utf-8", errors="replace") if folder else None
+    except OSError:  # results that cannot be written: run() says so
+        log = None
+    if log is None:
         yield None
         return
-    path = folder / "launch.log"
-    with open(path, "a", encoding="utf-8", errors="replace") as log:
+    with log:
         log.write(f"--- launch at {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}: {' '.join(sys.argv)}\n")
         out, err = sys.stdout, sys.stderr
         sys.stdout, sys.stderr = Tee(out, log), Tee(err, log)
         try:
-            yield path
+            yield folder / "launch.log"
         finally:
             sys.stdout, sys.stderr = out, err
 
@@ -515,12 +520,15 @@ def main(argv=None) -> int:
         print(f"error: dataset(s) not found under the data root {plan.data_root}: {', '.join(plan.missing)} "
               "(set --data-root or $NERFLOC_DATA_ROOT, or pass --skip-missing to leave them out)", file=sys.stderr)
         return EXIT_MISSING_DATA
-    code = run(plan, args)
-    if code in (0, EXIT_ALL_FAILED) and not args.no_aggregate:
-        if not aggregate(plan.results, plan.grid.name):
-            return code or EXIT_AGGREGATE_FAILED
-        report_to_mlflow(plan, args)
-    return code
+    from orchestrator.storage import ResultStore
+
+    with launch_log(ResultStore(plan.results)):
+        code = run(plan, args)
+        if code in (0, EXIT_ALL_FAILED) and not args.no_aggregate:
+            if not aggregate(plan.results, plan.grid.name):
+                return code or EXIT_AGGREGATE_FAILED
+            report_to_mlflow(plan, args)
+        return code
 
 
 if __name__ == "__main__":

@@ -46,4 +46,4 @@ def test_a_launch_without_progress_bars_is_never_silent_for_30_s_and_keeps_a_log
     assert worst[0] < GAP_SECONDS, f"{worst[0]:.0f} s without a line before {worst[1]!r}:\n{output}"
     assert "rendered into the cache" in output and "MLflow runs table" in output
     log = (results / "launch.log").read_text()
-    assert "--- launch at" in log and "MLflow runs table" in log and "done in" in log
+    assert "--- launch at" in log and "MLflow runs table" in log and "done in" in log and "report, tables" in log
