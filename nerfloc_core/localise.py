@@ -198,6 +198,7 @@ class TrialResult:
     top_weights: list[float]
     pixels: list  # (k, 2) [row, col] rendered at the last iteration
     wall_seconds: float
+    final_poses: list = dataclass_field(default_factory=list)  # (n_poses, 4, 4) the last iteration's particles
 
     def to_dict(self) -> dict:
         return asdict(self) | {"config": self.config.model_dump()}
@@ -220,6 +221,7 @@ class Trace:
     top_poses: np.ndarray | None = None  # (n_top, 4, 4)
     top_weights: np.ndarray | None = None  # (n_top,)
     pixels: np.ndarray | None = None  # (k, 2)
+    final_poses: np.ndarray | None = None  # (n_poses, 4, 4): every particle of the last iteration
 
 
 # ---- randomness -------------------------------------------------------------------------------
@@ -381,7 +383,7 @@ def localisation_steps(config: TrialConfig, dataset: SceneDataset, query_image: 
         top = top_indices(relative, config.n_top)
         trace.iterations.append(iteration_record(iteration, poses, weights, top, truth, dataset.max_distance,
                                                  forward_passes, points_evaluated))
-    trace.top_poses, trace.top_weights, trace.pixels = poses[top], weights[top], pixels
+    trace.top_poses, trace.top_weights, trace.pixels, trace.final_poses = poses[top], weights[top], pixels, poses
     return trace
 
 
@@ -402,7 +404,7 @@ def trial_result(config: TrialConfig, query_view: int, trace: Trace, wall_second
                        forward_passes_to_10pct=to_10pct, n_pixels_rendered=len(trace.pixels),
                        iterations=trace.iterations, top_poses=trace.top_poses.tolist(),
                        top_weights=trace.top_weights.tolist(), pixels=trace.pixels.tolist(),
-                       wall_seconds=wall_seconds)
+                       wall_seconds=wall_seconds, final_poses=trace.final_poses.tolist())
 
 
 def start_trial(config: TrialConfig, dataset: SceneDataset):
@@ -491,14 +493,19 @@ def run_trials_batched(configs: list[TrialConfig], field: Field, dataset: SceneD
 # ---- loading --------------------------------------------------------------------------------
 
 def load_trial_dataset(name: str, format: str | None = None, data_root=None, query_images: bool = True,
-                       **options) -> SceneDataset:
+                       cache=None, **options) -> SceneDataset:
     """A dataset as a trial needs it: for the procedural scenes, only the test views are rendered
     (a trial reads the train split's poses, never its images), and none without ``query_images``
-    (a photo is the query)."""
+    (a photo is the query); with ``cache`` (a folder: a launch's models location) the rendering is
+    read from there, or rendered once and kept there, the same file a launch renders."""
     from nerfloc_core.datasets import dataset_format, load_dataset
 
     if dataset_format(name, format) == "procedural":
         options = {"splits": (QUERY_SPLIT,) if query_images else (), **options}
+        if cache is not None and options["splits"]:
+            from nerfloc_core.datasets.procedural import cached_rendering
+
+            return cached_rendering(cache, name.endswith("_forward"), **options)
     return load_dataset(name, format, data_root, **options)
 
 

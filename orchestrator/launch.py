@@ -9,7 +9,9 @@ driver writes each result to Parquet and queues it for MLflow; summarise; aggreg
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import shlex
 import sys
 import time
 import uuid
@@ -215,13 +217,15 @@ def start_ray(address: str | None) -> None:
     from ray._private.services import resolve_ip_for_localhost
 
     if address:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        ray.init(address=address, include_dashboard=False, log_to_driver=True)
         return
     # always a new local Ray (never a cluster someone else started on this machine), on loopback only
     if resolve_ip_for_localhost("127.0.0.1") != "127.0.0.1":
         raise LaunchError(f"a local Ray would listen on {resolve_ip_for_localhost('127.0.0.1')}, not 127.0.0.1 only: "
                           f"{RAY_LOOPBACK_ENV}=0 must be set before ray is imported (launch.main does this)", 1)
-    ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+    # log_to_driver: workers' warnings (e.g. the native kernel's fallback) reach the user; Ray folds
+    # the same line from many workers into one ("[repeated Nx across cluster]")
+    ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=True)
 
 
 def check_resources(grid: Grid) -> None:
@@ -253,6 +257,56 @@ def run(plan: Plan, args: argparse.Namespace) -> int:
     except LaunchError as error:
         print(f"error: {error}", file=sys.stderr)
         return error.code
+
+
+class Tee:
+    """A text stream that writes to ``stream`` and to ``copy`` (the launch's log)."""
+
+    def __init__(self, stream, copy):
+        self.stream, self.copy = stream, copy
+
+    def write(self, text: str) -> int:
+        try:
+            self.copy.write(text.replace("\r", "\n") if "\r" in text else text)  # progress bars: one line per redraw
+        except (OSError, ValueError):
+            pass  # the log never stops the launch
+        return self.stream.write(text)
+
+    def flush(self) -> None:
+        self.stream.flush()
+        try:
+            self.copy.flush()
+        except (OSError, ValueError):
+            pass
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
+@contextlib.contextmanager
+def launch_log(store):
+    """Copy the launch's output (stdout and stderr; not the aggregate step's own) to
+    ``<results>/launch.log`` (appended; local results only)."""
+    from orchestrator.storage import local_path
+
+    folder = local_path(store.location)
+    try:
+        if folder is not None:
+            folder.mkdir(parents=True, exist_ok=True)
+        log = open(folder / "launch.log", "a", encoding="utf-8", errors="replace") if folder else None
+    except OSError:  # results that cannot be written: run() says so
+        log = None
+    if log is None:
+        yield None
+        return
+    with log:
+        log.write(f"--- launch at {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}: {' '.join(sys.argv)}\n")
+        out, err = sys.stdout, sys.stderr
+        sys.stdout, sys.stderr = Tee(out, log), Tee(err, log)
+        try:
+            yield folder / "launch.log"
+        finally:
+            sys.stdout, sys.stderr = out, err
 
 
 def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> int:
@@ -309,13 +363,38 @@ def start_tracker(plan: Plan, args: argparse.Namespace, store, launch_id: str, n
     grid = plan.grid
     if not n_trials or not grid.mlflow.enabled or args.no_mlflow:
         return None, None
+    uri, connect = mlflow_connection(plan, store)
+    return tracking.BackgroundTracker(connect, launch_id, grid.name, n_trials, store), uri
+
+
+def mlflow_connection(plan: Plan, store):
+    """(the tracking URI, a function that opens the launch's MLflow experiment for these results)."""
+    from orchestrator import tracking
+
+    grid = plan.grid
     uri = tracking.resolve_tracking_uri(store, grid.mlflow.tracking_uri)
     artifacts = tracking.local_path(store.location)
-    tracker = tracking.BackgroundTracker(
-        lambda: tracking.MlflowLog(uri, grid.mlflow.experiment or grid.name, store.canonical,
-                                   str(artifacts / "mlartifacts") if artifacts else None),
-        launch_id, grid.name, n_trials)
-    return tracker, uri
+    return uri, lambda: tracking.MlflowLog(uri, grid.mlflow.experiment or grid.name, store.canonical,
+                                           str(artifacts / "mlartifacts") if artifacts else None)
+
+
+def report_to_mlflow(plan: Plan, args: argparse.Namespace) -> None:
+    """Attach the aggregated report to the latest launch run (tracking.log_report); a failure is a warning."""
+    from orchestrator import tracking
+    from orchestrator.storage import ResultStore
+
+    if not plan.grid.mlflow.enabled or args.no_mlflow:
+        return
+    store = ResultStore(plan.results)
+    uri, connect = mlflow_connection(plan, store)
+    try:
+        run_id = tracking.log_report(connect(), report_dir(plan.results, plan.grid.name), plan.grid_text)
+    except Exception as error:  # noqa: BLE001 - MLflow never fails the launch
+        print(f"warning: the report was not attached to MLflow ({type(error).__name__}: {error})".splitlines()[0],
+              file=sys.stderr)
+        return
+    if run_id:
+        print(f"MLflow: report, tables, figures and grid.yaml attached to the launch run {run_id}", flush=True)
 
 
 def start_cluster(plan: Plan, args: argparse.Namespace) -> list[dict]:
@@ -349,14 +428,18 @@ def run_trials(plan: Plan, args: argparse.Namespace, todo: list[TrialSpec], scen
                   lambda p, o: recorder.add(specs[p.trial_id], p, o), recorder.tick, recorder.warn)
 
 
+MLFLOW_CLOSE_SECONDS = {"KILLED": 3.0}  # after Ctrl-C: what is not logged by then, sync_mlflow logs later
+
+
 def stop(recorder: Recorder | None, tracker, status: str) -> None:
-    """Write what the recorder holds, close the MLflow run with ``status``, stop Ray."""
+    """Write what the recorder holds, close the MLflow run with ``status`` (waiting up to 60 s, a
+    few seconds after Ctrl-C), stop Ray."""
     import ray
 
     if recorder:
         recorder.close()
     if tracker:
-        tracker.close(timeout=60.0, status=status)
+        tracker.close(timeout=MLFLOW_CLOSE_SECONDS.get(status, 60.0), status=status)
     if ray.is_initialized():
         ray.shutdown()
 
@@ -371,11 +454,38 @@ def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: fl
              f"grid {plan.grid.name}: {ok} of {len(wanted)} trials ok, {len(present) - ok} failed; "
              f"results (Parquet): {store.location}/trials, {store.location}/iterations"]
     if tracker:
+        if tracker.repaired and tracker.repaired["logged"] + tracker.repaired["deleted"]:
+            lines.append(f"MLflow: repaired what a killed launch left: {tracker.repaired['logged']} trial run(s) "
+                         f"logged, {tracker.repaired['deleted']} partial run(s) deleted")
         state = "all logged" if tracker.error is None else f"incomplete ({tracker.error}); run " \
                 f"`python -m orchestrator.sync_mlflow {store.location}`"
-        lines.append(f"MLflow: {tracker.logged} child runs logged to {uri}, {state}; "
-                     f"view with `mlflow ui --backend-store-uri {uri}`")
+        lines.append(f"MLflow: {tracker.logged} child runs logged to {uri}, {state}")
+        if tracker.url:
+            serve = "" if uri.startswith(("http://", "https://")) else \
+                f"`mlflow ui --backend-store-uri {shlex.quote(uri)}`, then "
+            lines.append(f"MLflow runs table: {serve}open {tracker.url}")
     print("\n".join(lines), flush=True)
+
+
+HEARTBEAT_SECONDS = 25.0  # a stage with nothing else to say says it is still going this often
+
+
+def wait(process, seconds: float) -> int | None:
+    """The exit code of ``process``, or None if it still runs after ``seconds``."""
+    import subprocess
+
+    try:
+        return process.wait(seconds)
+    except subprocess.TimeoutExpired:
+        return None
+
+
+def report_dir(results: str, grid_name: str) -> Path:
+    """Where a launch's aggregate writes: ``<results>/report`` (local results) or ``reports/<grid name>``."""
+    from orchestrator.storage import local_path
+
+    local = local_path(results)
+    return local / "report" if local else Path("reports") / grid_name
 
 
 def aggregate(results: str, grid_name: str) -> bool:
@@ -383,11 +493,12 @@ def aggregate(results: str, grid_name: str) -> bool:
     results) or ``reports/<grid name>``. True when it succeeded."""
     import subprocess
 
-    from orchestrator.storage import local_path
-
-    local = local_path(results)
-    out = str(local / "report" if local else Path("reports") / grid_name)
-    code = subprocess.call([sys.executable, "-m", "orchestrator.aggregate", results, "--out", out])
+    out = str(report_dir(results, grid_name))
+    print(f"aggregate: building the report in {out} ...", flush=True)
+    process = subprocess.Popen([sys.executable, "-m", "orchestrator.aggregate", results, "--out", out])
+    started = time.monotonic()
+    while (code := wait(process, HEARTBEAT_SECONDS)) is None:  # never 30 s without a line
+        print(f"aggregate: still building the report ({time.monotonic() - started:.0f} s so far)", flush=True)
     print(f"aggregate: {'tables and figures in ' + out if code == 0 else f'failed (exit {code})'}", flush=True)
     return code == 0
 
@@ -415,10 +526,15 @@ def main(argv=None) -> int:
         print(f"error: dataset(s) not found under the data root {plan.data_root}: {', '.join(plan.missing)} "
               "(set --data-root or $NERFLOC_DATA_ROOT, or pass --skip-missing to leave them out)", file=sys.stderr)
         return EXIT_MISSING_DATA
-    code = run(plan, args)
-    if code in (0, EXIT_ALL_FAILED) and not args.no_aggregate and not aggregate(plan.results, plan.grid.name):
-        return code or EXIT_AGGREGATE_FAILED
-    return code
+    from orchestrator.storage import ResultStore
+
+    with launch_log(ResultStore(plan.results)):
+        code = run(plan, args)
+        if code in (0, EXIT_ALL_FAILED) and not args.no_aggregate:
+            if not aggregate(plan.results, plan.grid.name):
+                return code or EXIT_AGGREGATE_FAILED
+            report_to_mlflow(plan, args)
+        return code
 
 
 if __name__ == "__main__":

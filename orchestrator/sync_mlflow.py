@@ -9,11 +9,13 @@ does not run beside a launch on the same results.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 from orchestrator.grid import GridError, parse_yaml
 from orchestrator.storage import LaunchLocked, ResultStore, read_file
-from orchestrator.tracking import MlflowLog, local_path, resolve_tracking_uri, sync
+from orchestrator.launch import report_dir
+from orchestrator.tracking import MlflowLog, local_path, log_report, resolve_tracking_uri, sync
 
 
 def grid_settings(store: ResultStore) -> dict:
@@ -29,7 +31,31 @@ def main(argv=None) -> int:
     parser.add_argument("results", help="results location (path or URI) of a launched grid")
     parser.add_argument("--tracking-uri", help="default: $MLFLOW_TRACKING_URI, the grid's, else sqlite in the results")
     parser.add_argument("--experiment", help="default: the grid's mlflow.experiment, else its name")
+    parser.add_argument("--timeout", type=float, default=3600.0,
+                        help="give up after this many seconds in all (default 3600; a server that trickles never times out a request)")
     args = parser.parse_args(argv)
+    previous = signal.signal(signal.SIGALRM, out_of_time)
+    signal.setitimer(signal.ITIMER_REAL, args.timeout)
+    try:
+        return sync_results(args)
+    except SyncTimeout:
+        print(f"error: MLflow sync of {args.results} not done after {args.timeout:g} s (--timeout); what was logged "
+              "stays, and running it again goes on from there", file=sys.stderr)
+        return 5
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+class SyncTimeout(BaseException):  # not an Exception: MLflow's client wraps those
+    pass
+
+
+def out_of_time(signum, frame):
+    raise SyncTimeout
+
+
+def sync_results(args: argparse.Namespace) -> int:
     store = ResultStore(args.results)
     try:
         settings = grid_settings(store)
@@ -43,11 +69,16 @@ def main(argv=None) -> int:
             log = MlflowLog(uri, args.experiment or settings.get("experiment") or settings["name"], store.canonical,
                             str(artifacts / "mlartifacts") if artifacts else None)
             counts = sync(store, log)
+            report = report_dir(store.location, settings["name"])
+            attached = (report / "index.html").is_file() and log_report(
+                log, report, read_file(store.fs, store.path("grid.yaml")).decode("utf-8", errors="replace"))
     except LaunchLocked as error:
         print(f"error: {error}", file=sys.stderr)
         return 4
     print(f"MLflow at {uri}: {counts['trials']} trials, {counts['already_logged']} already logged, "
-          f"{counts['logged']} logged now, {counts['deleted']} stale runs deleted")
+          f"{counts['logged']} logged now, {counts['deleted']} stale runs deleted"
+          + (f"; the report in {report} attached to the launch run {attached}" if attached else ""))
+    print(f"MLflow runs table: open {log.runs_url()}")
     return 0
 
 

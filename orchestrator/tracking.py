@@ -13,8 +13,10 @@ Default tracking store: ``sqlite:///<results>/mlflow.db`` (results on a local fi
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import re
 import numbers
 import os
 import queue
@@ -23,6 +25,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from urllib.parse import quote
 
 # An unreachable server must fail fast, not retry with back-off for minutes.
 os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
@@ -30,6 +33,7 @@ os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
 os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")  # one line per run otherwise
 
 from mlflow.entities import Metric, Param, RunTag, ViewType  # noqa: E402
+from mlflow.exceptions import MlflowException  # noqa: E402
 from mlflow.tracking import MlflowClient  # noqa: E402
 
 from orchestrator import records  # noqa: E402
@@ -40,6 +44,18 @@ STEP_METRICS = records.names(records.ITERATION_COLUMNS, mlflow="metric")  # logg
 ROW_PARAMS = [c for c in records.TRIAL_COLUMNS if c.mlflow == "param"]  # params beside the trial's settings
 TAG = "nerfloc."  # prefix of this project's tags
 EXPERIMENT_KIND_TAG, EXPERIMENT_KIND = "mlflow.experimentKind", "custom_model_development"
+# The MLflow 3.18 UI ignores the experiment-kind tag: it takes the experiment's kind from its
+# workflow switch (`?workflowType=` in the URL, else the browser's localStorage, else "genai", whose
+# page is "Send your first trace"; `Fi` and `Z0` in its bundle). A shared view (an experiment tag
+# `mlflow.sharedViewState.<key>`, opened by `?viewStateShareKey=<key>`) chooses the runs table's
+# filter, order and columns; a filter or an order other than by date shows the runs flat, not
+# folded under their launch's run.
+VIEW_KEY = "nerfloc_trials"
+VIEW = {"searchFilter": f"tags.`{TAG}role` = 'trial'", "orderByKey": "params.`sampler`", "orderByAsc": True,
+        "selectedColumns": ["attributes.`Duration`", *(f"params.`{k}`" for k in (
+            "dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed", "resampler")),
+            *(f"metrics.`{k}`" for k in ("error_pct", "translation_error_pct", "rotation_error_deg",
+                                         "forward_passes", "wall_seconds"))]}
 
 
 def resolve_tracking_uri(store: ResultStore, configured: str | None = None) -> str:
@@ -48,7 +64,27 @@ def resolve_tracking_uri(store: ResultStore, configured: str | None = None) -> s
     if uri:
         return uri
     folder = local_path(store.location) or Path.cwd()
-    return f"sqlite:///{folder / 'mlflow.db'}"
+    return sqlite_uri(folder / "mlflow.db")
+
+
+def sqlite_uri(path: Path) -> str:
+    """The sqlite URI of a database file, percent-encoded: SQLAlchemy decodes ``%xx`` and cuts the
+    path at ``?`` and ``#``, so an unescaped ``.../r%41b`` or ``.../r?x=1`` would name another file."""
+    return "sqlite:///" + quote(str(Path(path).absolute()), safe="/")
+
+
+def results_key(results: str) -> str:
+    """The tag value that names a results location in MLflow filters: a hash, so that no path
+    (apostrophes, quotes, crafted clauses) is ever written into a filter string."""
+    return hashlib.sha256(results.encode("utf-8", "surrogateescape")).hexdigest()[:32]
+
+
+def literal(value: str) -> str:
+    """``value`` quoted for an MLflow filter string. MLflow's filters have no escape for quotes, so
+    only ids made of letters, digits and ``._:-`` are accepted (ValueError otherwise)."""
+    if not re.fullmatch(r"[A-Za-z0-9._:-]+", value):
+        raise ValueError(f"{value!r} cannot go into an MLflow filter string")
+    return f"'{value}'"
 
 
 def git_commit() -> str:
@@ -61,17 +97,38 @@ def git_commit() -> str:
 
 
 def run_name(params: dict) -> str:
-    return "{dataset}-{sampler}-{mode}-poses{n_poses}-px{n_pixels}-pts{n_pts}-seed{seed}".format(**params)
+    """A name that reads in the runs table: ``lego MSERrand pixel 45p 100px 16pts s0`` (then the
+    resampler where it is not the paper's, and the replicate where the trial has one)."""
+    name = "{dataset} {sampler} {mode} {n_poses}p {n_pixels}px {n_pts}pts s{seed}".format(**params)
+    if params.get("resampler", "paper") != "paper":
+        name += f" {params['resampler']}"
+    return name + (f" r{params['replicate']}" if "replicate" in params else "")
 
 
-def trial_payload(row: dict, iteration_rows: list[dict], commit: str) -> tuple[list, list, list]:
-    """(params, metrics, tags) of one trial attempt's child run."""
+def trial_params(row: dict) -> dict:
+    """A trial's params: the grid's axes, every setting the trial states (only those its sampler
+    and resampler take: ``orchestrator.grid``), and the row's params columns (query view, field)."""
     params = json.loads(row["params_json"])
+    params.setdefault("resampler", row.get("resampler") or "paper")
     for column in ROW_PARAMS:  # a failed attempt may have no result (query_view)
         value = row.get(column.name)
         if isinstance(value, str) or is_number(value):
             params[column.name] = int(value) if column.type == records.INT else value
-    stamp = int(time.time() * 1000)
+    return params
+
+
+def trial_times(row: dict) -> tuple[int, int]:
+    """(start, end) of a trial in ms since the epoch: it ended at ``finished_at`` after
+    ``wall_seconds`` (a failed attempt without a time: both at its end)."""
+    end = int(row["finished_at"].timestamp() * 1000)
+    seconds = row.get("wall_seconds")
+    return (end - int(seconds * 1000) if is_number(seconds) else end), end
+
+
+def trial_payload(row: dict, iteration_rows: list[dict], commit: str) -> tuple[list, list, list]:
+    """(params, metrics, tags) of one trial attempt's child run."""
+    params = trial_params(row)
+    stamp = trial_times(row)[1]
     metrics = [Metric(key, float(row[key]), stamp, 0) for key in FINAL_METRICS if is_number(row.get(key))]
     metrics += [Metric(f"{key}_by_iteration", float(it[key]), stamp, int(it["iteration"]))
                 for it in iteration_rows for key in STEP_METRICS if is_number(it.get(key))]
@@ -94,32 +151,41 @@ class MlflowLog:
     def __init__(self, tracking_uri: str, experiment: str, results: str, artifact_root: str | None = None):
         self.client = MlflowClient(tracking_uri)
         self.tracking_uri, self.results, self.commit = tracking_uri, results, git_commit()
+        self.key = results_key(results)
         found = self.client.get_experiment_by_name(experiment)
         self.experiment_id = found.experiment_id if found else self.client.create_experiment(
             experiment, artifact_location=artifact_root)
-        # the MLflow UI (3.x) opens an experiment of this kind on its runs table, not the GenAI overview
         self.client.set_experiment_tag(self.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
+        self.client.set_experiment_tag(self.experiment_id, f"mlflow.sharedViewState.{VIEW_KEY}", json.dumps(VIEW))
+
+    def runs_url(self) -> str:
+        """Where the MLflow UI shows this experiment's trial runs as a table: the tracking server
+        itself, else ``mlflow ui``'s default address."""
+        base = self.tracking_uri if self.tracking_uri.startswith(("http://", "https://")) else "http://127.0.0.1:5000"
+        return (f"{base.rstrip('/')}/#/experiments/{self.experiment_id}/runs"
+                f"?workflowType=machine_learning&viewStateShareKey={VIEW_KEY}")
 
     def parent_run(self, launch_id: str, grid_name: str, n_trials: int) -> str:
         """The parent run of a launch (created once, found again by its launch id)."""
-        found = self.search(f"tags.`{TAG}launch_id` = '{launch_id}' and tags.`{TAG}role` = 'launch'")
+        found = self.search(f"tags.`{TAG}launch_id` = {literal(launch_id)} and tags.`{TAG}role` = 'launch'")
         if found:
             return found[0].info.run_id
         run = self.client.create_run(self.experiment_id, run_name=f"launch-{launch_id}", tags={
-            TAG + "role": "launch", TAG + "launch_id": launch_id, TAG + "results": self.results,
+            TAG + "role": "launch", TAG + "launch_id": launch_id, **self.location_tags(),
             "mlflow.source.git.commit": self.commit})
         self.client.log_batch(run.info.run_id, params=[Param("grid", grid_name), Param("n_trials", str(n_trials))])
         return run.info.run_id
 
     def log_trial(self, parent_id: str, row: dict, iteration_rows: list[dict]) -> None:
         params, metrics, tags = trial_payload(row, iteration_rows, self.commit)
-        run = self.client.create_run(self.experiment_id, run_name=run_name(json.loads(row["params_json"])), tags={
-            "mlflow.parentRunId": parent_id, TAG + "role": "trial", TAG + "results": self.results})
+        start, end = trial_times(row)
+        run = self.client.create_run(self.experiment_id, start_time=start, run_name=run_name(trial_params(row)), tags={
+            "mlflow.parentRunId": parent_id, TAG + "role": "trial", **self.location_tags()})
         chunks = [metrics[i:i + 1000] for i in range(0, len(metrics), 1000)] or [[]]  # log_batch's limit
         for chunk in chunks[:-1]:
             self.client.log_batch(run.info.run_id, metrics=chunk)
         self.client.log_batch(run.info.run_id, metrics=chunks[-1], params=params, tags=tags)  # `complete` last
-        self.client.set_terminated(run.info.run_id, "FINISHED" if row["status"] == "ok" else "FAILED")
+        self.client.set_terminated(run.info.run_id, "FINISHED" if row["status"] == "ok" else "FAILED", end_time=end)
 
     def finish_parent(self, parent_id: str, status: str = "FINISHED") -> None:
         self.client.set_terminated(parent_id, status)
@@ -132,9 +198,21 @@ class MlflowLog:
             self.client.set_terminated(run.info.run_id, "FAILED")
         return len(stale)
 
+    def location_tags(self) -> dict:
+        return {TAG + "results": self.results, TAG + "results_key": self.key}
+
     def search(self, filter_string: str) -> list:
-        """Every active run of this results location matching a filter."""
-        query = f"tags.`{TAG}results` = '{self.results}' and {filter_string}"
+        """Every active run of this results location matching a filter (built from constants and
+        ``literal`` values only). Found by the location's hashed key and checked against its path;
+        runs logged before the key existed are found by their path among the runs without one."""
+        runs = self._pages(f"tags.`{TAG}results_key` = '{self.key}' and {filter_string}")
+        try:
+            runs += self._pages(f"tags.`{TAG}results_key` IS NULL and {filter_string}")
+        except MlflowException:  # a server too old for IS NULL holds no runs without a key
+            pass
+        return [r for r in runs if r.data.tags.get(TAG + "results") == self.results]
+
+    def _pages(self, query: str) -> list:
         runs, token = [], None
         while True:
             page = self.client.search_runs([self.experiment_id], query, ViewType.ACTIVE_ONLY,
@@ -151,10 +229,12 @@ class MlflowLog:
 class BackgroundTracker:
     """Queue trial results for MLflow on a daemon thread; the first failure switches it off."""
 
-    def __init__(self, connect, launch_id: str, grid_name: str, n_trials: int):
-        self._connect, self._launch = connect, (launch_id, grid_name, n_trials)
+    def __init__(self, connect, launch_id: str, grid_name: str, n_trials: int, store: ResultStore | None = None):
+        """``store``: the results, repaired first (``sync``, less this launch's trials) when a
+        killed launch left runs RUNNING: the trial it was logging then is logged, its partial run deleted."""
+        self._connect, self._launch, self._store = connect, (launch_id, grid_name, n_trials), store
         self._queue: queue.Queue = queue.Queue()
-        self.logged, self.error = 0, None
+        self.logged, self.error, self.url, self.repaired = 0, None, None, None
         self._thread = threading.Thread(target=self._work, daemon=True, name="mlflow-tracker")
         self._thread.start()
 
@@ -172,7 +252,9 @@ class BackgroundTracker:
     def _work(self) -> None:
         try:
             log = self._connect()
-            log.close_stale_runs()
+            self.url = log.runs_url()
+            if log.close_stale_runs() and self._store is not None:
+                self.repaired = sync(self._store, log, skip_launch=self._launch[0])
             parent = log.parent_run(*self._launch)
             while True:
                 item = self._queue.get()
@@ -187,30 +269,86 @@ class BackgroundTracker:
                   "run `python -m orchestrator.sync_mlflow RESULTS` later", file=sys.stderr)
 
 
-def sync(store: ResultStore, log: MlflowLog) -> dict:
+PROGRESS_SECONDS = 30.0  # a sync that logs many runs says how far it is at least this often
+REPORT_FILES = ("index.html", "report.md", "tables/*.csv", "tables/*.md", "figures/*.png")
+
+
+def log_report(log: MlflowLog, report: Path, grid_text: str) -> str | None:
+    """Attach an aggregated report to the latest launch run of this results location: its page,
+    tables (CSV, Markdown), figures (PNG) and the launched grid as artifacts, and the mean error
+    of every cell of ``tables/mean_error.csv`` (with the interval columns the table has) as
+    metrics ``<dataset>/<mode>/<sampler>/<column>``. Returns the run id (None: no launch run)."""
+    parents = log.search(f"tags.`{TAG}role` = 'launch'")
+    if not parents:
+        return None
+    parent = max(parents, key=lambda r: r.info.start_time).info.run_id
+    for pattern in REPORT_FILES:
+        for path in sorted(report.glob(pattern)):
+            folder = path.parent.relative_to(report).as_posix()
+            log.client.log_artifact(parent, str(path), "report" if folder == "." else f"report/{folder}")
+    log.client.log_text(parent, grid_text, "grid.yaml")
+    metrics = summary_metrics(report / "tables" / "mean_error.csv")
+    for i in range(0, len(metrics), 1000):
+        log.client.log_batch(parent, metrics=metrics[i:i + 1000])
+    log.client.set_tag(parent, TAG + "report", "true")
+    return parent
+
+
+def summary_metrics(table: Path) -> list:
+    """A metric per cell and numeric column of an aggregate table (its text columns name the cell;
+    counts, ``n_*``, are left out); none when the table is absent."""
+    import pandas as pd
+
+    if not table.is_file():
+        return []
+    frame = pd.read_csv(table)
+    keys = [c for c in ("dataset", "mode", "sampler") if c in frame] + \
+        [c for c in frame if c not in ("dataset", "mode", "sampler") and frame[c].dtype == object]
+    values = [c for c in frame if c not in keys and not c.startswith("n_") and frame[c].dtype.kind in "fi"]
+    stamp = int(time.time() * 1000)
+    return [Metric(re.sub(r"[^\w\-. /]", "_", "/".join(str(row[k]) for k in keys) + f"/{c}"), float(row[c]), stamp, 0)
+            for row in frame.to_dict("records") for c in values if is_number(row[c])]
+
+
+def sync(store: ResultStore, log: MlflowLog, skip_launch: str | None = None) -> dict:
     """Make the child runs of a results location match its trials table exactly.
 
     Marks FAILED the runs a killed launch left RUNNING, logs the kept attempt of every trial that
     has no complete run, deletes runs of superseded attempts and runs left incomplete by an
-    interruption. Idempotent.
+    interruption. Idempotent. ``skip_launch``: a launch whose trials its own tracker logs (a
+    relaunch repairing what a killed one left).
     """
     log.close_stale_runs()
     trials = store.trials()
+    if skip_launch is not None and len(trials):
+        trials = trials[trials["launch_id"] != skip_launch]
     iterations = store.iterations()
     kept = dict(zip(trials["attempt_id"], trials.to_dict("records")))
+    recorded = set(trials["trial_id"])
     logged = set()
-    deleted = 0
+    deleted = kept_unread = 0
     for run in log.trial_runs():
-        attempt = run.data.tags.get(TAG + "attempt_id")
-        if run.data.tags.get(TAG + "complete") == "true" and attempt in kept and attempt not in logged:
+        attempt, trial = run.data.tags.get(TAG + "attempt_id"), run.data.tags.get(TAG + "trial_id")
+        complete = run.data.tags.get(TAG + "complete") == "true"
+        if complete and attempt in kept and attempt not in logged:
             logged.add(attempt)
+        elif complete and store.unreadable and trial not in recorded:
+            kept_unread += 1  # its trial may be in a part that did not read: not ours to delete
         else:
             log.client.delete_run(run.info.run_id)
             deleted += 1
+    if store.unreadable:
+        print(f"warning: {len(store.unreadable)} part file(s) of {store.location} did not read "
+              f"({', '.join(sorted(store.unreadable))}); the {kept_unread} MLflow run(s) of trials not in the "
+              "readable parts are kept", file=sys.stderr)
     by_attempt = {a: g.to_dict("records") for a, g in iterations.groupby("attempt_id")}
     parents: dict[str, str] = {}
     missing = [a for a in kept if a not in logged]
-    for attempt in missing:
+    said = time.monotonic()
+    for done, attempt in enumerate(missing):
+        if time.monotonic() - said >= PROGRESS_SECONDS:
+            said = time.monotonic()
+            print(f"MLflow sync: {done} of {len(missing)} trial runs logged", file=sys.stderr, flush=True)
         row = kept[attempt]
         if row["launch_id"] not in parents:
             parents[row["launch_id"]] = log.parent_run(row["launch_id"], "sync", len(trials))

@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
+import html
+import json
+import os
+import re
+import shutil
+import signal
 import socket
+import subprocess
+import threading
+import time
 import urllib.request
 import uuid
 from pathlib import Path
@@ -13,7 +22,8 @@ from orchestrator.grid import expand, load_grid
 from orchestrator.recorder import trial_rows
 from orchestrator.storage import ResultStore, utc_now
 from orchestrator.runner import failure
-from orchestrator.tracking import BackgroundTracker, MlflowLog, sync
+from orchestrator.tracking import (BackgroundTracker, MlflowLog, literal, log_report, resolve_tracking_uri, run_name,
+                                   sqlite_uri, sync)
 from orchestrator_support import parquet_rows, run, small_grid, start, stop_group, trial_runs, wait_for
 
 
@@ -189,11 +199,287 @@ def test_a_launch_or_sync_closes_the_runs_a_killed_launch_left_running(tmp_path)
     assert killed.client.get_run(again).info.status == "FAILED"
 
 
-def test_the_experiment_opens_on_the_runs_table_in_the_mlflow_ui(tmp_path):
-    """MLflow 3.x's UI reads the experiment-kind tag to choose its view: runs, not GenAI traces."""
-    from mlflow.tracking import MlflowClient
+def logged_trials(tmp_path, n: int = 3) -> tuple[MlflowLog, str, list[dict]]:
+    """An experiment with a launch run and ``n`` trial runs of 12.5 s each (ORB first: it takes a sampler setting)."""
+    log = MlflowLog(sqlite_uri(tmp_path / "mlflow.db"), "quickstart", "results")
+    parent = log.parent_run("20261218T000000-abcdef", "quickstart", n)
+    rows = []
+    for i in range(n):
+        row = attempt(f"t{i}", "ok") | {"wall_seconds": 12.5, "forward_passes": 1000 + i, "points_evaluated": 900,
+                                         "sampler": "ORB" if i == 0 else "rand", "resampler": None}
+        params = {"dataset": "procedural", "mode": "pixel", "n_pixels": 10, "n_poses": 5, "n_pts": 8,
+                  "sampler": row["sampler"], "seed": i, **({"orb_detector": "strongest"} if i == 0 else {})}
+        row["params_json"] = json.dumps(params, sort_keys=True)
+        log.log_trial(parent, row, [])
+        rows.append(row)
+    return log, parent, rows
 
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    log = MlflowLog(uri, "kinds", "results")
-    experiment = MlflowClient(uri).get_experiment(log.experiment_id)
-    assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
+
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
+def test_a_trial_run_has_its_own_times_the_grid_axes_and_its_results(tmp_path):
+    log, _, rows = logged_trials(tmp_path)
+    runs = {r.data.tags["nerfloc.trial_id"]: r for r in log.trial_runs()}
+    for row in rows:
+        run = runs[row["trial_id"]]
+        end = int(row["finished_at"].timestamp() * 1000)
+        assert (run.info.start_time, run.info.end_time) == (end - 12500, end)
+        assert set(run.data.params) >= {"dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed",
+                                        "resampler", "field"}
+        assert ("orb_detector" in run.data.params) == (row["sampler"] == "ORB")
+        assert "unknown" not in run.data.params.values() and run.data.params["resampler"] == "paper"
+        assert run.data.metrics["wall_seconds"] == 12.5 and run.data.metrics["points_evaluated"] == 900
+        assert run.data.metrics["forward_passes"] == row["forward_passes"] and run.data.metrics["error_pct"] == 1.5
+    assert runs["t1"].info.run_name == "procedural rand pixel 5p 10px 8pts s1"
+
+
+def test_run_names_add_the_resampler_and_replicate_where_there_are_some():
+    params = {"dataset": "lego", "sampler": "MSERrand", "mode": "pixel", "n_poses": 45, "n_pixels": 100, "n_pts": 16,
+              "seed": 0}
+    assert run_name(params) == "lego MSERrand pixel 45p 100px 16pts s0"
+    assert run_name(params | {"resampler": "mcl", "replicate": 2}) == "lego MSERrand pixel 45p 100px 16pts s0 mcl r2"
+
+
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
+def test_the_report_goes_to_the_latest_launch_run_with_a_metric_per_cell(tmp_path):
+    log, parent, _ = logged_trials(tmp_path, 1)
+    report = tmp_path / "report"
+    (report / "tables").mkdir(parents=True)
+    (report / "figures").mkdir()
+    (report / "index.html").write_text("<html></html>")
+    (report / "tables" / "mean_error.csv").write_text(
+        "mode,sampler,dataset,mean_error_pct,n_trials,ci95_low_pct,ci95_high_pct\n"
+        "pixel,rand,procedural,21.8,4,10.5,33.0\npatch,MSER,procedural,5.0,4,,\n")
+    (report / "tables" / "mean_error.md").write_text("| a |\n")
+    (report / "figures" / "curves.png").write_bytes(b"\x89PNG")
+    (report / "figures" / "curves.svg").write_text("<svg/>")
+    assert log_report(log, report, "name: quickstart\n") == parent
+    run = log.client.get_run(parent)
+    assert run.data.metrics == {"procedural/pixel/rand/mean_error_pct": 21.8, "procedural/pixel/rand/ci95_low_pct": 10.5,
+                                "procedural/pixel/rand/ci95_high_pct": 33.0, "procedural/patch/MSER/mean_error_pct": 5.0}
+    files = {f.path for f in log.client.list_artifacts(parent)} | \
+        {f.path for d in ("report", "report/tables", "report/figures") for f in log.client.list_artifacts(parent, d)}
+    assert {"grid.yaml", "report/index.html", "report/tables/mean_error.csv", "report/tables/mean_error.md",
+            "report/figures/curves.png"} <= files and "report/figures/curves.svg" not in files
+
+
+@pytest.mark.slow
+def test_the_printed_url_opens_on_the_trial_runs_in_the_mlflow_ui(tmp_path):
+    """MLflow 3.18's UI ignores mlflow.experimentKind (a fresh browser gets the GenAI "Send your first
+    trace" page): the URL the launch prints picks the workflow and a shared view of the trial runs."""
+    log, _, rows = logged_trials(tmp_path)
+    if shutil.which("chromium") is None:
+        pytest.fail("chromium not installed: run `bash scripts/system-packages.sh`")
+    port = free_port()
+    server = start("mlflow", "ui", "--host", "127.0.0.1", "--port", str(port), "--workers", "1",
+                   "--backend-store-uri", log.tracking_uri, log=tmp_path / "ui.log",
+                   env={"MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"})
+    try:
+        wait_for(lambda: healthy(f"http://127.0.0.1:{port}"), 120, "mlflow ui")
+        url = log.runs_url().replace("127.0.0.1:5000", f"127.0.0.1:{port}")
+        text = page_text(url, tmp_path / "profile")
+        bare = page_text(f"http://127.0.0.1:{port}/#/experiments/{log.experiment_id}", tmp_path / "profile2")
+    finally:
+        stop_group(server)
+    assert "Send your first trace" in bare  # what the experiment's own link shows a fresh browser
+    assert "Send your first trace" not in text and "3 matching runs" in text, text[:2000]
+    for row in rows:
+        assert f"procedural {row['sampler']} pixel 5p 10px 8pts s{row['params_json'][-2]}" in text, text[:2000]
+    assert "12.5s" in text and "error_pct" in text and "sampler" in text  # the trial's duration, columns
+
+
+def healthy(uri: str) -> bool:
+    try:
+        return urllib.request.urlopen(f"{uri}/health", timeout=2).status == 200
+    except OSError:
+        return False
+
+
+def page_text(url: str, profile: Path) -> str:
+    """The visible text of ``url`` in headless Chromium after 30 s of virtual time (killed after 120 s)."""
+    process = subprocess.Popen(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                                "--disable-background-networking", f"--user-data-dir={profile}",
+                                "--virtual-time-budget=30000", "--window-size=1400,1000", "--dump-dom", url],
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    try:
+        dom, _ = process.communicate(timeout=120)
+    finally:
+        try:
+            os.killpg(process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        process.wait()
+    dom = re.sub(r"<(script|style)[^>]*>.*?</\1>", "", dom, flags=re.S)
+    return re.sub(r"\s+", " ", html.unescape(re.sub(r"<[^>]+>", " ", dom)))
+
+
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
+def test_a_results_path_with_an_apostrophe_is_logged_and_synced(tmp_path):
+    """D10: the path once went into the filter string, which then failed to parse."""
+    store = ResultStore(tmp_path / "it's results")
+    store.makedirs()
+    row = attempt("t1", "ok")
+    store.write([row], [])
+    log = MlflowLog(resolve_tracking_uri(store), "grid", store.canonical)
+    assert sync(store, log) == {"trials": 1, "already_logged": 0, "logged": 1, "deleted": 0}
+    assert sync(store, log)["already_logged"] == 1
+    assert (tmp_path / "it's results" / "mlflow.db").is_file()
+
+
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
+def test_a_crafted_results_path_cannot_touch_another_locations_runs(tmp_path):
+    """D11: a directory name that closes the quote and adds a clause once made sync delete every
+    run of the other location sharing the tracking store."""
+    uri = sqlite_uri(tmp_path / "shared.db")
+    victim = ResultStore(tmp_path / "r_kill")
+    victim.makedirs()
+    rows = [attempt(f"t{i}", "ok") for i in range(3)]
+    victim.write(rows, [])
+    assert sync(victim, MlflowLog(uri, "grid", victim.canonical))["logged"] == 3
+    evil = ResultStore(tmp_path / "r_kill' and tags.`nerfloc.results` != 'q")
+    evil.makedirs()
+    evil.write([attempt("t9", "ok")], [])
+    assert sync(evil, MlflowLog(uri, "grid", evil.canonical)) == {
+        "trials": 1, "already_logged": 0, "logged": 1, "deleted": 0}
+    assert len(MlflowLog(uri, "grid", victim.canonical).trial_runs()) == 3
+    with pytest.raises(ValueError, match="filter string"):
+        literal("x' or '1' = '1")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["r%41b", "r?x=1", "r#frag"])
+def test_the_default_sqlite_store_lies_inside_the_results_whatever_their_name(tmp_path, name):
+    """D12: SQLAlchemy decodes %xx and cuts at ? and #: the path is percent-encoded."""
+    store = ResultStore(tmp_path / name)
+    store.makedirs()
+    MlflowLog(resolve_tracking_uri(store), "grid", store.canonical)
+    assert (tmp_path / name / "mlflow.db").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name]
+
+
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
+def test_sync_keeps_the_runs_of_trials_whose_part_does_not_read_and_says_so(tmp_path, capsys):
+    """D37: the runs of trials in an unreadable part were deleted without a word."""
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    store.write([attempt("t1", "ok")], [])
+    store.write([attempt("t2", "ok")], [])
+    log = MlflowLog(sqlite_uri(tmp_path / "mlflow.db"), "grid", store.canonical)
+    assert sync(store, log)["logged"] == 2
+    part = sorted((tmp_path / "results" / "trials").glob("*.parquet"))[0]
+    part.write_bytes(part.read_bytes()[:100])
+    store = ResultStore(tmp_path / "results")
+    assert sync(store, log) == {"trials": 1, "already_logged": 1, "logged": 0, "deleted": 0}
+    assert len(log.trial_runs()) == 2
+    assert "did not read" in capsys.readouterr().err
+
+
+def test_ctrl_c_does_not_wait_for_a_slow_tracking_server(tmp_path):
+    """D21: stop() waited up to 60 s for the tracker after Ctrl-C."""
+    import ray  # noqa: F401 - imported by a launch long before it stops
+
+    from orchestrator.launch import stop
+
+    class Slow:  # a tracking server answering in 2 s per request
+        def __getattr__(self, name):
+            return lambda *args, **kwargs: time.sleep(2) or "run"
+
+    tracker = BackgroundTracker(Slow, "launch-1", "grid", 10)
+    for i in range(10):
+        tracker.log({"trial_id": f"t{i}"}, [])
+    started = time.monotonic()
+    stop(None, tracker, "KILLED")
+    assert time.monotonic() - started < 8 and tracker.error == "still logging after 3 s"
+
+
+@pytest.mark.slow  # a Python process importing MLflow: 15-40 s here
+def test_sync_gives_up_on_a_trickling_server_after_its_timeout(tmp_path):
+    """D22: a server that sends a byte every second never trips a request's timeout."""
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    store.write_text("grid.yaml", "name: grid\n")
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen()
+    stopped = threading.Event()
+
+    def trickle():
+        listener.settimeout(1)
+        while not stopped.is_set():
+            try:
+                connection, _ = listener.accept()
+            except OSError:
+                continue
+            connection.sendall(b"HTTP/1.1 200 OK\r\n")
+            while not stopped.wait(1):
+                try:
+                    connection.sendall(b"X")
+                except OSError:
+                    break
+            connection.close()
+
+    thread = threading.Thread(target=trickle, daemon=True)
+    thread.start()
+    try:
+        started = time.monotonic()
+        out = run("orchestrator.sync_mlflow", str(tmp_path / "results"), "--timeout", "4", "--tracking-uri",
+                  f"http://127.0.0.1:{listener.getsockname()[1]}", timeout=120)
+    finally:
+        stopped.set()
+        thread.join(5)
+        listener.close()
+    assert out.returncode == 5 and "not done after 4 s" in out.stderr, out.stderr
+    assert time.monotonic() - started < 60
+
+
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
+def test_a_relaunch_after_a_kill_logs_the_trial_being_logged_and_drops_its_partial_run(tmp_path):
+    """D38: a SIGKILL in log_trial left a tagless RUNNING run and the trial missing from MLflow;
+    the relaunch closed the run as FAILED and said "all logged"."""
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    done, cut = attempt("t1", "ok"), attempt("t2", "ok")
+    store.write([done, cut], [])
+    uri = sqlite_uri(tmp_path / "mlflow.db")
+    killed = MlflowLog(uri, "grid", store.canonical)
+    parent = killed.parent_run("launch-1", "grid", 2)
+    killed.log_trial(parent, done, [])
+    partial = killed.client.create_run(killed.experiment_id, tags={
+        "mlflow.parentRunId": parent, "nerfloc.role": "trial", **killed.location_tags()})  # the kill came here
+    mine = attempt("t3", "ok", "launch-2")  # the relaunch's own trial, flushed before its tracker repairs
+    store.write([mine], [])
+
+    tracker = BackgroundTracker(lambda: MlflowLog(uri, "grid", store.canonical), "launch-2", "grid", 1, store)
+    tracker.log(mine, [])
+    tracker.close(timeout=120)
+    assert tracker.error is None and tracker.repaired == {"trials": 2, "already_logged": 1, "logged": 1, "deleted": 1}
+    runs = killed.trial_runs()
+    assert sorted(r.data.tags["nerfloc.trial_id"] for r in runs) == ["t1", "t2", "t3"]
+    assert partial.info.run_id not in {r.info.run_id for r in runs}
+
+
+@pytest.mark.slow  # an MLflow sqlite store takes 10-30 s to create on a loaded 2-core machine
+def test_a_long_sync_says_how_far_it_is(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr("orchestrator.tracking.PROGRESS_SECONDS", 0.0)
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    store.write([attempt(f"t{i}", "ok") for i in range(3)], [])
+    sync(store, MlflowLog(sqlite_uri(tmp_path / "mlflow.db"), "grid", store.canonical))
+    assert "MLflow sync: 2 of 3 trial runs logged" in capsys.readouterr().err
+
+
+def test_without_a_progress_bar_the_trials_get_a_line_every_25_s(tmp_path, monkeypatch, capsys):
+    from orchestrator import recorder
+
+    class Store:
+        def write(self, trials, iterations):
+            pass
+
+    clock = [0.0]
+    monkeypatch.setattr(recorder.time, "monotonic", lambda: clock[0])
+    board = recorder.Recorder(Store(), None, "launch-1", "exact", 48, progress=False)
+    clock[0] = 20.0
+    board.tick()
+    assert capsys.readouterr().out == ""
+    clock[0] = 26.0
+    board.tick()
+    assert capsys.readouterr().out.startswith("trials: 0 of 48 done (0 failed) in 26 s")
