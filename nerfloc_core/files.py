@@ -6,6 +6,7 @@ it for paths and URIs (object stores publish an object only when its upload comp
 
 from __future__ import annotations
 
+import ctypes
 import os
 import shutil
 from collections.abc import Iterator
@@ -28,11 +29,28 @@ def remove(path: Path) -> None:
         path.unlink(missing_ok=True)
 
 
+RENAME_EXCHANGE, AT_FDCWD = 2, -100  # linux/fs.h, fcntl.h
+
+
+def exchange(first: Path, second: Path) -> bool:
+    """Swap two paths in one atomic step (Linux ``renameat2(RENAME_EXCHANGE)``); False where the
+    system or the filesystem cannot."""
+    try:
+        renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return False
+    return renameat2(AT_FDCWD, os.fsencode(first), AT_FDCWD, os.fsencode(second), RENAME_EXCHANGE) == 0
+
+
 def replace_path(source: Path, target: Path) -> None:
     """Put ``source`` (a file or a folder) at ``target``, replacing what is there: one atomic
-    ``os.replace`` for a file; a folder already at ``target`` is first moved aside, then deleted."""
+    ``os.replace`` for a file; a folder already at ``target`` is swapped with ``source`` in one
+    atomic step where the system can (``exchange``; else moved aside first), then deleted."""
     source, target = Path(source), Path(target)
-    if source.is_dir() and target.is_dir():
+    if source.is_dir() and target.is_dir() and not target.is_symlink():
+        if exchange(source, target):
+            remove(source)  # the old folder, now at source's name
+            return
         old = target.with_name(f".{target.name}.old-{os.getpid()}")
         remove(old)
         os.replace(target, old)

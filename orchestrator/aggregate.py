@@ -25,7 +25,7 @@ from nerfloc_core.files import replace_path
 from orchestrator.grid import Grid, GridError, expand, parse_yaml
 from orchestrator.report import compare, figures, paper_tables, stats
 from orchestrator.report.order import PAPER_ORDER, by_resampler, ordered
-from orchestrator.report.results import Results, read_results
+from orchestrator.report.results import NotResults, Results, read_results
 from orchestrator.report.table import Table
 from orchestrator.tracking import git_commit
 
@@ -222,7 +222,7 @@ def coverage_notes(results: Results, n_pixels: int, n_poses: int) -> list[str]:
     """What the results lack against the paper's datasets, samplers and modes, and what failed."""
     trials = results.trials
     notes = [f"Unreadable part file skipped (the next launch sets it aside in quarantine/ and reruns its trials): "
-             f"{path}: {why}" for path, why in sorted(results.unreadable.items())]
+             f"{path}: {why}" for path, why in sorted(results.unreadable.items())] + results.warnings
     if trials.empty:
         return notes + ["No trial has finished yet: no tables or figures."]
     for column, known in PAPER_ORDER.items():
@@ -284,7 +284,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--te-re-pixels", type=int, default=100, help="N_pixels of the TE/RE table")
     parser.add_argument("--te-re-poses", type=int, default=45, help="N_poses of the TE/RE table")
     args = parser.parse_args(argv)
-    report = build_report(read_results(args.results), args.te_re_pixels, args.te_re_poses)
+    try:
+        results = read_results(args.results)
+    except NotResults as error:
+        raise SystemExit(f"error: {error}") from error
+    report = build_report(results, args.te_re_pixels, args.te_re_poses)
     try:
         write_report(report, args.out)
     except OSError as error:

@@ -12,11 +12,21 @@ grid's trials (by trial id); ``--complete-cells`` keeps only the cells in which 
 mode has finished, so that its report compares samplers on the same cells.
 MLflow's database and the launch lock are left out.
 ``orchestrator.aggregate`` reads a snapshot like any results location.
+
+The target is an empty or new folder, or an earlier snapshot (its tables hold only
+``part-snapshot.parquet``, and no launch lock): a results location there is refused (exit 2), a
+locked one too (exit 4). The new snapshot is built beside the target (with the earlier snapshot's
+other entries, e.g. ``likelihood/``, copied in) and swapped in whole, so a reader or a crash sees the
+old snapshot or the new one, never the tables of one with those of another. A source's part file
+that cannot be read is named on stderr and in the snapshot's ``snapshot.json``, and the report of
+the snapshot names it.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -27,15 +37,62 @@ import yaml
 
 from nerfloc_core.files import atomic_path
 from orchestrator.grid import SAMPLER_SETTING_NAMES, GridError, TrialSpec, expand, load_grid
-from orchestrator.storage import TABLES, ResultStore, read_file
+from orchestrator.storage import TABLES, LaunchLocked, ResultStore, read_file
+
+PART = "part-snapshot.parquet"
+INFO = "snapshot.json"  # sources, rows per table, the sources' unreadable part files
+OWN = (*TABLES, "grid.yaml", INFO)  # what a snapshot writes; any other entry of the target is kept
+
+
+class NotASnapshot(ValueError):
+    """The target holds something a snapshot must not replace (a results location)."""
+
+
+def check_target(target: Path) -> None:
+    """NotASnapshot unless ``target`` is missing, empty, or an earlier snapshot."""
+    if not target.exists():
+        return
+    if not target.is_dir():
+        raise NotASnapshot(f"{target} is a file, not a folder")
+    foreign = [entry for table in TABLES if (target / table).is_dir()
+               for entry in sorted(p.name for p in (target / table).iterdir()) if entry != PART]
+    marks = [name for name in ("LOCK", "LOCK.json", "mlflow.db") if (target / name).exists()]
+    if foreign or marks:
+        raise NotASnapshot(f"{target} is a results location, not an earlier snapshot (it holds "
+                           f"{', '.join(marks + foreign[:3])}{' ...' if len(foreign) > 3 else ''}): "
+                           "a snapshot replaces its target's tables; choose a new or empty folder")
 
 
 def snapshot(sources: list[str], target: Path, grid_text: str | None = None,
-             trial_ids: set[str] | None = None) -> dict[str, int]:
-    """Write the tables of ``sources`` into ``target`` (replacing an earlier snapshot there), with
-    ``grid_text`` (default: the first source's grid.yaml), only the rows of ``trial_ids`` if
-    given; returns the rows per table."""
+             trial_ids: set[str] | None = None) -> tuple[dict[str, int], dict[str, str]]:
+    """Write the tables of ``sources`` into ``target`` (replacing an earlier snapshot there, in one
+    step), with ``grid_text`` (default: the first source's grid.yaml), only the rows of
+    ``trial_ids`` if given; returns (rows per table, the sources' unreadable part files -> why).
+    NotASnapshot where ``target`` is a results location."""
+    target = Path(target).resolve()
+    check_target(target)
     stores = [ResultStore(source) for source in sources]
+    if grid_text is None:
+        grid = read_file(stores[0].fs, stores[0].path("grid.yaml"), missing_ok=True)
+        grid_text = None if grid is None else grid.decode(errors="replace")
+    with atomic_path(target) as staging:
+        written = write_tables(stores, staging, trial_ids)
+        unreadable = {path: why for store in stores for path, why in store.unreadable.items()}
+        if grid_text is not None:
+            (staging / "grid.yaml").write_text(grid_text)
+        info = {"sources": [s.canonical for s in stores], "rows": written, "unreadable": unreadable}
+        (staging / INFO).write_text(json.dumps(info, indent=1) + "\n")
+        for entry in sorted(target.iterdir()) if target.is_dir() else []:
+            if entry.name not in OWN:  # e.g. likelihood/ put beside an earlier snapshot
+                if entry.is_dir() and not entry.is_symlink():
+                    shutil.copytree(entry, staging / entry.name, symlinks=True)
+                else:
+                    shutil.copy2(entry, staging / entry.name, follow_symlinks=False)
+    return written, unreadable
+
+
+def write_tables(stores: list[ResultStore], folder: Path, trial_ids: set[str] | None) -> dict[str, int]:
+    """Each table of ``stores`` as ``folder/<table>/part-snapshot.parquet``; rows per table."""
     written = {}
     for table in TABLES:
         rows = pa.concat_tables([store.read(table) for store in stores])
@@ -43,15 +100,9 @@ def snapshot(sources: list[str], target: Path, grid_text: str | None = None,
             rows = rows.filter(pc.is_in(rows["trial_id"], pa.array(sorted(trial_ids))))
         rows = rows.sort_by([("trial_id", "ascending"), ("attempt_id", "ascending")] +
                             ([("iteration", "ascending")] if table == "iterations" else []))
-        with atomic_path(target / table) as staging:
-            staging.mkdir()
-            pq.write_table(rows, staging / "part-snapshot.parquet", compression="zstd")
+        (folder / table).mkdir(parents=True)
+        pq.write_table(rows, folder / table / PART, compression="zstd")
         written[table] = rows.num_rows
-    if grid_text is None:
-        grid = read_file(stores[0].fs, stores[0].path("grid.yaml"), missing_ok=True)
-        grid_text = None if grid is None else grid.decode()
-    if grid_text is not None:
-        (target / "grid.yaml").write_text(grid_text)
     return written
 
 
@@ -98,9 +149,39 @@ def main(argv: list[str] | None = None) -> int:
             ok = set().union(*(ResultStore(s).finished_ids(retry_failed=True) for s in args.sources))
             trials = complete_cells(trials, ok)
         grid_text, trial_ids = yaml.safe_dump(grid.model_dump(), sort_keys=False), {t.trial_id for t in trials}
-    written = snapshot(args.sources, target, grid_text, trial_ids)
+    try:
+        refuse_a_held_lock(target)
+        written, unreadable = snapshot(args.sources, target, grid_text, trial_ids)
+    except NotASnapshot as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except LaunchLocked as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 4
+    for path, why in sorted(unreadable.items()):
+        print(f"warning: unreadable part file left out of the snapshot (named in {INFO}): {path}: {why}",
+              file=sys.stderr)
     print(", ".join(f"{table}: {n} rows" for table, n in written.items()) + f" -> {target}")
     return 0
+
+
+def refuse_a_held_lock(target: Path) -> None:
+    """LaunchLocked, naming the holder, where a launch holds ``target``'s lock."""
+    import fcntl
+    import os
+
+    from orchestrator.storage import locked_message, read_owner
+
+    try:
+        fd = os.open(target / "LOCK", os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError:
+        return  # no lock file (or not one to open): check_target decides
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise LaunchLocked(locked_message(str(target), read_owner(os.read(fd, 4096)))) from None
+    finally:
+        os.close(fd)
 
 
 if __name__ == "__main__":

@@ -47,3 +47,19 @@ def test_published_and_read_file_on_paths_and_uris(tmp_path, uri):
         stream.write(b"name: quick")
     assert read_file(fs, path) == b"name: quick"
     assert isinstance(fs, pafs.LocalFileSystem) != uri
+
+
+def test_a_folder_is_swapped_in_one_step_where_the_system_can(tmp_path, monkeypatch):
+    import os
+
+    from nerfloc_core import files
+
+    (tmp_path / "new").mkdir()
+    (tmp_path / "new" / "a").write_text("new")
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "a").write_text("old")
+    renames = []
+    monkeypatch.setattr(os, "replace", lambda *a: renames.append(a))  # a two-step move would call it
+    files.replace_path(tmp_path / "new", tmp_path / "old")
+    assert renames == [] and (tmp_path / "old" / "a").read_text() == "new"
+    assert [p.name for p in tmp_path.iterdir()] == ["old"]

@@ -71,3 +71,70 @@ def test_complete_cells_keeps_the_cells_where_every_sampler_and_mode_finished():
     assert len(kept) == len(trials) - 4  # one of the four cells loses all four of its (sampler, mode) trials
     assert all((t.params["n_poses"], t.params["seed"]) != (10, 1) for t in kept)
     assert complete_cells(trials, set()) == []
+
+
+def test_a_snapshot_refuses_a_results_location_at_its_target(tmp_path):
+    rows = trial_rows(datasets=("lego",))
+    write_results(tmp_path / "src", rows[:3])
+    write_results(tmp_path / "victim", rows)  # a launch's location: many part files
+    assert main([str(tmp_path / "src"), str(tmp_path / "victim")]) == 2
+    assert len(ResultStore(tmp_path / "victim").trials()) == len(rows)  # untouched
+    (tmp_path / "locked").mkdir()
+    (tmp_path / "locked" / "LOCK").write_text("")
+    assert main([str(tmp_path / "src"), str(tmp_path / "locked")]) == 2  # a launch location, even unlocked
+
+
+def test_a_snapshot_refuses_a_target_a_launch_holds(tmp_path, capsys):
+    from orchestrator.storage import ResultStore as Store
+
+    write_results(tmp_path / "src", trial_rows(datasets=("lego",))[:3])
+    with Store(tmp_path / "held").lock("L-running"):
+        assert main([str(tmp_path / "src"), str(tmp_path / "held")]) == 4
+    assert "L-running" in capsys.readouterr().err
+
+
+def test_a_snapshot_is_swapped_in_whole_and_keeps_the_targets_other_entries(tmp_path, monkeypatch):
+    import pytest
+
+    from orchestrator import snapshot as snap
+
+    rows = trial_rows(datasets=("lego",))
+    write_results(tmp_path / "old", rows[:5], grid_yaml="name: old\n")
+    write_results(tmp_path / "new", rows[5:20], grid_yaml="name: new\n")
+    assert main([str(tmp_path / "old"), str(tmp_path / "snap")]) == 0
+    (tmp_path / "snap" / "likelihood").mkdir()
+    (tmp_path / "snap" / "likelihood" / "lego.csv").write_text("a\n1\n")
+    real = snap.write_tables
+
+    def crash_after_the_first_table(stores, folder, trial_ids):
+        real(stores, folder, trial_ids)
+        raise KeyboardInterrupt  # killed between the tables
+
+    monkeypatch.setattr(snap, "write_tables", crash_after_the_first_table)
+    with pytest.raises(KeyboardInterrupt):
+        main([str(tmp_path / "new"), str(tmp_path / "snap")])
+    copy = ResultStore(tmp_path / "snap")
+    assert len(copy.trials()) == 5 and set(copy.iterations()["trial_id"]) == set(copy.trials()["trial_id"])
+    monkeypatch.setattr(snap, "write_tables", real)
+    assert main([str(tmp_path / "new"), str(tmp_path / "snap")]) == 0
+    assert len(copy.trials()) == 15 and (tmp_path / "snap" / "grid.yaml").read_text() == "name: new\n"
+    assert (tmp_path / "snap" / "likelihood" / "lego.csv").read_text() == "a\n1\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["new", "old", "snap"]  # no staging left
+
+
+def test_a_snapshot_names_the_unreadable_parts_it_left_out_and_so_does_its_report(tmp_path, capsys):
+    import json
+
+    from orchestrator.aggregate import build_report
+    from orchestrator.report.results import read_results
+
+    rows = trial_rows(datasets=("lego",))
+    write_results(tmp_path / "src", rows[:5])
+    write_results(tmp_path / "src", rows[5:10])
+    part = sorted((tmp_path / "src" / "trials").glob("part-*.parquet"))[0]
+    part.write_bytes(part.read_bytes()[:100])
+    assert main([str(tmp_path / "src"), str(tmp_path / "snap")]) == 0
+    assert str(part) in capsys.readouterr().err
+    assert list(json.loads((tmp_path / "snap" / "snapshot.json").read_text())["unreadable"]) == [str(part)]
+    notes = build_report(read_results(tmp_path / "snap")).notes
+    assert any(str(part) in note for note in notes)

@@ -6,11 +6,19 @@ failed attempts never count, and a trial with no `ok` attempt is reported as fai
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
+import pyarrow.fs as pafs
 from orchestrator.storage import ResultStore, local_path, read_file
+
+KEY_COLUMNS = ("trial_id", "dataset", "sampler", "mode", "status")  # a row without one cannot be placed in a table
+
+
+class NotResults(ValueError):
+    """A location that is not a results location (missing, a file, no trials/ or grid.yaml)."""
 
 
 @dataclass
@@ -22,11 +30,14 @@ class Results:
     likelihood: pd.DataFrame  # the likelihood study's rows (likelihood/*.csv), with `source`
     grid_text: str | None  # the launched grid (grid.yaml), if present
     unreadable: dict[str, str] = field(default_factory=dict)  # part files skipped -> why
+    warnings: list[str] = field(default_factory=list)  # what else was left out, one line each
 
 
 def read_results(location: str | Path) -> Results:
     store = ResultStore(location)
-    latest = store.trials()
+    check_location(store)
+    warnings = []
+    latest = without_null_keys(store.trials(), warnings)
     ok = latest["status"] == "ok"
     trials = latest[ok].reset_index(drop=True)
     iterations = store.iterations()
@@ -38,15 +49,53 @@ def read_results(location: str | Path) -> Results:
         iterations=iterations.sort_values(["trial_id", "iteration"]).reset_index(drop=True),
         failed=latest[~ok].reset_index(drop=True),
         likelihood=read_likelihood(directory / "likelihood") if directory else pd.DataFrame(),
-        grid_text=read_text(store, "grid.yaml"),
+        grid_text=read_text(store, "grid.yaml", warnings),
         unreadable=store.unreadable,
+        warnings=warnings + snapshot_left_out(store, warnings),
     )
 
 
-def read_text(store: ResultStore, name: str) -> str | None:
-    """A text file at the top of the results location, or None where there is none."""
-    data = read_file(store.fs, store.path(name), missing_ok=True)
-    return None if data is None else data.decode()
+def check_location(store: ResultStore) -> None:
+    """NotResults unless the location is a folder with trials/ or grid.yaml (what a launch or a
+    snapshot makes): a mistyped path must not give an empty report."""
+    info = store.fs.get_file_info(store.root)
+    if info.type != pafs.FileType.Directory:
+        what = "does not exist" if info.type == pafs.FileType.NotFound else "is not a folder"
+        raise NotResults(f"{store.location} {what}: not a results location")
+    if all(store.fs.get_file_info(store.path(name)).type == pafs.FileType.NotFound for name in ("trials", "grid.yaml")):
+        raise NotResults(f"{store.location} has no trials/ and no grid.yaml: not a results location")
+
+
+def without_null_keys(trials: pd.DataFrame, warnings: list[str]) -> pd.DataFrame:
+    """``trials`` less the rows lacking a key column (a damaged part), each counted in ``warnings``."""
+    bad = trials[list(KEY_COLUMNS)].isna().any(axis=1) if len(trials) else pd.Series(dtype=bool)
+    if bad.any():
+        empty = [c for c in KEY_COLUMNS if trials.loc[bad, c].isna().any()]
+        warnings.append(f"{int(bad.sum())} trial row(s) with no {', '.join(empty)} left out (a damaged part file?)")
+    return trials[~bad].reset_index(drop=True) if len(trials) else trials
+
+
+def read_text(store: ResultStore, name: str, warnings: list[str]) -> str | None:
+    """A UTF-8 text file at the top of the results location, or None where there is none, or
+    where it cannot be read as text (said in ``warnings``)."""
+    try:
+        data = read_file(store.fs, store.path(name), missing_ok=True)
+        return None if data is None else data.decode()
+    except (OSError, UnicodeDecodeError) as error:
+        warnings.append(f"{name} of the results cannot be read ({type(error).__name__}: {error}): "
+                        "the report goes without the launched grid")
+        return None
+
+
+def snapshot_left_out(store: ResultStore, warnings: list[str]) -> list[str]:
+    """The part files a snapshot (``orchestrator.snapshot``'s ``snapshot.json``) could not read in its sources."""
+    text = read_text(store, "snapshot.json", warnings)
+    try:
+        left_out = json.loads(text)["unreadable"] if text else {}
+    except (ValueError, KeyError, TypeError):
+        return ["snapshot.json of the results is not what orchestrator.snapshot writes"]
+    return [f"Unreadable part file of a source, left out of this snapshot: {path}: {why}"
+            for path, why in sorted(dict(left_out).items())]
 
 
 def read_likelihood(directory: Path) -> pd.DataFrame:
