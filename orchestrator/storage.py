@@ -38,6 +38,25 @@ from nerfloc_core.files import atomic_path
 from orchestrator.records import ITERATIONS_SCHEMA, TRIALS_SCHEMA
 
 TABLES = {"trials": TRIALS_SCHEMA, "iterations": ITERATIONS_SCHEMA}
+# Columns every part file of a table has had from the start (later ones may be absent from old parts).
+REQUIRED = {"trials": ("trial_id", "dataset", "sampler", "mode", "status", "attempt_id", "finished_at"),
+            "iterations": ("trial_id", "iteration", "attempt_id")}
+
+
+def check_schema(found: pa.Schema, table: str) -> None:
+    """ValueError unless a part file's schema is one its table has had: every column a column of
+    ``TABLES[table]`` with its type, the ``REQUIRED`` ones present. Parquet's page checksums do not
+    cover the footer: a flipped bit in a column name would otherwise read as a column of nulls."""
+    expected = TABLES[table]
+    for column in found:
+        at = expected.get_field_index(column.name)
+        if at < 0:
+            raise ValueError(f"footer: column {column.name!r} is not one of the {table} table's (a damaged footer?)")
+        if not column.type.equals(expected.field(at).type):
+            raise ValueError(f"footer: column {column.name!r} is {column.type}, not {expected.field(at).type}")
+    missing = [name for name in REQUIRED[table] if found.get_field_index(name) < 0]
+    if missing:
+        raise ValueError(f"footer: no column {missing[0]!r} (a damaged footer?)")
 
 
 class LaunchLocked(RuntimeError):
@@ -150,13 +169,15 @@ class ResultStore:
     def read(self, table: str) -> pa.Table:
         """Every row of a table as written (duplicates included); empty if nothing is written yet.
         A part file that cannot be read whole (truncated, empty, a page checksum that does not
-        match) is skipped and recorded in ``unreadable``."""
+        match, a footer whose columns are not the table's: ``check_schema``) is skipped and
+        recorded in ``unreadable``."""
         tables = []
         for part in self.parts(table):
             try:
+                check_schema(pq.read_schema(part, filesystem=self.fs), table)
                 tables.append(pq.read_table(part, filesystem=self.fs, schema=TABLES[table],
                                             page_checksum_verification=True))
-            except (pa.ArrowException, OSError) as error:
+            except (pa.ArrowException, OSError, ValueError) as error:
                 self.unreadable[part] = f"{type(error).__name__}: {error}".splitlines()[0][:300]
         return pa.concat_tables(tables) if tables else TABLES[table].empty_table()
 

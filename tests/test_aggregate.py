@@ -330,3 +330,33 @@ def test_several_resamplers_are_shown_apart_and_rows_without_one_count_as_the_pa
     assert list(data.index) == ["MSERrand", "MSERrand / mcl", "Cannyrand"]
     assert data.loc["MSERrand / mcl", "mean_error_pct"] == 1.0
     assert data.loc["MSERrand", "n_trials"] == len(mcl)
+
+
+def test_rows_with_no_sampler_dataset_or_mode_are_left_out_and_reported(tmp_path):
+    rows = trial_rows(datasets=("lego",))[:20]
+    damaged = [{**rows[0], "trial_id": "t-null", "attempt_id": "n1", "sampler": None},
+               {**rows[1], "trial_id": "t-null2", "attempt_id": "n2", "dataset": None, "mode": None}]
+    write_results(tmp_path, rows + damaged)
+    results = read_results(tmp_path)
+    assert len(results.trials) == len(rows)
+    report = build_report(results)
+    assert any("2 trial row(s) with no dataset, sampler, mode left out" in note for note in report.notes)
+
+
+@pytest.mark.parametrize("grid_yaml", [b"name: caf\xe9\n", None])
+def test_a_grid_yaml_that_is_not_text_or_a_folder_gives_a_report_without_the_grid(tmp_path, grid_yaml):
+    write_results(tmp_path, trial_rows(datasets=("lego",))[:10])
+    if grid_yaml is None:
+        (tmp_path / "grid.yaml").mkdir()
+    else:
+        (tmp_path / "grid.yaml").write_bytes(grid_yaml)
+    report = build_report(read_results(tmp_path))
+    assert report.grid_text is None and any("grid.yaml of the results cannot be read" in n for n in report.notes)
+
+
+def test_aggregate_of_a_missing_path_or_a_file_is_not_a_results_location(tmp_path):
+    (tmp_path / "file").write_text("x")
+    for location in (tmp_path / "nonexistent", tmp_path / "file", tmp_path):
+        with pytest.raises(SystemExit, match="not a results location"):
+            main([str(location), "--out", str(tmp_path / "report")])
+    assert not (tmp_path / "report").exists()

@@ -147,3 +147,37 @@ def test_a_flipped_bit_in_a_data_page_is_detected(tmp_path):
     data[at] ^= 1  # its lowest mantissa bit: a plausible value, 1.2345678901000002
     part.write_bytes(bytes(data))
     assert store.trials().empty and "checksum" in store.unreadable[str(part)].lower()
+
+
+@pytest.mark.parametrize("column", ["error_pct", "sampler", "trial_id"])
+def test_a_flipped_bit_in_a_footer_column_name_makes_the_part_unreadable_and_quarantined(tmp_path, column):
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    for trial_id in ("flipped", "fine"):
+        attempt = row(trial_id, sampler="rand", dataset="lego", mode="pixel")
+        store.write([attempt], [{"trial_id": trial_id, "iteration": 1, "attempt_id": attempt["attempt_id"]}])
+    parts = {pd.read_parquet(p)["trial_id"][0]: p for p in (tmp_path / "results" / "trials").glob("*.parquet")}
+    part = parts["flipped"]
+    data = bytearray(part.read_bytes())
+    footer = len(data) - 8 - int.from_bytes(data[-8:-4], "little")
+    at = data.find(bytes([len(column)]) + column.encode(), footer)  # its schema name (no page checksum covers it)
+    data[at + 1] ^= 1
+    part.write_bytes(bytes(data))
+    assert list(store.trials()["trial_id"]) == ["fine"]
+    assert "footer" in store.unreadable[str(part)]
+    assert len(store.quarantine()) == 1 and store.finished_ids() == {"fine"}  # its trial runs again
+    assert (tmp_path / "results" / "quarantine" / "trials" / part.name).exists()
+
+
+def test_a_part_written_before_a_column_existed_still_reads(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from orchestrator.storage import TABLES
+
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    old = TABLES["trials"].remove(TABLES["trials"].get_field_index("resampler"))
+    pq.write_table(pa.Table.from_pylist([row("old", sampler="rand", dataset="lego", mode="pixel")], schema=old),
+                   tmp_path / "results" / "trials" / "part-old.parquet")
+    assert list(store.trials()["trial_id"]) == ["old"] and not store.unreadable
