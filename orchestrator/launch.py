@@ -13,6 +13,7 @@ import os
 import sys
 import time
 import uuid
+from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -238,20 +239,21 @@ def run(plan: Plan, args: argparse.Namespace) -> int:
 
     store = ResultStore(plan.results)
     launch_id = f"{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}-{uuid.uuid4().hex[:6]}"
-    try:
-        store.check_writable()
-    except OSError as error:
-        print(f"error: cannot write results to {store.location}: {error}", file=sys.stderr)
-        return EXIT_RESULTS_UNWRITABLE
-    try:
-        with store.lock(launch_id):
+    with ExitStack() as held:
+        try:
+            store.check_writable()
+            held.enter_context(store.lock(launch_id))
+        except LaunchLocked as error:
+            print(f"error: {error}", file=sys.stderr)
+            return EXIT_LOCKED
+        except OSError as error:
+            print(f"error: cannot write results to {store.location}: {error}", file=sys.stderr)
+            return EXIT_RESULTS_UNWRITABLE
+        try:
             return run_locked(plan, args, store, launch_id)
-    except LaunchLocked as error:
-        print(f"error: {error}", file=sys.stderr)
-        return EXIT_LOCKED
-    except LaunchError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return error.code
+        except LaunchError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return error.code
 
 
 def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> int:
@@ -290,10 +292,13 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
 def trials_to_run(plan: Plan, args: argparse.Namespace, store) -> list[TrialSpec]:
     """Prepare the results location (folders, quarantine, grid.yaml) and say what is left to run:
     the plan's trials less those done (and failed ones, unless --retry-failed) and missing datasets'."""
-    store.makedirs()
-    for line in store.quarantine():
-        print(f"warning: unreadable part file set aside in quarantine/, its trials run again: {line}", file=sys.stderr)
-    store.write_text("grid.yaml", plan.grid_text)
+    try:
+        store.makedirs()
+        for line in store.quarantine():
+            print(f"warning: unreadable part file set aside in quarantine/, its trials run again: {line}", file=sys.stderr)
+        store.write_text("grid.yaml", plan.grid_text)
+    except OSError as error:
+        raise LaunchError(f"cannot write results to {store.location}: {error}", EXIT_RESULTS_UNWRITABLE) from error
     done = store.finished_ids(args.retry_failed)
     todo = [t for t in plan.trials if t.trial_id not in done and t.dataset.name not in set(plan.missing)]
     print(f"grid {plan.grid.name}: {len(plan.trials)} trials, {len(plan.trials) - len(todo)} already done or skipped, "

@@ -18,6 +18,7 @@ last ``ok`` attempt wins, else the last attempt.
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import json
 import os
@@ -135,16 +136,30 @@ class ResultStore:
             self.fs.create_dir(self.path(table), recursive=True)
 
     def check_writable(self) -> None:
-        """Make the tables' folders and write (then delete) a file there; OSError says why not."""
+        """Make the tables' folders and write (then delete) a 64 KiB file at the top and in each
+        table's folder (a full disk fails it, as a top folder that cannot be written where
+        ``trials/`` can); OSError says why not."""
         self.makedirs()
-        probe = self.path("trials", f".write-test-{uuid.uuid4().hex}")
-        with self.fs.open_output_stream(probe) as stream:
-            stream.write(b"")
-        self.fs.delete_file(probe)
+        for folder in ((), *((table,) for table in TABLES)):
+            probe = self.path(*folder, f".write-test-{uuid.uuid4().hex}")
+            try:
+                with self.fs.open_output_stream(probe) as stream:
+                    stream.write(bytes(65536))
+            finally:
+                if self.fs.get_file_info(probe).type != pafs.FileType.NotFound:
+                    self.fs.delete_file(probe)
 
     def write_text(self, name: str, text: str) -> None:
-        with self.fs.open_output_stream(self.path(name)) as stream:
-            stream.write(text.encode())
+        """Write the file ``name`` at the top of the location so that it appears whole; locally a
+        symbolic link there is replaced, never followed (its target is left alone)."""
+        with published(self.fs, self.path(name)) as target:
+            if not is_local(self.fs):
+                with self.fs.open_output_stream(target) as stream:
+                    stream.write(text.encode())
+                return
+            fd = os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+            with os.fdopen(fd, "wb") as stream:
+                stream.write(text.encode())
 
     def write(self, trial_rows: list[dict], iteration_rows: list[dict]) -> None:
         """Append one part file per table: iterations first, so a visible trial has its iterations."""
@@ -257,15 +272,28 @@ class LocalLock:
         self.path, self.launch_id, self.where, self._fd = path, launch_id, where, None
 
     def __enter__(self):
+        """The lock, or LaunchLocked naming its holder, or OSError (the lock file cannot be made or
+        written: a folder at its name, a symbolic link (never followed), a full disk...)."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+        except OSError as error:
+            if error.errno == errno.ELOOP:
+                raise OSError(error.errno, "the launch lock is a symbolic link, never followed: remove it",
+                              str(self.path)) from None
+            raise
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            owner = read_owner(os.read(fd, 65536))
             os.close(fd)
-            raise LaunchLocked(locked_message(self.where, read_owner(self.path.read_text()))) from None
-        os.ftruncate(fd, 0)
-        os.write(fd, json.dumps(owner_record(self.launch_id)).encode())
+            raise LaunchLocked(locked_message(self.where, owner)) from None
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, json.dumps(owner_record(self.launch_id)).encode())
+        except OSError:
+            os.close(fd)
+            raise
         self._fd = fd
         return self
 

@@ -282,3 +282,63 @@ def test_real_data_grid_trains_each_field_once_and_later_launches_find_them(tmp_
     assert "field: grid, to train: none" in plan.stdout and "(2 trials already done)" in plan.stdout, plan.stdout
     fresh = run(*args, "--results", str(tmp_path / "second"), "--dry-run", "--set=field.train.steps=11")
     assert "to train: lego, fern" in fresh.stdout and "(0 trials already done)" in fresh.stdout
+
+
+def launch_plan(tmp_path, results):
+    from orchestrator.launch import make_plan, parse_args
+
+    args = parse_args([str(small_grid(tmp_path, str(results), samplers=["rand"], modes=["pixel"], n_poses=[10],
+                                      seeds=[0])), "--no-mlflow", "--no-progress", "--no-aggregate"])
+    return make_plan(args), args
+
+
+def test_a_lock_or_grid_yaml_that_is_a_symlink_is_never_followed(tmp_path, capsys):
+    from orchestrator.launch import run as run_launch
+    from orchestrator.launch import trials_to_run
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    results = tmp_path / "results"
+    results.mkdir()
+    (results / "LOCK").symlink_to(victim)
+    plan, args = launch_plan(tmp_path, results)
+    assert run_launch(plan, args) == 7
+    assert "symbolic link" in capsys.readouterr().err and victim.read_text() == "precious\n"
+    (results / "LOCK").unlink()
+    (results / "grid.yaml").symlink_to(victim)
+    store = ResultStore(results)
+    with store.lock("L"):
+        trials_to_run(plan, args, store)
+    assert victim.read_text() == "precious\n"
+    assert not (results / "grid.yaml").is_symlink() and (results / "grid.yaml").read_text() == plan.grid_text
+
+
+def test_a_lock_that_is_a_folder_an_unwritable_top_or_a_full_disk_exit_7_with_the_os_error(tmp_path, monkeypatch,
+                                                                                           capsys):
+    import errno
+
+    from orchestrator import storage
+    from orchestrator.launch import run as run_launch
+
+    (tmp_path / "a" / "LOCK").mkdir(parents=True)
+    plan, args = launch_plan(tmp_path, tmp_path / "a")
+    assert run_launch(plan, args) == 7 and "Is a directory" in capsys.readouterr().err
+    real_open, real_write = os.open, os.write
+
+    def no_permission(path, *rest):
+        if str(path).endswith("LOCK"):
+            raise PermissionError(errno.EACCES, "Permission denied", str(path))
+        return real_open(path, *rest)
+
+    monkeypatch.setattr(storage.os, "open", no_permission)  # the top folder refuses new files; trials/ does not
+    plan, args = launch_plan(tmp_path, tmp_path / "b")
+    assert run_launch(plan, args) == 7 and "Permission denied" in capsys.readouterr().err
+    monkeypatch.setattr(storage.os, "open", real_open)
+
+    def disk_full(fd, data):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(storage.os, "write", disk_full)
+    plan, args = launch_plan(tmp_path, tmp_path / "c")
+    assert run_launch(plan, args) == 7 and "No space left on device" in capsys.readouterr().err
+    monkeypatch.setattr(storage.os, "write", real_write)
