@@ -20,6 +20,7 @@ import hashlib
 import inspect
 import itertools
 import json
+import math
 from collections.abc import Hashable
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,6 +49,9 @@ MAX_GRID_BYTES = 1_000_000  # a grid file is a few kB; the full grid is under 2 
 MAX_RAYS_PER_ITERATION, MAX_PTS = 2**24, 4096
 STALL_SECONDS = 600.0  # a launch in which no worker was placed and no call returned for this long says why
 MAX_GRID_NODES = 100_000  # YAML nodes of a grid with its aliases expanded (an alias bomb expands to billions)
+MAX_TRIALS = 200_000  # trials of one grid, counted before any is made (the paper's full grid has 17,820)
+MAX_NAME = 100  # characters of a grid's or a dataset's name: it becomes folder names (<dataset>-<field key>/)
+MAX_SEED = 2**32  # seeds are below it (numpy's SeedSequence takes any; a Parquet int64 column does not)
 
 
 def not_only_dots(name: str) -> str:
@@ -96,7 +100,7 @@ class Strict(BaseModel):
 class DatasetSpec(Strict):
     """One scene: its name, format, and folder relative to the data root (default per format)."""
 
-    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+    name: Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-z0-9_.-]+$")]
     format: Literal["blender", "llff", "nerfstudio", "procedural"]
     path: str | None = None
     resamplers: Annotated[list[Literal[RESAMPLERS]], Field(min_length=1)] | None = None  # over the grid's
@@ -180,7 +184,7 @@ class MlflowSpec(Strict):
 class Grid(Strict):
     """A whole grid file."""
 
-    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+    name: Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-z0-9_.-]+$")]
     description: str = ""
     data_root: str | None = None
     datasets: Annotated[list[DatasetSpec], Field(min_length=1)]
@@ -189,7 +193,7 @@ class Grid(Strict):
     n_poses: Annotated[list[PositiveInt], Field(min_length=1)]
     n_pixels: Annotated[list[PositiveInt], Field(min_length=1)]
     n_pts: Annotated[list[PositiveInt], Field(min_length=1)]
-    seeds: Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=1)]
+    seeds: Annotated[list[Annotated[int, Field(ge=0, lt=MAX_SEED)]], Field(min_length=1)]
     resamplers: Annotated[list[Literal[RESAMPLERS]], Field(min_length=1)] | None = None  # default: the paper's
     iterations: int = TrialConfig.model_fields["iterations"]  # TrialConfig's default and check
     sigma_e: float = TrialConfig.model_fields["sigma_e"]
@@ -231,6 +235,21 @@ class Grid(Strict):
                 raise ValueError(f"dataset {dataset.name!r} is forward-facing: resamplers {wrong} work on object "
                                  "scenes only (give it 'resamplers' of its own)")
         return self
+
+    @model_validator(mode="after")
+    def _not_too_many_trials(self):
+        count = trial_count(self)
+        if count > MAX_TRIALS:
+            axes = " x ".join(f"{len(getattr(self, a))} {a}" for a in AXES)
+            raise ValueError(f"the axes make {count:,} trials ({axes}, per dataset and resampler), more than the "
+                             f"limit {MAX_TRIALS:,}: split the grid")
+        return self
+
+
+def trial_count(grid: Grid) -> int:
+    """The number of trials ``expand`` makes, from the axes' lengths alone (nothing expanded)."""
+    per_dataset = math.prod(len(getattr(grid, a)) for a in AXES)
+    return sum(per_dataset * len(dataset_resamplers(grid, d)) for d in grid.datasets)
 
 
 def dataset_resamplers(grid: Grid, dataset: DatasetSpec) -> list[str | None]:

@@ -357,12 +357,19 @@ def stop(recorder: Recorder | None, tracker, status: str) -> None:
     """Write what the recorder holds, close the MLflow run with ``status``, stop Ray."""
     import ray
 
-    if recorder:
-        recorder.close()
-    if tracker:
-        tracker.close(timeout=60.0, status=status)
-    if ray.is_initialized():
-        ray.shutdown()
+    try:
+        if recorder:
+            recorder.close()
+    except BaseException:
+        status = "FAILED"
+        raise
+    finally:
+        try:
+            if tracker:
+                tracker.close(timeout=60.0, status=status)
+        finally:
+            if ray.is_initialized():
+                ray.shutdown()
 
 
 def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: float) -> None:

@@ -15,6 +15,7 @@ import time
 import uuid
 from pathlib import Path
 
+import pyarrow as pa
 from tqdm import tqdm
 
 from orchestrator import records
@@ -76,15 +77,32 @@ class Recorder:
             self.flush()
 
     def flush(self) -> None:
-        try:
-            self.store.write(self.trials, self.iterations)
-        except OSError as error:  # keep this launch's results: write them elsewhere from now on
-            self.store = self.fallback_store(error)
-            self.store.write(self.trials, self.iterations)
-        for row, iterations in self.unlogged if self.tracker else []:
+        written = self.write(self.unlogged)
+        for row, iterations in written if self.tracker else []:
             self.tracker.log(row, iterations)
         self.trials, self.iterations, self.unlogged = [], [], []
         self.last_flush = time.monotonic()
+
+    def write(self, finished: list[tuple[dict, list[dict]]]) -> list[tuple[dict, list[dict]]]:
+        """Write ``finished`` (trials rows with their iterations rows) as one part file; where a
+        row cannot be stored (a value its column cannot hold), each trial alone, leaving out (with a
+        warning) only those that cannot. Returns what was written."""
+        try:
+            self.write_rows([row for row, _ in finished], [it for _, its in finished for it in its])
+            return finished
+        except (ValueError, TypeError, OverflowError, pa.ArrowException) as error:
+            if len(finished) > 1:
+                return [kept for one in finished for kept in self.write([one])]
+            self.warn(f"trial {finished[0][0]['trial_id']} cannot be recorded ({type(error).__name__}: {error}); "
+                      "it is not saved and runs again at the next launch")
+            return []
+
+    def write_rows(self, trials: list[dict], iterations: list[dict]) -> None:
+        try:
+            self.store.write(trials, iterations)
+        except OSError as error:  # keep this launch's results: write them elsewhere from now on
+            self.store = self.fallback_store(error)
+            self.store.write(trials, iterations)
 
     def fallback_store(self, error: OSError):
         """A results location in the working directory (else the temporary one) for the rest of the launch."""

@@ -56,6 +56,13 @@ MALFORMED = {
     "wrong type": (changed(n_pixels=["many"]), "n_pixels.0: Input should be a valid integer"),
     "non-positive pose count": (changed(n_poses=[0, 5]), "n_poses.0: Input should be greater than 0"),
     "repeated axis value": (changed(seeds=[0, 0]), "seeds: Value error, repeated values ['0']"),
+    "seed past 2**32": (changed(seeds=[0, 2**64 - 1]), "seeds.1: Input should be less than 4294967296"),
+    "axis-product bomb": (changed(samplers=["rand", "ORB"], n_poses=list(range(5, 45)), n_pixels=list(range(1, 41)),
+                                  n_pts=list(range(1, 41)), seeds=list(range(40))),
+                          "the axes make 10,240,000 trials (2 samplers x 2 modes x 40 n_poses x 40 n_pixels x "
+                          "40 n_pts x 40 seeds, per dataset and resampler), more than the limit 200,000"),
+    "dataset name too long": (changed(datasets=[{"name": "p" * 300, "format": "procedural"}]),
+                              "datasets.0.name: String should have at most 100 characters"),
     "unknown dataset format": (changed(datasets=[{"name": "lego", "format": "colmap"}]), "datasets.0.format"),
     "absolute dataset path": (changed(datasets=[{"name": "lego", "format": "blender", "path": "/data/lego"}]),
                               "must be relative to the data root"),

@@ -342,3 +342,23 @@ def test_a_lock_that_is_a_folder_an_unwritable_top_or_a_full_disk_exit_7_with_th
     plan, args = launch_plan(tmp_path, tmp_path / "c")
     assert run_launch(plan, args) == 7 and "No space left on device" in capsys.readouterr().err
     monkeypatch.setattr(storage.os, "write", real_write)
+
+
+def test_a_row_the_tables_cannot_hold_is_left_out_with_a_warning_and_the_rest_is_written(tmp_path, capsys):
+    from dataclasses import replace
+
+    from orchestrator.placement import Pending
+    from orchestrator.recorder import Recorder
+
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    specs = expand(load_grid(small_grid(tmp_path, str(tmp_path / "results"))))[:3]
+    specs[1] = replace(specs[1], params={**specs[1].params, "seed": 2**64 - 1})  # no int64 holds it
+    recorder = Recorder(store, None, "launch-1", "exact", 3, progress=False)
+    for spec in specs:
+        outcome = {"trial_id": spec.trial_id, "status": "ok", "error_message": None, "iterations": [],
+                   "metrics": {"error_pct": 1.0, "forward_passes": 10}}
+        recorder.add(spec, Pending(spec.trial_id, spec.field_key, spec.params, 1), outcome)
+    recorder.close()
+    assert sorted(store.trials()["trial_id"]) == sorted([specs[0].trial_id, specs[2].trial_id])
+    assert f"trial {specs[1].trial_id} cannot be recorded (OverflowError" in capsys.readouterr().err
