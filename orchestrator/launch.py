@@ -89,8 +89,13 @@ def make_plan(args: argparse.Namespace) -> Plan:
     # --data-root, else $NERFLOC_DATA_ROOT, else the grid's data_root, else ./data
     data_root = str(resolve_data_root(args.data_root or os.environ.get(DATA_ROOT_ENV) or grid.data_root).resolve())
     missing = [d.name for d in grid.datasets if d.folder and not (Path(data_root) / d.folder).is_dir()]
+    results = args.results or grid.results.dir or f"results/{grid.name}"
+    for what, location in (("results", results), ("models", args.models or grid.results.models)):
+        if str(location).lower().startswith("memory://"):
+            raise LaunchError(f"{what} location {location} is in the launch's own memory: it would vanish when the "
+                              "launch ends; give a path or a persistent URI (file://, s3://, gs://, hdfs://)")
     return Plan(grid=grid, grid_text=yaml.safe_dump(grid.model_dump(), sort_keys=False), trials=expand(grid),
-                missing=missing, data_root=data_root, results=args.results or grid.results.dir or f"results/{grid.name}",
+                missing=missing, data_root=data_root, results=results,
                 models=args.models or grid.results.models)
 
 

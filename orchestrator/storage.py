@@ -198,19 +198,43 @@ class ResultStore:
 
     def quarantine(self) -> list[str]:
         """Move every unreadable part file, with the part of the same name in the other table, to
-        ``quarantine/<table>/`` (never deleted), so that their trials count as not run. Only the
-        holder of the results lock calls this. Returns one line per unreadable file: path and why."""
+        ``quarantine/<table>/`` (never deleted, never over an earlier file there), so that their
+        trials count as not run; so too what a write cut short left: hidden partial files, and
+        iterations parts with no trials part (``write`` makes both). Only the holder of the results
+        lock calls this. Returns one line per file set aside: path and why."""
         self.unreadable.clear()
         for table in TABLES:
             self.read(table)
-        for name in sorted({path.rsplit("/", 1)[-1] for path in self.unreadable}):
-            for table in TABLES:
-                source = self.path(table, name)
-                if self.fs.get_file_info(source).type == pafs.FileType.File:
-                    self.fs.create_dir(self.path("quarantine", table), recursive=True)
-                    self.fs.move(source, self.path("quarantine", table, name))
         found, self.unreadable = self.unreadable, {}
+        trial_names = {path.rsplit("/", 1)[-1] for path in self.parts("trials")}
+        found.update({path: "no trials part of the same name (a write cut short)"
+                      for path in self.parts("iterations") if path.rsplit("/", 1)[-1] not in trial_names})
+        for name in sorted({path.rsplit("/", 1)[-1] for path in found}):
+            self._set_aside(name)
+        for path in self.partial_files():
+            found[path] = "a hidden partial file (a write cut short)"
+            self._set_aside(path.rsplit("/", 1)[-1], tables=(path.rsplit("/", 2)[-2],))
         return [f"{path}: {why}" for path, why in sorted(found.items())]
+
+    def _set_aside(self, name: str, tables=tuple(TABLES)) -> None:
+        """Move ``<table>/name`` of each table that has it to ``quarantine/<table>/``, under a new
+        name where that one is taken there (the same for every table)."""
+        sources = [t for t in tables if self.fs.get_file_info(self.path(t, name)).type == pafs.FileType.File]
+        taken = any(self.fs.get_file_info(self.path("quarantine", t, name)).type != pafs.FileType.NotFound
+                    for t in sources)
+        kept = f"{name}.{utc_now():%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}" if taken else name
+        for table in sources:
+            self.fs.create_dir(self.path("quarantine", table), recursive=True)
+            self.fs.move(self.path(table, name), self.path("quarantine", table, kept))
+
+    def partial_files(self) -> list[str]:
+        """Hidden ``.part-*.partial-<pid>`` files in the tables' folders (a writer killed mid-write)."""
+        found = []
+        for table in TABLES:
+            infos = self.fs.get_file_info(pafs.FileSelector(self.path(table), allow_not_found=True))
+            found += [info.path for info in infos if info.type == pafs.FileType.File
+                      and info.base_name.startswith(".part-") and ".partial-" in info.base_name]
+        return sorted(found)
 
     def trials(self):
         """The trials table as a DataFrame, one row per trial_id (last ok attempt, else last)."""

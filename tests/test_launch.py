@@ -362,3 +362,11 @@ def test_a_row_the_tables_cannot_hold_is_left_out_with_a_warning_and_the_rest_is
     recorder.close()
     assert sorted(store.trials()["trial_id"]) == sorted([specs[0].trial_id, specs[2].trial_id])
     assert f"trial {specs[1].trial_id} cannot be recorded (OverflowError" in capsys.readouterr().err
+
+
+def test_results_in_memory_are_refused_at_start(tmp_path, capsys):
+    from orchestrator.launch import main
+
+    grid = small_grid(tmp_path, str(tmp_path / "results"))
+    assert main([str(grid), "--results", "memory://bucket/tiny", "--no-mlflow"]) == 2
+    assert "in the launch's own memory" in capsys.readouterr().err

@@ -181,3 +181,30 @@ def test_a_part_written_before_a_column_existed_still_reads(tmp_path):
     pq.write_table(pa.Table.from_pylist([row("old", sampler="rand", dataset="lego", mode="pixel")], schema=old),
                    tmp_path / "results" / "trials" / "part-old.parquet")
     assert list(store.trials()["trial_id"]) == ["old"] and not store.unreadable
+
+
+def test_quarantine_never_overwrites_an_earlier_file_of_the_same_name(tmp_path):
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    for content in (b"first garbage", b"second garbage"):
+        (tmp_path / "results" / "trials" / "part-x.parquet").write_bytes(content)
+        assert len(store.quarantine()) == 1
+    kept = sorted(p.read_bytes() for p in (tmp_path / "results" / "quarantine" / "trials").iterdir())
+    assert kept == [b"first garbage", b"second garbage"]
+
+
+def test_what_a_killed_write_left_is_set_aside_at_the_next_start(tmp_path):
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    attempt = row("whole")
+    store.write([attempt], [{"trial_id": "whole", "iteration": 1, "attempt_id": attempt["attempt_id"]}])
+    store.write([row("cut")], [{"trial_id": "cut", "iteration": 1, "attempt_id": "a"}])
+    results = tmp_path / "results"
+    [cut] = [p for p in (results / "trials").glob("*.parquet") if pd.read_parquet(p)["trial_id"][0] == "cut"]
+    cut.rename(cut.with_name(f".{cut.name}.partial-12345"))  # killed while writing its trials part
+    found = store.quarantine()
+    assert len(found) == 2 and all("cut short" in line for line in found)
+    assert sorted(p.name for p in (results / "quarantine" / "iterations").iterdir()) == [cut.name]
+    assert [p.name for p in (results / "quarantine" / "trials").iterdir()] == [f".{cut.name}.partial-12345"]
+    assert [p.name for p in (results / "trials").iterdir()] == [p.name for p in (results / "iterations").iterdir()]
+    assert store.finished_ids() == {"whole"} and store.quarantine() == []
