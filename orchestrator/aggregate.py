@@ -67,6 +67,7 @@ class Report:
 
 def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Report:
     planned = planned_trials(results)
+    results = of_the_grid(results, planned)
     report = Report(run_metadata(results, planned), coverage_notes(results, n_pixels, n_poses), results.grid_text)
     results = replace(results, trials=by_resampler(results.trials))  # rows per resampler where there are several
     trials = results.trials
@@ -200,6 +201,23 @@ def planned_trials(results: Results) -> pd.DataFrame | None:
     except ValueError:
         return None
     return pd.DataFrame([{"trial_id": t.trial_id, **t.params} for t in expand(grid)])
+
+
+def of_the_grid(results: Results, planned: pd.DataFrame | None) -> Results:
+    """Only the trials of the launched grid (grid.yaml), where it is readable: a location relaunched
+    with other settings also holds trials of the earlier ones, which must not share a cell with
+    these; how many were left out goes to the warnings."""
+    if planned is None:
+        return results
+    wanted = set(planned["trial_id"])
+    kept = {name: frame[frame["trial_id"].isin(wanted)].reset_index(drop=True)
+            for name, frame in (("trials", results.trials), ("failed", results.failed), ("iterations", results.iterations))}
+    dropped = len(results.trials) - len(kept["trials"]) + len(results.failed) - len(kept["failed"])
+    if not dropped:
+        return results
+    note = (f"{dropped} trial(s) of other settings left out (launched into this location with another grid than "
+            "its grid.yaml, the latest launch's): the report holds the trials of grid.yaml only")
+    return replace(results, **kept, warnings=results.warnings + [note])
 
 
 def progress_table(results: Results, planned: pd.DataFrame) -> Table:

@@ -360,3 +360,16 @@ def test_aggregate_of_a_missing_path_or_a_file_is_not_a_results_location(tmp_pat
         with pytest.raises(SystemExit, match="not a results location"):
             main([str(location), "--out", str(tmp_path / "report")])
     assert not (tmp_path / "report").exists()
+
+
+def test_a_relaunch_with_other_settings_does_not_mix_trials_in_a_cell(tmp_path):
+    grid_yaml = (REPO / "experiments" / "quickstart.yaml").read_text()
+    planned = [t.trial_id for t in expand(load_grid(REPO / "experiments" / "quickstart.yaml"))]
+    rows = trial_rows(datasets=("procedural",), samplers=["rand"], modes=("pixel",))[:6]
+    ours = [{**row, "trial_id": trial_id} for row, trial_id in zip(rows[:3], planned)]
+    earlier = [{**row, "iterations": 1, "error_pct": 99.0} for row in rows[3:]]  # an earlier grid's trials
+    write_results(tmp_path, ours + earlier, grid_yaml=grid_yaml)
+    report = build_report(read_results(tmp_path))
+    assert report.metadata["trials done"] == f"3 of {len(planned)}"
+    assert int(table(report, "mean_error").data["n_trials"].sum()) == 3
+    assert any("3 trial(s) of other settings left out" in note for note in report.notes)
