@@ -23,8 +23,11 @@ estimate, ``points_per_second``), and the line says so.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import multiprocessing
+import os
 import queue
+import signal
 import time
 from dataclasses import dataclass
 
@@ -34,6 +37,7 @@ import pandas as pd
 from orchestrator.grid import Grid, TrialSpec, train_settings
 
 MIN_FINISHED = 10
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 MAX_BUSY = 15  # at most this many busy processes beside a calibration (a dry run stays light on big machines)
 # Forward passes of the larger calibration trials (2-7 s each on a CPU). A trial's cost per forward
 # pass still grows above 5e6 (BENCHMARKS.md, session 7): lines through 5e6 put a lego seed's 108
@@ -169,17 +173,32 @@ def keep_running(scene: dict, trials: list[dict], ready) -> None:
     from nerfloc_core.localise import TrialConfig, run_trial
     from orchestrator.runner import load_scene_dataset, load_scene_field
 
+    parent = die_with_parent()
     torch.set_num_threads(1)
     try:
         field, dataset = load_scene_field(scene, "cpu"), load_scene_dataset(scene)
         with steady_state():
             run_trial(TrialConfig(**trials[0]), field, dataset)
             ready.put(True)
-            while True:
+            while os.getppid() == parent:  # where the parent-death signal is not there (not Linux)
                 for params in trials:
                     run_trial(TrialConfig(**params), field, dataset)
     finally:  # reached only when a trial fails: terminate() ends the loop without it
         ready.put(False)
+
+
+def die_with_parent() -> int:
+    """Have this process killed when its parent ends, however it ends (a SIGKILLed dry run must
+    not leave it spinning): Linux's ``PR_SET_PDEATHSIG``; exit now if the parent is already gone.
+    Returns the parent's PID."""
+    parent = multiprocessing.parent_process()
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+    if parent is not None and os.getppid() != parent.pid:
+        os._exit(0)
+    return os.getppid()
 
 
 def borrowed_cost(grid: Grid, spec, costs: dict) -> TrialCost | None:

@@ -147,7 +147,8 @@ def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False, 
 
     grid, trials = plan.grid, plan.trials
     total_fp = sum(t.forward_passes for t in trials)
-    slots = workers or grid.resources.workers or max(1, int((os.cpu_count() or 1) / grid.resources.num_cpus))
+    slots = workers or grid.resources.workers or max(1, min(int((os.cpu_count() or 1) / grid.resources.num_cpus),
+                                                            os.cpu_count() or 1))
     device = calibration_device(grid.resources.num_gpus)
     beside = 0 if address or device != "cpu" else min(slots, os.cpu_count() or 1, MAX_BUSY + 1) - 1  # the other local workers a CPU calibration shares the CPU with
     store = ResultStore(plan.results)

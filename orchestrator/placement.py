@@ -123,10 +123,14 @@ def unfit_resources(num_cpus: float, num_gpus: float, train_num_gpus: float) -> 
 
 
 def default_workers(options: dict, total: dict[str, float]) -> int:
-    """As many worker slots as the cluster's resources (``total``) fit."""
+    """As many worker slots as the cluster's resources (``total``) fit, and at most one per CPU
+    (``num_cpus: 0.01`` would otherwise start a hundred torch processes per core)."""
+    cpus = total.get("CPU", 1)
     if options["num_gpus"] > 0:
-        return max(1, int(total.get("GPU", 0) / options["num_gpus"] + 1e-9))
-    return max(1, int(total.get("CPU", 1) / options["num_cpus"] + 1e-9))
+        fit = int(total.get("GPU", 0) / options["num_gpus"] + 1e-9)
+    else:
+        fit = int(cpus / options["num_cpus"] + 1e-9)
+    return max(1, min(fit, int(cpus)))
 
 
 class Scheduler:

@@ -193,3 +193,48 @@ def test_the_calibration_runs_where_the_trials_will(monkeypatch):
     assert calibration_device(0) == "cpu"  # the grid asks for none
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     assert calibration_device(0.25) == "cpu"
+
+
+@pytest.mark.slow
+def test_a_killed_dry_run_leaves_no_busy_process(tmp_path):
+    import signal
+    import time
+
+    code = f"""
+import sys, time
+sys.path.insert(0, {str(REPO)!r}); sys.path.insert(0, {str(REPO / 'tests')!r})
+import multiprocessing
+from test_estimate import GRID
+from orchestrator.estimate import busy_cores
+from orchestrator.fields_cache import scene_for
+from orchestrator.grid import Grid, expand
+if __name__ == "__main__":
+    grid = Grid(**{{**GRID, "datasets": GRID["datasets"][:1]}})
+    scene = scene_for(grid, grid.datasets[0], "unused", {str(tmp_path / 'models')!r})
+    with busy_cores(1, scene, expand(grid)[:1], ready_timeout=120):
+        print(multiprocessing.active_children()[0].pid, flush=True)
+        time.sleep(600)
+"""
+    (tmp_path / "dry.py").write_text(code)
+    parent = subprocess.Popen([sys.executable, str(tmp_path / "dry.py")], stdout=subprocess.PIPE, text=True)
+    child = None
+    try:
+        child = int(parent.stdout.readline())
+        parent.kill()  # SIGKILL: no finally, no terminate() of the busy process
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and alive(child):
+            time.sleep(0.2)
+        assert not alive(child)
+    finally:
+        parent.kill()
+        if child and alive(child):
+            os.kill(child, signal.SIGKILL)
+
+
+def alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie left unreaped counts as gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False

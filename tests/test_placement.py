@@ -101,3 +101,12 @@ def test_a_lost_worker_is_replaced_and_its_trials_run_again():
     assert schedule(fake, trials("a", 3)) == {"a0": ("ok", 1), "a1": ("ok", 2), "a2": ("ok", 1)}
     assert fake.started == ["worker0", "worker1"] and fake.killed[0] == "worker0"
     assert [worker for worker, key, ids in fake.calls if ids == ["a1"]] == ["worker0", "worker1"]
+
+
+def test_the_default_worker_count_is_at_most_one_per_cpu():
+    from orchestrator.placement import default_workers
+
+    assert default_workers({"num_cpus": 0.01, "num_gpus": 0}, {"CPU": 2.0}) == 2
+    assert default_workers({"num_cpus": 0.5, "num_gpus": 0}, {"CPU": 16.0}) == 16
+    assert default_workers({"num_cpus": 2, "num_gpus": 0}, {"CPU": 16.0}) == 8
+    assert default_workers({"num_cpus": 1, "num_gpus": 0.25}, {"CPU": 2.0, "GPU": 1.0}) == 2
