@@ -216,18 +216,63 @@ def check_cluster_auth(allow_no_auth: bool) -> None:
                           "can run code on it; unset RAY_AUTH_MODE (token is the default) or pass --allow-no-auth")
 
 
+HEAD_CONNECT_SECONDS = 10.0  # how long a launch waits to reach an --address head before it gives up
+
+
 def start_ray(address: str | None) -> None:
+    """Join the cluster at ``address``, or start a local Ray on loopback only whose session folder
+    (sockets, logs) is private to this user; LaunchError (exit 1) where Ray cannot be reached or
+    does not start."""
     import ray
     from ray._private.services import resolve_ip_for_localhost
 
     if address:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        check_reachable(address)
+        init_ray(ray, address=address, include_dashboard=False, log_to_driver=False)
         return
     # always a new local Ray (never a cluster someone else started on this machine), on loopback only
     if resolve_ip_for_localhost("127.0.0.1") != "127.0.0.1":
         raise LaunchError(f"a local Ray would listen on {resolve_ip_for_localhost('127.0.0.1')}, not 127.0.0.1 only: "
                           f"{RAY_LOOPBACK_ENV}=0 must be set before ray is imported (launch.main does this)", 1)
-    ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+    init_ray(ray, address="local", include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False,
+             _temp_dir=private_temp_dir())
+
+
+def init_ray(ray, **options) -> None:
+    try:
+        ray.init(**options)
+    except Exception as error:  # Ray's own failures (a node that timed out starting, ...) come as many types
+        last = (str(error).strip().splitlines() or [""])[-1]
+        raise LaunchError(f"Ray did not start: {type(error).__name__}: {last}", 1) from error
+
+
+def check_reachable(address: str) -> None:
+    """LaunchError unless something answers at the head's ``host:port`` within HEAD_CONNECT_SECONDS
+    (``ray.init`` itself waits for ever for a head that is not there)."""
+    import socket
+
+    host, _, port = address.split("://")[-1].rpartition(":")
+    if not host or not port.isdigit():
+        return  # "auto" and the like: Ray finds the head itself
+    try:
+        socket.create_connection((host, int(port)), timeout=HEAD_CONNECT_SECONDS).close()
+    except OSError as error:
+        raise LaunchError(f"cannot reach the Ray head at {address} within {HEAD_CONNECT_SECONDS:g} s "
+                          f"({error.strerror or error}): is `ray start --head` running there?", 1) from error
+
+
+def private_temp_dir() -> str:
+    """A new folder only this user can enter (``mkdtemp``: 0700), short enough for the Unix socket
+    paths Ray makes under it, deleted at exit: Ray's default ``/tmp/ray`` session folders are
+    world-writable, so another user could replace the launch's sockets."""
+    import atexit
+    import shutil
+    import tempfile
+
+    base = tempfile.gettempdir()
+    folder = tempfile.mkdtemp(prefix="nerfloc-ray-", dir=base if len(base) <= 40 else "/tmp")
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)  # registered before ray.init: runs after Ray's own
+    return folder
 
 
 def check_resources(grid: Grid) -> None:

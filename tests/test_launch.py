@@ -370,3 +370,46 @@ def test_results_in_memory_are_refused_at_start(tmp_path, capsys):
     grid = small_grid(tmp_path, str(tmp_path / "results"))
     assert main([str(grid), "--results", "memory://bucket/tiny", "--no-mlflow"]) == 2
     assert "in the launch's own memory" in capsys.readouterr().err
+
+
+def test_an_unreachable_head_fails_after_a_bounded_wait_with_a_message(tmp_path, capsys):
+    from orchestrator.launch import run as run_launch
+
+    plan, args = launch_plan(tmp_path, tmp_path / "results")
+    args.address = "127.0.0.1:1"  # nothing listens there
+    started = time.monotonic()
+    assert run_launch(plan, args) == 1
+    assert time.monotonic() - started < 30
+    assert "cannot reach the Ray head at 127.0.0.1:1" in capsys.readouterr().err
+
+
+def test_a_ray_that_does_not_start_gives_a_message_not_a_traceback(tmp_path, monkeypatch, capsys):
+    import ray
+
+    from orchestrator.launch import run as run_launch
+
+    def timed_out(**options):
+        raise Exception("Traceback line\nThe current node timed out during startup.")
+
+    monkeypatch.setattr(ray, "init", timed_out)
+    monkeypatch.setattr(ray._private.services, "resolve_ip_for_localhost", lambda ip: ip)  # as launch.main sets up
+    plan, args = launch_plan(tmp_path, tmp_path / "results")
+    assert run_launch(plan, args) == 1
+    assert "error: Ray did not start: Exception: The current node timed out during startup." in capsys.readouterr().err
+
+
+def test_a_local_ray_gets_a_session_folder_only_its_user_can_enter(monkeypatch):
+    import stat
+
+    import ray
+
+    from orchestrator.launch import start_ray
+
+    seen = {}
+    monkeypatch.setattr(ray, "init", lambda **options: seen.update(options))
+    monkeypatch.setattr(ray._private.services, "resolve_ip_for_localhost", lambda ip: ip)  # as launch.main sets up
+    start_ray(None)
+    folder = seen["_temp_dir"]
+    info = os.stat(folder)
+    assert stat.S_IMODE(info.st_mode) == 0o700 and info.st_uid == os.getuid()
+    assert len(folder) + len("/session_2026-12-18_14-16-29_123456_123456/sockets/plasma_store") < 107  # sun_path
