@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 import uuid
@@ -39,6 +40,48 @@ class LaunchError(RuntimeError):
     def __init__(self, message: str, code: int = EXIT_BAD_GRID):
         super().__init__(message)
         self.code = code
+
+
+class Stopped(KeyboardInterrupt):
+    """A stop signal (SIGINT, SIGTERM, SIGHUP) reached the launch: it stops as on Ctrl-C."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # what a terminal, docker stop or Slurm send
+STOPPING = {"caught": False, "signum": None, "writing": False, "deferred": None}
+
+
+def catch_stop_signals() -> None:
+    """Make every stop signal raise Stopped in the main thread (again after ray.init, whose driver
+    sets its own SIGTERM handler and an abort-dump handler)."""
+    STOPPING["caught"] = True
+    for number in STOP_SIGNALS:
+        signal.signal(number, on_stop_signal)
+
+
+def on_stop_signal(signum: int, frame) -> None:
+    """The first stop signal raises Stopped; a later one ends the process at once (once the
+    results buffer being written is written), with no traceback."""
+    if signum == signal.SIGHUP:  # the terminal is gone: writing to it would fail
+        for fd in (1, 2):
+            if os.isatty(fd):
+                os.dup2(os.open(os.devnull, os.O_WRONLY), fd)
+    if STOPPING["signum"] is None:
+        STOPPING["signum"] = signum
+        raise Stopped(signum)
+    if STOPPING["writing"]:
+        STOPPING["deferred"] = signum
+        return
+    exit_now(signum)
+
+
+def exit_now(signum: int) -> None:
+    print(f"\n{signal.Signals(signum).name} again: exiting now; the trials written are kept and the next launch "
+          "closes this launch's MLflow run", file=sys.stderr, flush=True)
+    os._exit(128 + signum)
 
 
 def positive_int(text: str) -> int:
@@ -241,6 +284,8 @@ def start_ray(address: str | None) -> None:
 def init_ray(ray, **options) -> None:
     try:
         ray.init(**options)
+        if STOPPING["caught"]:
+            catch_stop_signals()
     except Exception as error:  # Ray's own failures (a node that timed out starting, ...) come as many types
         last = (str(error).strip().splitlines() or [""])[-1]
         raise LaunchError(f"Ray did not start: {type(error).__name__}: {last}", 1) from error
@@ -313,15 +358,16 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
     started = time.monotonic()
     todo = trials_to_run(plan, args, store)
     tracker, uri = start_tracker(plan, args, store, launch_id, len(todo))
-    recorder, status = None, "FINISHED"
+    recorder, status, signum = None, "FINISHED", None
     try:
         if todo:
             scenes = start_cluster(plan, args)
             recorder = Recorder(store, tracker, launch_id, plan.grid.field.type, len(todo), not args.no_progress)
             run_trials(plan, args, todo, scenes, recorder)
-    except KeyboardInterrupt:
-        status = "KILLED"
-        print("\ninterrupted: the finished trials are saved; relaunch the same command to resume", file=sys.stderr)
+    except KeyboardInterrupt:  # Stopped, or what Ray's calls make of it
+        status, signum = "KILLED", STOPPING["signum"] or signal.SIGINT
+        print(f"\ninterrupted ({signal.Signals(signum).name}): the finished trials are saved; relaunch the same "
+              "command to resume", file=sys.stderr)
     except BaseException:
         status = "FAILED"  # the launch's MLflow run too
         raise
@@ -333,7 +379,7 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
         return EXIT_RESULTS_UNWRITABLE
     summarise(store, plan, recorder, tracker, uri, time.monotonic() - started)
     if status == "KILLED":
-        return 130
+        return 128 + signum
     if recorder and recorder.failed and not recorder.ok:
         print(f"error: every trial of this launch failed ({recorder.failed})", file=sys.stderr)
         return EXIT_ALL_FAILED
@@ -408,6 +454,7 @@ def stop(recorder: Recorder | None, tracker, status: str) -> None:
     """Write what the recorder holds, close the MLflow run with ``status``, stop Ray."""
     import ray
 
+    STOPPING["writing"] = True  # a second stop signal now waits for the buffer to be written
     try:
         if recorder:
             recorder.close()
@@ -415,6 +462,9 @@ def stop(recorder: Recorder | None, tracker, status: str) -> None:
         status = "FAILED"
         raise
     finally:
+        STOPPING["writing"] = False
+        if STOPPING["deferred"] is not None:
+            exit_now(STOPPING["deferred"])
         try:
             if tracker:
                 tracker.close(timeout=60.0, status=status)
@@ -455,6 +505,22 @@ def aggregate(results: str, grid_name: str) -> bool:
 
 
 def main(argv=None) -> int:
+    """The launch, stopped cleanly by any stop signal: exit 128 + the signal's number."""
+    previous = {number: signal.getsignal(number) for number in STOP_SIGNALS}
+    catch_stop_signals()
+    try:
+        return launch(argv)
+    except KeyboardInterrupt:  # a stop signal outside the trials (while planning, or while stopping)
+        signum = STOPPING["signum"] or signal.SIGINT
+        print(f"\nstopped ({signal.Signals(signum).name})", file=sys.stderr)
+        return 128 + signum
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+        STOPPING.update(caught=False, signum=None, writing=False, deferred=None)
+
+
+def launch(argv=None) -> int:
     args = parse_args(argv)
     if not args.address:
         os.environ[RAY_LOOPBACK_ENV] = "0"  # before ray is imported: see start_ray

@@ -413,3 +413,34 @@ def test_a_local_ray_gets_a_session_folder_only_its_user_can_enter(monkeypatch):
     info = os.stat(folder)
     assert stat.S_IMODE(info.st_mode) == 0o700 and info.st_uid == os.getuid()
     assert len(folder) + len("/session_2026-12-18_14-16-29_123456_123456/sockets/plasma_store") < 107  # sun_path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signals", [(signal.SIGTERM,), (signal.SIGHUP,), (signal.SIGINT, signal.SIGINT)])
+def test_a_stop_signal_stops_the_launch_like_ctrl_c(tmp_path, signals):
+    from mlflow.tracking import MlflowClient
+
+    results = tmp_path / "results"
+    grid = small_grid(tmp_path, str(results), seeds=[0, 1, 2, 3], iterations=12, n_pixels=[200], n_pts=[32],
+                      resources={"num_cpus": 1, "trials_per_call": 1})
+    log = tmp_path / "driver.log"
+    driver = start("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--workers", "1", log=log)
+    try:
+        wait_for(lambda: parquet_rows(results) >= 2, 240, "the first trials")
+        for number in signals:
+            os.kill(driver.pid, number)  # the driver alone, as a scheduler or a closed terminal does
+            time.sleep(1.0)
+        code = driver.wait(timeout=90)
+    finally:
+        stop_group(driver)
+    text = log.read_text()
+    assert code == 128 + signals[0], text
+    assert "Traceback" not in text and "SIGTERM received" not in text and "PC: @" not in text, text
+    written = parquet_rows(results)
+    client = MlflowClient(f"sqlite:///{results / 'mlflow.db'}")
+    runs = client.search_runs([client.get_experiment_by_name("quickstart").experiment_id], max_results=1000)
+    launches = [r for r in runs if r.data.tags.get("nerfloc.role") == "launch"]
+    if len(signals) == 1:  # the buffer written, MLflow closed
+        assert [r.info.status for r in launches] == ["KILLED"], text
+        trials = [r for r in runs if r.data.tags.get("nerfloc.role") == "trial"]
+        assert len(trials) == written and not [r for r in trials if r.info.status == "RUNNING"]
