@@ -36,9 +36,9 @@ def load_trial_field(args, dataset: SceneDataset, device) -> Field:
         return exact_field(dataset).to(device)
     if args.checkpoint is None:
         raise SystemExit("give --checkpoint PATH (a trained field) or --field exact (procedural scenes)")
-    from nerfloc_core.fields.io import load_field
+    from nerfloc_core.fields.io import finite_field, load_field
 
-    return load_field(args.checkpoint, device=device)[0]
+    return finite_field(load_field(args.checkpoint, device=device)[0], args.checkpoint)
 
 
 def summary(result: TrialResult) -> str:

@@ -16,7 +16,7 @@ from pathlib import Path
 import torch
 
 from nerfloc_core.datasets.images import write_image
-from nerfloc_core.fields.io import load_field
+from nerfloc_core.fields.io import finite_field, load_field
 from nerfloc_core.metrics import psnr
 from nerfloc_core.renderer import render_image
 
@@ -55,8 +55,11 @@ def main(argv=None) -> None:
     parser.add_argument("--out", required=True, help="PNG to write")
     args = parser.parse_args(argv)
 
-    field, _ = load_field(args.checkpoint, args.device, network=args.network)
-    dataset = load_dataset(args.dataset, args.format, args.data_root)
+    try:
+        field = finite_field(load_field(args.checkpoint, args.device, network=args.network)[0], args.checkpoint)
+        dataset = load_dataset(args.dataset, args.format, args.data_root)
+    except ValueError as error:  # CheckpointError and DatasetError included: the file and the fault named
+        raise SystemExit(f"error: {error}") from None
     images, poses = dataset.split(args.split)
     if args.view is not None:
         if not 0 <= args.view < poses.shape[0]:

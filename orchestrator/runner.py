@@ -104,7 +104,7 @@ def load_scene_field(scene: dict, device: str):
         from nerfloc_core.fields.procedural import ProceduralField
 
         return ProceduralField().to(device)
-    from nerfloc_core.fields.io import load_field
+    from nerfloc_core.fields.io import finite_field, load_field
 
     fs, path = open_location(field["location"])
     if is_local(fs):
@@ -113,15 +113,6 @@ def load_scene_field(scene: dict, device: str):
         local = Path(tmp) / Path(path).name
         local.write_bytes(read_bytes(field["location"]))
         return finite_field(load_field(local, device)[0], field["location"])
-
-
-def finite_field(field, location: str):
-    """The field, if every weight is finite (NaN weights render plausible-looking errors)."""
-    bad = [name for name, tensor in field.state_dict().items()
-           if tensor.is_floating_point() and not torch.isfinite(tensor).all()]
-    if bad:
-        raise ValueError(f"field {location} has non-finite (NaN or inf) weights in {', '.join(bad[:5])}")
-    return field
 
 
 def failure(trial_id: str, error: BaseException) -> dict:

@@ -233,3 +233,17 @@ def test_mcl_localises_a_forward_facing_scene_and_smoothed_cem_is_refused_there(
 def test_bad_resampler_settings_are_refused_naming_them(setting, value):
     with pytest.raises(ValueError, match=setting):
         TrialConfig(dataset="procedural", **{setting: value})
+
+
+def test_the_command_line_refuses_a_checkpoint_with_nan_weights(scene, tmp_path, monkeypatch):
+    from nerfloc_core import localise_cli
+    from nerfloc_core.fields import GridField, save_field
+
+    field = GridField([-1.0] * 3, [1.0] * 3, [8] * 3, n_features=4, hidden=8)
+    with torch.no_grad():
+        field.features.fill_(float("nan"))
+    save_field(field, tmp_path / "nan.pt", {"dataset": "procedural"})
+    monkeypatch.setattr("nerfloc_core.datasets.load_dataset", lambda *args, **kwargs: scene)
+    with pytest.raises(SystemExit, match="non-finite \\(NaN or inf\\) weights in"):
+        localise_cli.main(["--dataset", "procedural", "--checkpoint", str(tmp_path / "nan.pt"), "--poses", "10",
+                           "--pixels", "20", "--pts", "4", "--iterations", "2"])

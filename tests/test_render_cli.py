@@ -75,7 +75,23 @@ def test_bad_inputs_give_clear_errors(checkpoint, data_root, tmp_path, capsys):
     common = ["--data-root", data_root, "--dataset", "lego", "--out", tmp_path / "x.png"]
     with pytest.raises(SystemExit, match="out of range"):
         run(["--checkpoint", path, "--view", 99] + common, capsys)
-    with pytest.raises(ValueError, match="missing.pt"):
+    with pytest.raises(SystemExit, match="missing.pt"):
         run(["--checkpoint", tmp_path / "missing.pt", "--view", 0] + common, capsys)
     with pytest.raises(SystemExit, match="16 numbers"):
         run(["--checkpoint", path, "--pose", 1, 2, 3] + common, capsys)
+
+
+def test_a_garbage_or_nan_checkpoint_is_refused_naming_it(checkpoint, data_root, tmp_path, capsys):
+    field, path = checkpoint
+    common = ["--data-root", data_root, "--dataset", "lego", "--view", 0, "--out", tmp_path / "x.png"]
+    (tmp_path / "garbage.pt").write_bytes(b"not a checkpoint at all")
+    with pytest.raises(SystemExit, match="error: .*garbage.pt"):
+        run(["--checkpoint", tmp_path / "garbage.pt"] + common, capsys)
+    nan = GridField([-1.0] * 3, [1.0] * 3, [16] * 3, n_features=4, hidden=8)
+    nan.load_state_dict(field.state_dict())
+    with torch.no_grad():
+        next(nan.parameters()).view(-1)[0] = float("nan")
+    save_field(nan, tmp_path / "nan.pt", {"dataset": "lego"})
+    with pytest.raises(SystemExit, match="non-finite \\(NaN or inf\\) weights"):
+        run(["--checkpoint", tmp_path / "nan.pt"] + common, capsys)
+    assert not (tmp_path / "x.png").exists()

@@ -25,6 +25,16 @@ class CheckpointError(ValueError):
     """A checkpoint file is missing, unreadable or inconsistent; the message names the file."""
 
 
+def finite_field(field: Field, location: str) -> Field:
+    """The field, if every weight is finite; else CheckpointError naming them (NaN weights render
+    plausible-looking errors)."""
+    bad = [name for name, tensor in field.state_dict().items()
+           if tensor.is_floating_point() and not torch.isfinite(tensor).all()]
+    if bad:
+        raise CheckpointError(f"field {location} has non-finite (NaN or inf) weights in {', '.join(bad[:5])}")
+    return field
+
+
 def save_field(field: Field, path: str | Path, metadata: dict | None = None) -> Path:
     """Write ``field`` (its type, config and weights) and ``metadata`` to ``path``, and the metadata
     to ``path`` with suffix ``.json``. Returns ``path``."""
