@@ -162,6 +162,16 @@ def test_llff_depth_bounds_of_zero_are_refused(fern_copy):
         load_llff(fern_copy)
 
 
+@pytest.mark.parametrize("focal", [0.0, -400.0])
+def test_llff_focal_lengths_of_zero_or_less_are_refused(fern_copy, focal):
+    rows = np.load(fern_copy / "poses_bounds.npy")
+    rows[5, 14] = focal  # hwf's focal: rays would divide by it
+    np.save(fern_copy / "poses_bounds.npy", rows)
+    with pytest.raises(DatasetError, match=rf"poses_bounds.npy: focal lengths \(column 14\) must be positive, "
+                                           rf"got {focal:g} in row 5"):
+        load_llff(fern_copy)
+
+
 def _ref_normalize(x):
     return x / np.linalg.norm(x)
 

@@ -63,6 +63,9 @@ def read_poses_bounds(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if not np.all(rows[:, 15:] > 0):  # the scene is scaled by 1 / the smallest bound
         raise DatasetError(f"poses file {path}: depth bounds (columns 15, 16) must be positive, "
                            f"got {rows[:, 15:].min():g} in row {int(np.argmin(rows[:, 15:].min(axis=1)))}")
+    if not np.all(rows[:, 14] > 0):  # rays divide by it
+        raise DatasetError(f"poses file {path}: focal lengths (column 14) must be positive, "
+                           f"got {rows[:, 14].min():g} in row {int(np.argmin(rows[:, 14]))}")
     matrices = rows[:, :15].reshape(-1, 3, 5)
     return matrices[:, :, :4], matrices[:, :, 4], rows[:, 15:]
 
