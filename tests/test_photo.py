@@ -93,6 +93,23 @@ def test_a_missing_or_unreadable_photo_is_an_error_naming_it(run, tmp_path):
         run(broken)
 
 
+def test_a_huge_photo_is_refused_before_it_is_decoded(run, tmp_path, monkeypatch):
+    import cv2
+
+    from nerfloc_core.datasets import images
+
+    big = tmp_path / "big.png"
+    assert cv2.imwrite(str(big), np.zeros((16000, 16000), np.uint8))  # 256 M pixels, a small file
+    monkeypatch.setattr(cv2, "imread", lambda *a: pytest.fail("decoded"))
+    with pytest.raises(SystemExit, match=f"error: image file {big} .*than the limit {images.MAX_IMAGE_PIXELS:,}"):
+        run(big)
+    wide = tmp_path / "wide.png"
+    assert cv2.imwrite(str(wide), np.zeros((4000, 17000), np.uint8))  # 68 M pixels: below Pillow's own limit
+    with pytest.raises(SystemExit, match=f"error: image file {wide} is 17000x4000 = 68,000,000 pixels, more than "
+                                         f"the limit {images.MAX_IMAGE_PIXELS:,}"):
+        run(wide)
+
+
 def test_an_unknown_format_is_an_error_naming_it():
     with pytest.raises(SystemExit, match="unknown dataset format 'colmap'"):
         localise_cli.main(["--dataset", "lego", "--format", "colmap", "--checkpoint", "x.pt", "--image", "x.png"])

@@ -9,6 +9,9 @@ import cv2
 import numpy as np
 
 
+MAX_IMAGE_PIXELS = 64_000_000  # decoded as float32 RGBA that is about 1.8 GB: larger files are refused unread
+
+
 class DatasetError(ValueError):
     """A dataset file is missing, corrupt, or inconsistent with the others; the message names it."""
 
@@ -28,6 +31,7 @@ def read_image(path: Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"image file not found: {path}")
+    check_pixels(path)
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise DatasetError(f"cannot decode image file: {path}")
@@ -40,6 +44,24 @@ def read_image(path: Path) -> np.ndarray:
     elif image.shape[-1] == 4:
         image = image[..., [2, 1, 0, 3]]
     return np.ascontiguousarray(image)
+
+
+def check_pixels(path: Path) -> None:
+    """DatasetError where the image's header says it has more than MAX_IMAGE_PIXELS pixels (read
+    from the header alone, nothing decoded; a header Pillow cannot read is left to the decoder)."""
+    from PIL import Image  # matplotlib's dependency
+
+    try:
+        with Image.open(path) as header:
+            width, height = header.size
+    except Image.DecompressionBombError as error:  # Pillow's own limit, above ours
+        raise DatasetError(f"image file {path} has more pixels than the limit {MAX_IMAGE_PIXELS:,} ({error}): "
+                           "downscale it first") from None
+    except (OSError, ValueError):
+        return
+    if width * height > MAX_IMAGE_PIXELS:
+        raise DatasetError(f"image file {path} is {width}x{height} = {width * height:,} pixels, more than the limit "
+                           f"{MAX_IMAGE_PIXELS:,}: downscale it first")
 
 
 def composite_on_white(image: np.ndarray) -> np.ndarray:
