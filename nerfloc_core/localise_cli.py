@@ -37,9 +37,10 @@ def load_trial_field(args, dataset: SceneDataset, device) -> tuple[Field, dict]:
         return exact_field(dataset).to(device), {}
     if args.checkpoint is None:
         raise SystemExit("give --checkpoint PATH (a trained field) or --field exact (procedural scenes)")
-    from nerfloc_core.fields.io import load_field
+    from nerfloc_core.fields.io import finite_field, load_field
 
-    return load_field(args.checkpoint, device=device)[:2]
+    field, metadata = load_field(args.checkpoint, device=device)[:2]
+    return finite_field(field, args.checkpoint), metadata
 
 
 def summary(result: TrialResult) -> str:

@@ -25,7 +25,7 @@ from nerfloc_core.files import replace_path
 from orchestrator.grid import Grid, GridError, expand, parse_yaml
 from orchestrator.report import compare, figures, paper_tables, replicates
 from orchestrator.report.order import PAPER_ORDER, by_resampler, ordered
-from orchestrator.report.results import Results, read_results
+from orchestrator.report.results import NotResults, Results, read_results
 from orchestrator.report.table import Table
 from orchestrator.tracking import git_commit
 
@@ -67,6 +67,7 @@ class Report:
 
 def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Report:
     planned = planned_trials(results)
+    results = of_the_grid(results, planned)
     report = Report(run_metadata(results, planned), coverage_notes(results, n_pixels, n_poses), results.grid_text)
     results = replace(results, trials=by_resampler(results.trials))  # rows per resampler where there are several
     trials = results.trials
@@ -232,6 +233,23 @@ def planned_trials(results: Results) -> pd.DataFrame | None:
     return pd.DataFrame([{"trial_id": t.trial_id, **t.params} for t in expand(grid)])
 
 
+def of_the_grid(results: Results, planned: pd.DataFrame | None) -> Results:
+    """Only the trials of the launched grid (grid.yaml), where it is readable: a location relaunched
+    with other settings also holds trials of the earlier ones, which must not share a cell with
+    these; how many were left out goes to the warnings."""
+    if planned is None:
+        return results
+    wanted = set(planned["trial_id"])
+    kept = {name: frame[frame["trial_id"].isin(wanted)].reset_index(drop=True)
+            for name, frame in (("trials", results.trials), ("failed", results.failed), ("iterations", results.iterations))}
+    dropped = len(results.trials) - len(kept["trials"]) + len(results.failed) - len(kept["failed"])
+    if not dropped:
+        return results
+    note = (f"{dropped} trial(s) of other settings left out (launched into this location with another grid than "
+            "its grid.yaml, the latest launch's): the report holds the trials of grid.yaml only")
+    return replace(results, **kept, warnings=results.warnings + [note])
+
+
 def progress_table(results: Results, planned: pd.DataFrame) -> Table:
     """Per dataset: the grid's trials done, failed and still to run."""
     state = pd.Series("to run", index=planned["trial_id"])
@@ -252,7 +270,7 @@ def coverage_notes(results: Results, n_pixels: int, n_poses: int) -> list[str]:
     """What the results lack against the paper's datasets, samplers and modes, and what failed."""
     trials = results.trials
     notes = [f"Unreadable part file skipped (the next launch sets it aside in quarantine/ and reruns its trials): "
-             f"{path}: {why}" for path, why in sorted(results.unreadable.items())]
+             f"{path}: {why}" for path, why in sorted(results.unreadable.items())] + results.warnings
     if trials.empty:
         return notes + ["No trial has finished yet: no tables or figures."]
     for column, known in PAPER_ORDER.items():
@@ -314,7 +332,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--te-re-pixels", type=int, default=100, help="N_pixels of the TE/RE table")
     parser.add_argument("--te-re-poses", type=int, default=45, help="N_poses of the TE/RE table")
     args = parser.parse_args(argv)
-    report = build_report(read_results(args.results), args.te_re_pixels, args.te_re_poses)
+    try:
+        results = read_results(args.results)
+    except NotResults as error:
+        raise SystemExit(f"error: {error}") from error
+    report = build_report(results, args.te_re_pixels, args.te_re_poses)
     try:
         write_report(report, args.out)
     except OSError as error:

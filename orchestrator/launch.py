@@ -12,9 +12,11 @@ import argparse
 import contextlib
 import os
 import shlex
+import signal
 import sys
 import time
 import uuid
+from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -41,6 +43,48 @@ class LaunchError(RuntimeError):
     def __init__(self, message: str, code: int = EXIT_BAD_GRID):
         super().__init__(message)
         self.code = code
+
+
+class Stopped(KeyboardInterrupt):
+    """A stop signal (SIGINT, SIGTERM, SIGHUP) reached the launch: it stops as on Ctrl-C."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # what a terminal, docker stop or Slurm send
+STOPPING = {"caught": False, "signum": None, "writing": False, "deferred": None}
+
+
+def catch_stop_signals() -> None:
+    """Make every stop signal raise Stopped in the main thread (again after ray.init, whose driver
+    sets its own SIGTERM handler and an abort-dump handler)."""
+    STOPPING["caught"] = True
+    for number in STOP_SIGNALS:
+        signal.signal(number, on_stop_signal)
+
+
+def on_stop_signal(signum: int, frame) -> None:
+    """The first stop signal raises Stopped; a later one ends the process at once (once the
+    results buffer being written is written), with no traceback."""
+    if signum == signal.SIGHUP:  # the terminal is gone: writing to it would fail
+        for fd in (1, 2):
+            if os.isatty(fd):
+                os.dup2(os.open(os.devnull, os.O_WRONLY), fd)
+    if STOPPING["signum"] is None:
+        STOPPING["signum"] = signum
+        raise Stopped(signum)
+    if STOPPING["writing"]:
+        STOPPING["deferred"] = signum
+        return
+    exit_now(signum)
+
+
+def exit_now(signum: int) -> None:
+    print(f"\n{signal.Signals(signum).name} again: exiting now; the trials written are kept and the next launch "
+          "closes this launch's MLflow run", file=sys.stderr, flush=True)
+    os._exit(128 + signum)
 
 
 def positive_int(text: str) -> int:
@@ -91,8 +135,13 @@ def make_plan(args: argparse.Namespace) -> Plan:
     # --data-root, else $NERFLOC_DATA_ROOT, else the grid's data_root, else ./data
     data_root = str(resolve_data_root(args.data_root or os.environ.get(DATA_ROOT_ENV) or grid.data_root).resolve())
     missing = [d.name for d in grid.datasets if d.folder and not (Path(data_root) / d.folder).is_dir()]
+    results = args.results or grid.results.dir or f"results/{grid.name}"
+    for what, location in (("results", results), ("models", args.models or grid.results.models)):
+        if str(location).lower().startswith("memory://"):
+            raise LaunchError(f"{what} location {location} is in the launch's own memory: it would vanish when the "
+                              "launch ends; give a path or a persistent URI (file://, s3://, gs://, hdfs://)")
     return Plan(grid=grid, grid_text=yaml.safe_dump(grid.model_dump(), sort_keys=False), trials=expand(grid),
-                missing=missing, data_root=data_root, results=args.results or grid.results.dir or f"results/{grid.name}",
+                missing=missing, data_root=data_root, results=results,
                 models=args.models or grid.results.models)
 
 
@@ -144,7 +193,8 @@ def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False, 
 
     grid, trials = plan.grid, plan.trials
     total_fp = sum(t.forward_passes for t in trials)
-    slots = workers or grid.resources.workers or max(1, int((os.cpu_count() or 1) / grid.resources.num_cpus))
+    slots = workers or grid.resources.workers or max(1, min(int((os.cpu_count() or 1) / grid.resources.num_cpus),
+                                                            os.cpu_count() or 1))
     device = calibration_device(grid.resources.num_gpus)
     beside = 0 if address or device != "cpu" else min(slots, os.cpu_count() or 1, MAX_BUSY + 1) - 1  # the other local workers a CPU calibration shares the CPU with
     store = ResultStore(plan.results)
@@ -212,12 +262,19 @@ def check_cluster_auth(allow_no_auth: bool) -> None:
                           "can run code on it; unset RAY_AUTH_MODE (token is the default) or pass --allow-no-auth")
 
 
+HEAD_CONNECT_SECONDS = 10.0  # how long a launch waits to reach an --address head before it gives up
+
+
 def start_ray(address: str | None) -> None:
+    """Join the cluster at ``address``, or start a local Ray on loopback only whose session folder
+    (sockets, logs) is private to this user; LaunchError (exit 1) where Ray cannot be reached or
+    does not start."""
     import ray
     from ray._private.services import resolve_ip_for_localhost
 
     if address:
-        ray.init(address=address, include_dashboard=False, log_to_driver=True)
+        check_reachable(address)
+        init_ray(ray, address=address, include_dashboard=False, log_to_driver=True)
         return
     # always a new local Ray (never a cluster someone else started on this machine), on loopback only
     if resolve_ip_for_localhost("127.0.0.1") != "127.0.0.1":
@@ -225,7 +282,47 @@ def start_ray(address: str | None) -> None:
                           f"{RAY_LOOPBACK_ENV}=0 must be set before ray is imported (launch.main does this)", 1)
     # log_to_driver: workers' warnings (e.g. the native kernel's fallback) reach the user; Ray folds
     # the same line from many workers into one ("[repeated Nx across cluster]")
-    ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=True)
+    init_ray(ray, address="local", include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=True,
+             _temp_dir=private_temp_dir())
+
+
+def init_ray(ray, **options) -> None:
+    try:
+        ray.init(**options)
+        if STOPPING["caught"]:
+            catch_stop_signals()
+    except Exception as error:  # Ray's own failures (a node that timed out starting, ...) come as many types
+        last = (str(error).strip().splitlines() or [""])[-1]
+        raise LaunchError(f"Ray did not start: {type(error).__name__}: {last}", 1) from error
+
+
+def check_reachable(address: str) -> None:
+    """LaunchError unless something answers at the head's ``host:port`` within HEAD_CONNECT_SECONDS
+    (``ray.init`` itself waits for ever for a head that is not there)."""
+    import socket
+
+    host, _, port = address.split("://")[-1].rpartition(":")
+    if not host or not port.isdigit():
+        return  # "auto" and the like: Ray finds the head itself
+    try:
+        socket.create_connection((host, int(port)), timeout=HEAD_CONNECT_SECONDS).close()
+    except OSError as error:
+        raise LaunchError(f"cannot reach the Ray head at {address} within {HEAD_CONNECT_SECONDS:g} s "
+                          f"({error.strerror or error}): is `ray start --head` running there?", 1) from error
+
+
+def private_temp_dir() -> str:
+    """A new folder only this user can enter (``mkdtemp``: 0700), short enough for the Unix socket
+    paths Ray makes under it, deleted at exit: Ray's default ``/tmp/ray`` session folders are
+    world-writable, so another user could replace the launch's sockets."""
+    import atexit
+    import shutil
+    import tempfile
+
+    base = tempfile.gettempdir()
+    folder = tempfile.mkdtemp(prefix="nerfloc-ray-", dir=base if len(base) <= 40 else "/tmp")
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)  # registered before ray.init: runs after Ray's own
+    return folder
 
 
 def check_resources(grid: Grid) -> None:
@@ -243,20 +340,21 @@ def run(plan: Plan, args: argparse.Namespace) -> int:
 
     store = ResultStore(plan.results)
     launch_id = f"{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}-{uuid.uuid4().hex[:6]}"
-    try:
-        store.check_writable()
-    except OSError as error:
-        print(f"error: cannot write results to {store.location}: {error}", file=sys.stderr)
-        return EXIT_RESULTS_UNWRITABLE
-    try:
-        with store.lock(launch_id):
+    with ExitStack() as held:
+        try:
+            store.check_writable()
+            held.enter_context(store.lock(launch_id))
+        except LaunchLocked as error:
+            print(f"error: {error}", file=sys.stderr)
+            return EXIT_LOCKED
+        except OSError as error:
+            print(f"error: cannot write results to {store.location}: {error}", file=sys.stderr)
+            return EXIT_RESULTS_UNWRITABLE
+        try:
             return run_locked(plan, args, store, launch_id)
-    except LaunchLocked as error:
-        print(f"error: {error}", file=sys.stderr)
-        return EXIT_LOCKED
-    except LaunchError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return error.code
+        except LaunchError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return error.code
 
 
 class Tee:
@@ -315,15 +413,16 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
     started = time.monotonic()
     todo = trials_to_run(plan, args, store)
     tracker, uri = start_tracker(plan, args, store, launch_id, len(todo))
-    recorder, status = None, "FINISHED"
+    recorder, status, signum = None, "FINISHED", None
     try:
         if todo:
             scenes = start_cluster(plan, args)
             recorder = Recorder(store, tracker, launch_id, plan.grid.field.type, len(todo), not args.no_progress)
             run_trials(plan, args, todo, scenes, recorder)
-    except KeyboardInterrupt:
-        status = "KILLED"
-        print("\ninterrupted: the finished trials are saved; relaunch the same command to resume", file=sys.stderr)
+    except KeyboardInterrupt:  # Stopped, or what Ray's calls make of it
+        status, signum = "KILLED", STOPPING["signum"] or signal.SIGINT
+        print(f"\ninterrupted ({signal.Signals(signum).name}): the finished trials are saved; relaunch the same "
+              "command to resume", file=sys.stderr)
     except BaseException:
         status = "FAILED"  # the launch's MLflow run too
         raise
@@ -335,7 +434,7 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
         return EXIT_RESULTS_UNWRITABLE
     summarise(store, plan, recorder, tracker, uri, time.monotonic() - started)
     if status == "KILLED":
-        return 130
+        return 128 + signum
     if recorder and recorder.failed and not recorder.ok:
         print(f"error: every trial of this launch failed ({recorder.failed})", file=sys.stderr)
         return EXIT_ALL_FAILED
@@ -345,10 +444,13 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
 def trials_to_run(plan: Plan, args: argparse.Namespace, store) -> list[TrialSpec]:
     """Prepare the results location (folders, quarantine, grid.yaml) and say what is left to run:
     the plan's trials less those done (and failed ones, unless --retry-failed) and missing datasets'."""
-    store.makedirs()
-    for line in store.quarantine():
-        print(f"warning: unreadable part file set aside in quarantine/, its trials run again: {line}", file=sys.stderr)
-    store.write_text("grid.yaml", plan.grid_text)
+    try:
+        store.makedirs()
+        for line in store.quarantine():
+            print(f"warning: unreadable part file set aside in quarantine/, its trials run again: {line}", file=sys.stderr)
+        store.write_text("grid.yaml", plan.grid_text)
+    except OSError as error:
+        raise LaunchError(f"cannot write results to {store.location}: {error}", EXIT_RESULTS_UNWRITABLE) from error
     done = store.finished_ids(args.retry_failed)
     todo = [t for t in plan.trials if t.trial_id not in done and t.dataset.name not in set(plan.missing)]
     print(f"grid {plan.grid.name}: {len(plan.trials)} trials, {len(plan.trials) - len(todo)} already done or skipped, "
@@ -436,12 +538,23 @@ def stop(recorder: Recorder | None, tracker, status: str) -> None:
     few seconds after Ctrl-C), stop Ray."""
     import ray
 
-    if recorder:
-        recorder.close()
-    if tracker:
-        tracker.close(timeout=MLFLOW_CLOSE_SECONDS.get(status, 60.0), status=status)
-    if ray.is_initialized():
-        ray.shutdown()
+    STOPPING["writing"] = True  # a second stop signal now waits for the buffer to be written
+    try:
+        if recorder:
+            recorder.close()
+    except BaseException:
+        status = "FAILED"
+        raise
+    finally:
+        STOPPING["writing"] = False
+        if STOPPING["deferred"] is not None:
+            exit_now(STOPPING["deferred"])
+        try:
+            if tracker:
+                tracker.close(timeout=MLFLOW_CLOSE_SECONDS.get(status, 60.0), status=status)
+        finally:
+            if ray.is_initialized():
+                ray.shutdown()
 
 
 def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: float) -> None:
@@ -504,6 +617,22 @@ def aggregate(results: str, grid_name: str) -> bool:
 
 
 def main(argv=None) -> int:
+    """The launch, stopped cleanly by any stop signal: exit 128 + the signal's number."""
+    previous = {number: signal.getsignal(number) for number in STOP_SIGNALS}
+    catch_stop_signals()
+    try:
+        return launch(argv)
+    except KeyboardInterrupt:  # a stop signal outside the trials (while planning, or while stopping)
+        signum = STOPPING["signum"] or signal.SIGINT
+        print(f"\nstopped ({signal.Signals(signum).name})", file=sys.stderr)
+        return 128 + signum
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+        STOPPING.update(caught=False, signum=None, writing=False, deferred=None)
+
+
+def launch(argv=None) -> int:
     args = parse_args(argv)
     try:
         native.setting()  # refused here, not in every trial

@@ -18,6 +18,7 @@ last ``ok`` attempt wins, else the last attempt.
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import json
 import os
@@ -38,6 +39,25 @@ from nerfloc_core.files import atomic_path
 from orchestrator.records import ITERATIONS_SCHEMA, TRIALS_SCHEMA
 
 TABLES = {"trials": TRIALS_SCHEMA, "iterations": ITERATIONS_SCHEMA}
+# Columns every part file of a table has had from the start (later ones may be absent from old parts).
+REQUIRED = {"trials": ("trial_id", "dataset", "sampler", "mode", "status", "attempt_id", "finished_at"),
+            "iterations": ("trial_id", "iteration", "attempt_id")}
+
+
+def check_schema(found: pa.Schema, table: str) -> None:
+    """ValueError unless a part file's schema is one its table has had: every column a column of
+    ``TABLES[table]`` with its type, the ``REQUIRED`` ones present. Parquet's page checksums do not
+    cover the footer: a flipped bit in a column name would otherwise read as a column of nulls."""
+    expected = TABLES[table]
+    for column in found:
+        at = expected.get_field_index(column.name)
+        if at < 0:
+            raise ValueError(f"footer: column {column.name!r} is not one of the {table} table's (a damaged footer?)")
+        if not column.type.equals(expected.field(at).type):
+            raise ValueError(f"footer: column {column.name!r} is {column.type}, not {expected.field(at).type}")
+    missing = [name for name in REQUIRED[table] if found.get_field_index(name) < 0]
+    if missing:
+        raise ValueError(f"footer: no column {missing[0]!r} (a damaged footer?)")
 
 
 class LaunchLocked(RuntimeError):
@@ -116,16 +136,30 @@ class ResultStore:
             self.fs.create_dir(self.path(table), recursive=True)
 
     def check_writable(self) -> None:
-        """Make the tables' folders and write (then delete) a file there; OSError says why not."""
+        """Make the tables' folders and write (then delete) a 64 KiB file at the top and in each
+        table's folder (a full disk fails it, as a top folder that cannot be written where
+        ``trials/`` can); OSError says why not."""
         self.makedirs()
-        probe = self.path("trials", f".write-test-{uuid.uuid4().hex}")
-        with self.fs.open_output_stream(probe) as stream:
-            stream.write(b"")
-        self.fs.delete_file(probe)
+        for folder in ((), *((table,) for table in TABLES)):
+            probe = self.path(*folder, f".write-test-{uuid.uuid4().hex}")
+            try:
+                with self.fs.open_output_stream(probe) as stream:
+                    stream.write(bytes(65536))
+            finally:
+                if self.fs.get_file_info(probe).type != pafs.FileType.NotFound:
+                    self.fs.delete_file(probe)
 
     def write_text(self, name: str, text: str) -> None:
-        with self.fs.open_output_stream(self.path(name)) as stream:
-            stream.write(text.encode())
+        """Write the file ``name`` at the top of the location so that it appears whole; locally a
+        symbolic link there is replaced, never followed (its target is left alone)."""
+        with published(self.fs, self.path(name)) as target:
+            if not is_local(self.fs):
+                with self.fs.open_output_stream(target) as stream:
+                    stream.write(text.encode())
+                return
+            fd = os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+            with os.fdopen(fd, "wb") as stream:
+                stream.write(text.encode())
 
     def write(self, trial_rows: list[dict], iteration_rows: list[dict]) -> None:
         """Append one part file per table: iterations first, so a visible trial has its iterations."""
@@ -150,31 +184,57 @@ class ResultStore:
     def read(self, table: str) -> pa.Table:
         """Every row of a table as written (duplicates included); empty if nothing is written yet.
         A part file that cannot be read whole (truncated, empty, a page checksum that does not
-        match) is skipped and recorded in ``unreadable``."""
+        match, a footer whose columns are not the table's: ``check_schema``) is skipped and
+        recorded in ``unreadable``."""
         tables = []
         for part in self.parts(table):
             try:
+                check_schema(pq.read_schema(part, filesystem=self.fs), table)
                 tables.append(pq.read_table(part, filesystem=self.fs, schema=TABLES[table],
                                             page_checksum_verification=True))
-            except (pa.ArrowException, OSError) as error:
+            except (pa.ArrowException, OSError, ValueError) as error:
                 self.unreadable[part] = f"{type(error).__name__}: {error}".splitlines()[0][:300]
         return pa.concat_tables(tables) if tables else TABLES[table].empty_table()
 
     def quarantine(self) -> list[str]:
         """Move every unreadable part file, with the part of the same name in the other table, to
-        ``quarantine/<table>/`` (never deleted), so that their trials count as not run. Only the
-        holder of the results lock calls this. Returns one line per unreadable file: path and why."""
+        ``quarantine/<table>/`` (never deleted, never over an earlier file there), so that their
+        trials count as not run; so too what a write cut short left: hidden partial files, and
+        iterations parts with no trials part (``write`` makes both). Only the holder of the results
+        lock calls this. Returns one line per file set aside: path and why."""
         self.unreadable.clear()
         for table in TABLES:
             self.read(table)
-        for name in sorted({path.rsplit("/", 1)[-1] for path in self.unreadable}):
-            for table in TABLES:
-                source = self.path(table, name)
-                if self.fs.get_file_info(source).type == pafs.FileType.File:
-                    self.fs.create_dir(self.path("quarantine", table), recursive=True)
-                    self.fs.move(source, self.path("quarantine", table, name))
         found, self.unreadable = self.unreadable, {}
+        trial_names = {path.rsplit("/", 1)[-1] for path in self.parts("trials")}
+        found.update({path: "no trials part of the same name (a write cut short)"
+                      for path in self.parts("iterations") if path.rsplit("/", 1)[-1] not in trial_names})
+        for name in sorted({path.rsplit("/", 1)[-1] for path in found}):
+            self._set_aside(name)
+        for path in self.partial_files():
+            found[path] = "a hidden partial file (a write cut short)"
+            self._set_aside(path.rsplit("/", 1)[-1], tables=(path.rsplit("/", 2)[-2],))
         return [f"{path}: {why}" for path, why in sorted(found.items())]
+
+    def _set_aside(self, name: str, tables=tuple(TABLES)) -> None:
+        """Move ``<table>/name`` of each table that has it to ``quarantine/<table>/``, under a new
+        name where that one is taken there (the same for every table)."""
+        sources = [t for t in tables if self.fs.get_file_info(self.path(t, name)).type == pafs.FileType.File]
+        taken = any(self.fs.get_file_info(self.path("quarantine", t, name)).type != pafs.FileType.NotFound
+                    for t in sources)
+        kept = f"{name}.{utc_now():%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}" if taken else name
+        for table in sources:
+            self.fs.create_dir(self.path("quarantine", table), recursive=True)
+            self.fs.move(self.path(table, name), self.path("quarantine", table, kept))
+
+    def partial_files(self) -> list[str]:
+        """Hidden ``.part-*.partial-<pid>`` files in the tables' folders (a writer killed mid-write)."""
+        found = []
+        for table in TABLES:
+            infos = self.fs.get_file_info(pafs.FileSelector(self.path(table), allow_not_found=True))
+            found += [info.path for info in infos if info.type == pafs.FileType.File
+                      and info.base_name.startswith(".part-") and ".partial-" in info.base_name]
+        return sorted(found)
 
     def trials(self):
         """The trials table as a DataFrame, one row per trial_id (last ok attempt, else last)."""
@@ -236,15 +296,28 @@ class LocalLock:
         self.path, self.launch_id, self.where, self._fd = path, launch_id, where, None
 
     def __enter__(self):
+        """The lock, or LaunchLocked naming its holder, or OSError (the lock file cannot be made or
+        written: a folder at its name, a symbolic link (never followed), a full disk...)."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+        except OSError as error:
+            if error.errno == errno.ELOOP:
+                raise OSError(error.errno, "the launch lock is a symbolic link, never followed: remove it",
+                              str(self.path)) from None
+            raise
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            owner = read_owner(os.read(fd, 65536))
             os.close(fd)
-            raise LaunchLocked(locked_message(self.where, read_owner(self.path.read_text()))) from None
-        os.ftruncate(fd, 0)
-        os.write(fd, json.dumps(owner_record(self.launch_id)).encode())
+            raise LaunchLocked(locked_message(self.where, owner)) from None
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, json.dumps(owner_record(self.launch_id)).encode())
+        except OSError:
+            os.close(fd)
+            raise
         self._fd = fd
         return self
 

@@ -282,3 +282,165 @@ def test_real_data_grid_trains_each_field_once_and_later_launches_find_them(tmp_
     assert "field: grid, to train: none" in plan.stdout and "(2 trials already done)" in plan.stdout, plan.stdout
     fresh = run(*args, "--results", str(tmp_path / "second"), "--dry-run", "--set=field.train.steps=11")
     assert "to train: lego, fern" in fresh.stdout and "(0 trials already done)" in fresh.stdout
+
+
+def launch_plan(tmp_path, results):
+    from orchestrator.launch import make_plan, parse_args
+
+    args = parse_args([str(small_grid(tmp_path, str(results), samplers=["rand"], modes=["pixel"], n_poses=[10],
+                                      seeds=[0])), "--no-mlflow", "--no-progress", "--no-aggregate"])
+    return make_plan(args), args
+
+
+def test_a_lock_or_grid_yaml_that_is_a_symlink_is_never_followed(tmp_path, capsys):
+    from orchestrator.launch import run as run_launch
+    from orchestrator.launch import trials_to_run
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    results = tmp_path / "results"
+    results.mkdir()
+    (results / "LOCK").symlink_to(victim)
+    plan, args = launch_plan(tmp_path, results)
+    assert run_launch(plan, args) == 7
+    assert "symbolic link" in capsys.readouterr().err and victim.read_text() == "precious\n"
+    (results / "LOCK").unlink()
+    (results / "grid.yaml").symlink_to(victim)
+    store = ResultStore(results)
+    with store.lock("L"):
+        trials_to_run(plan, args, store)
+    assert victim.read_text() == "precious\n"
+    assert not (results / "grid.yaml").is_symlink() and (results / "grid.yaml").read_text() == plan.grid_text
+
+
+def test_a_lock_that_is_a_folder_an_unwritable_top_or_a_full_disk_exit_7_with_the_os_error(tmp_path, monkeypatch,
+                                                                                           capsys):
+    import errno
+
+    from orchestrator import storage
+    from orchestrator.launch import run as run_launch
+
+    (tmp_path / "a" / "LOCK").mkdir(parents=True)
+    plan, args = launch_plan(tmp_path, tmp_path / "a")
+    assert run_launch(plan, args) == 7 and "Is a directory" in capsys.readouterr().err
+    real_open, real_write = os.open, os.write
+
+    def no_permission(path, *rest):
+        if str(path).endswith("LOCK"):
+            raise PermissionError(errno.EACCES, "Permission denied", str(path))
+        return real_open(path, *rest)
+
+    monkeypatch.setattr(storage.os, "open", no_permission)  # the top folder refuses new files; trials/ does not
+    plan, args = launch_plan(tmp_path, tmp_path / "b")
+    assert run_launch(plan, args) == 7 and "Permission denied" in capsys.readouterr().err
+    monkeypatch.setattr(storage.os, "open", real_open)
+
+    def disk_full(fd, data):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(storage.os, "write", disk_full)
+    plan, args = launch_plan(tmp_path, tmp_path / "c")
+    assert run_launch(plan, args) == 7 and "No space left on device" in capsys.readouterr().err
+    monkeypatch.setattr(storage.os, "write", real_write)
+
+
+def test_a_row_the_tables_cannot_hold_is_left_out_with_a_warning_and_the_rest_is_written(tmp_path, capsys):
+    from dataclasses import replace
+
+    from orchestrator.placement import Pending
+    from orchestrator.recorder import Recorder
+
+    store = ResultStore(tmp_path / "results")
+    store.makedirs()
+    specs = expand(load_grid(small_grid(tmp_path, str(tmp_path / "results"))))[:3]
+    specs[1] = replace(specs[1], params={**specs[1].params, "seed": 2**64 - 1})  # no int64 holds it
+    recorder = Recorder(store, None, "launch-1", "exact", 3, progress=False)
+    for spec in specs:
+        outcome = {"trial_id": spec.trial_id, "status": "ok", "error_message": None, "iterations": [],
+                   "metrics": {"error_pct": 1.0, "forward_passes": 10}}
+        recorder.add(spec, Pending(spec.trial_id, spec.field_key, spec.params, 1), outcome)
+    recorder.close()
+    assert sorted(store.trials()["trial_id"]) == sorted([specs[0].trial_id, specs[2].trial_id])
+    assert f"trial {specs[1].trial_id} cannot be recorded (OverflowError" in capsys.readouterr().err
+
+
+def test_results_in_memory_are_refused_at_start(tmp_path, capsys):
+    from orchestrator.launch import main
+
+    grid = small_grid(tmp_path, str(tmp_path / "results"))
+    assert main([str(grid), "--results", "memory://bucket/tiny", "--no-mlflow"]) == 2
+    assert "in the launch's own memory" in capsys.readouterr().err
+
+
+def test_an_unreachable_head_fails_after_a_bounded_wait_with_a_message(tmp_path, capsys):
+    from orchestrator.launch import run as run_launch
+
+    plan, args = launch_plan(tmp_path, tmp_path / "results")
+    args.address = "127.0.0.1:1"  # nothing listens there
+    started = time.monotonic()
+    assert run_launch(plan, args) == 1
+    assert time.monotonic() - started < 30
+    assert "cannot reach the Ray head at 127.0.0.1:1" in capsys.readouterr().err
+
+
+def test_a_ray_that_does_not_start_gives_a_message_not_a_traceback(tmp_path, monkeypatch, capsys):
+    import ray
+
+    from orchestrator.launch import run as run_launch
+
+    def timed_out(**options):
+        raise Exception("Traceback line\nThe current node timed out during startup.")
+
+    monkeypatch.setattr(ray, "init", timed_out)
+    monkeypatch.setattr(ray._private.services, "resolve_ip_for_localhost", lambda ip: ip)  # as launch.main sets up
+    plan, args = launch_plan(tmp_path, tmp_path / "results")
+    assert run_launch(plan, args) == 1
+    assert "error: Ray did not start: Exception: The current node timed out during startup." in capsys.readouterr().err
+
+
+def test_a_local_ray_gets_a_session_folder_only_its_user_can_enter(monkeypatch):
+    import stat
+
+    import ray
+
+    from orchestrator.launch import start_ray
+
+    seen = {}
+    monkeypatch.setattr(ray, "init", lambda **options: seen.update(options))
+    monkeypatch.setattr(ray._private.services, "resolve_ip_for_localhost", lambda ip: ip)  # as launch.main sets up
+    start_ray(None)
+    folder = seen["_temp_dir"]
+    info = os.stat(folder)
+    assert stat.S_IMODE(info.st_mode) == 0o700 and info.st_uid == os.getuid()
+    assert len(folder) + len("/session_2026-12-18_14-16-29_123456_123456/sockets/plasma_store") < 107  # sun_path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signals", [(signal.SIGTERM,), (signal.SIGHUP,), (signal.SIGINT, signal.SIGINT)])
+def test_a_stop_signal_stops_the_launch_like_ctrl_c(tmp_path, signals):
+    from mlflow.tracking import MlflowClient
+
+    results = tmp_path / "results"
+    grid = small_grid(tmp_path, str(results), seeds=[0, 1, 2, 3], iterations=12, n_pixels=[200], n_pts=[32],
+                      resources={"num_cpus": 1, "trials_per_call": 1})
+    log = tmp_path / "driver.log"
+    driver = start("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--workers", "1", log=log)
+    try:
+        wait_for(lambda: parquet_rows(results) >= 2, 240, "the first trials")
+        for number in signals:
+            os.kill(driver.pid, number)  # the driver alone, as a scheduler or a closed terminal does
+            time.sleep(1.0)
+        code = driver.wait(timeout=90)
+    finally:
+        stop_group(driver)
+    text = log.read_text()
+    assert code == 128 + signals[0], text
+    assert "Traceback" not in text and "SIGTERM received" not in text and "PC: @" not in text, text
+    written = parquet_rows(results)
+    client = MlflowClient(f"sqlite:///{results / 'mlflow.db'}")
+    runs = client.search_runs([client.get_experiment_by_name("quickstart").experiment_id], max_results=1000)
+    launches = [r for r in runs if r.data.tags.get("nerfloc.role") == "launch"]
+    if len(signals) == 1:  # the buffer written, MLflow closed
+        assert [r.info.status for r in launches] == ["KILLED"], text
+        trials = [r for r in runs if r.data.tags.get("nerfloc.role") == "trial"]
+        assert len(trials) == written and not [r for r in trials if r.info.status == "RUNNING"]
