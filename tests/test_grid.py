@@ -60,7 +60,7 @@ MALFORMED = {
     "axis-product bomb": (changed(samplers=["rand", "ORB"], n_poses=list(range(5, 45)), n_pixels=list(range(1, 41)),
                                   n_pts=list(range(1, 41)), seeds=list(range(40))),
                           "the axes make 10,240,000 trials (2 samplers x 2 modes x 40 n_poses x 40 n_pixels x "
-                          "40 n_pts x 40 seeds, per dataset and resampler), more than the limit 200,000"),
+                          "40 n_pts x 40 seeds x 1 replicates, per dataset and resampler), more than the limit 200,000"),
     "dataset name too long": (changed(datasets=[{"name": "p" * 300, "format": "procedural"}]),
                               "datasets.0.name: String should have at most 100 characters"),
     "unknown dataset format": (changed(datasets=[{"name": "lego", "format": "colmap"}]), "datasets.0.format"),
