@@ -21,9 +21,15 @@ from orchestrator.tracking import MlflowLog, local_path, log_report, resolve_tra
 def grid_settings(store: ResultStore) -> dict:
     """The launched grid's name and MLflow settings, from the copy a launch keeps in the results
     (read within the grid loader's limits)."""
-    text = read_file(store.fs, store.path("grid.yaml")).decode("utf-8", errors="replace")
-    grid = parse_yaml(text, f"{store.path('grid.yaml')}: ")
-    return {"name": grid["name"], **grid.get("mlflow", {})}
+    where = store.path("grid.yaml")
+    text = read_file(store.fs, where).decode("utf-8", errors="replace")
+    grid = parse_yaml(text, f"{where}: ")
+    if not isinstance(grid, dict) or not isinstance(grid.get("name"), str):
+        raise GridError(f"{where}: not a launched grid (no mapping with a 'name'; empty or cut short?)")
+    mlflow = grid.get("mlflow") or {}
+    if not isinstance(mlflow, dict):
+        raise GridError(f"{where}: 'mlflow' must be a mapping of settings, got {type(mlflow).__name__}")
+    return {"name": grid["name"], **mlflow}
 
 
 def main(argv=None) -> int:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.grid import expand, load_grid
+from orchestrator.grid import GridError, expand, load_grid
 from orchestrator.recorder import trial_rows
 from orchestrator.storage import ResultStore, utc_now
 from orchestrator.runner import failure
@@ -130,6 +130,23 @@ def test_sync_of_results_whose_grid_is_an_alias_bomb_is_a_message(tmp_path):
     (tmp_path / "results" / "grid.yaml").write_text("\n".join(lines) + "\n")
     out = run("orchestrator.sync_mlflow", str(tmp_path / "results"), timeout=60)
     assert out.returncode == 2 and "expands to more than 100,000 YAML nodes" in out.stderr, out.stderr
+
+
+@pytest.mark.parametrize(("text", "fault"), [("", "not a launched grid"), ("name: g\nmlflow: null\n", None),
+                                             ("name: g\nmlflow: [1]\n", "'mlflow' must be a mapping"),
+                                             ("- a list\n", "not a launched grid")])
+def test_sync_of_a_grid_yaml_that_is_empty_or_odd_is_a_message(tmp_path, text, fault):
+    from orchestrator.storage import ResultStore
+    from orchestrator.sync_mlflow import grid_settings
+
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "grid.yaml").write_text(text)
+    store = ResultStore(str(tmp_path / "results"))
+    if fault is None:
+        assert grid_settings(store) == {"name": "g"}  # mlflow: null is no settings
+    else:
+        with pytest.raises(GridError, match=fault):
+            grid_settings(store)
 
 
 def test_a_failed_trial_is_logged_as_a_failed_run_and_logging_goes_on(tmp_path):
