@@ -350,10 +350,13 @@ def iteration_record(iteration: int, poses: np.ndarray, weights: np.ndarray, top
 # ---- Algorithm 1 ------------------------------------------------------------------------------
 
 def localisation_steps(config: TrialConfig, dataset: SceneDataset, query_image: torch.Tensor,
-                       query_pose: torch.Tensor) -> Generator[RenderRequest, Rendered, Trace]:
+                       query_pose: torch.Tensor, start: np.ndarray | None = None
+                       ) -> Generator[RenderRequest, Rendered, Trace]:
     """Algorithm 1. query_image: (H, W, 3) in [0, 1]; query_pose: (4, 4), used only for the metrics.
 
-    Iteration 1's particles are drawn from the pose range with equal weights; every later
+    Iteration 1's particles are drawn from the pose range with equal weights, or are ``start``
+    (n_poses particles of the scene kind: spherical (n, 3) or poses (n, 4, 4); a tracked frame's
+    motion prediction, :mod:`nerfloc_core.track`); every later
     iteration resamples from the previous weights ``w = exp(-e_ave / sigma_e)`` (divided by the
     largest, so that none underflows: the resamplers use ranks and proportions only).
     """
@@ -362,7 +365,7 @@ def localisation_steps(config: TrialConfig, dataset: SceneDataset, query_image: 
     draw_pixels = pixel_plan(config, query_image, pixel_rng)
     truth = query_pose.double().numpy()
     trace, forward_passes, points_evaluated = Trace(), 0, 0
-    particles = search.initial(particle_rng)
+    particles = search.initial(particle_rng) if start is None else np.array(start, dtype=np.float64)
     for iteration in range(1, config.iterations + 1):
         if iteration > 1:
             particles = search.resample(particles, relative, iteration, particle_rng)
@@ -405,21 +408,25 @@ def trial_result(config: TrialConfig, query_view: int, trace: Trace, wall_second
                        wall_seconds=wall_seconds)
 
 
-def start_trial(config: TrialConfig, dataset: SceneDataset):
-    """(query view, Algorithm 1's generator) of a config checked against ``dataset``."""
+def start_trial(config: TrialConfig, dataset: SceneDataset, start: np.ndarray | None = None):
+    """(query view, Algorithm 1's generator) of a config checked against ``dataset``; ``start``:
+    the initial particles, else drawn (:func:`localisation_steps`)."""
     query_view = resolve_query_view(config, dataset)
     images, poses = dataset.split(QUERY_SPLIT)
-    return query_view, localisation_steps(config, dataset, images[query_view], poses[query_view])
+    return query_view, localisation_steps(config, dataset, images[query_view], poses[query_view], start)
 
 
 @torch.no_grad()
-def run_trial(config: TrialConfig, field: Field, dataset: SceneDataset, device=None) -> TrialResult:
+def run_trial(config: TrialConfig, field: Field, dataset: SceneDataset, device=None,
+              start: np.ndarray | None = None) -> TrialResult:
     """One trial, every render request answered by one ``render_pixels`` call on ``device``
-    (default: the field's)."""
+    (default: the field's); ``start``: its initial particles, else drawn from the pose range."""
     config.check_dataset(dataset)
+    if start is not None and len(start) != config.n_poses:
+        raise ValueError(f"the start has {len(start)} particles, but n_poses is {config.n_poses}")
     device = torch.device(device) if device is not None else field_device(field)
-    start = time.perf_counter()
-    query_view, steps = start_trial(config, dataset)
+    began = time.perf_counter()
+    query_view, steps = start_trial(config, dataset, start)
     request = next(steps)
     while True:
         out = render_pixels(field, dataset.camera, request.poses.to(device), request.pixels.to(device), request.n_pts)
@@ -427,7 +434,7 @@ def run_trial(config: TrialConfig, field: Field, dataset: SceneDataset, device=N
             request = steps.send(Rendered(rgb=out.rgb.cpu(), points_queried=out.points_queried,
                                           points_evaluated=out.points_evaluated))
         except StopIteration as stop:
-            return trial_result(config, query_view, stop.value, time.perf_counter() - start)
+            return trial_result(config, query_view, stop.value, time.perf_counter() - began)
 
 
 def render_requests(field: Field, dataset: SceneDataset, requests: list[RenderRequest], device,

@@ -85,13 +85,14 @@ def fitted_photo(path: str | Path, camera: Camera, focal: float | None) -> tuple
     return torch.from_numpy(np.clip(image, 0.0, 1.0).astype(np.float32)), fitted
 
 
-def photo_scene(dataset: SceneDataset, image: torch.Tensor, camera: Camera) -> SceneDataset:
+def photo_scene(dataset: SceneDataset, image: torch.Tensor, camera: Camera, pose: torch.Tensor | None = None,
+                name: str = "photo") -> SceneDataset:
     """``dataset`` (its training poses give the particles' range) with the photo (H, W, 3) as its
-    only test view, at an unknown pose (NaN), seen through ``camera``."""
-    unknown = torch.full((1, 4, 4), float("nan"))
+    only test view, at ``pose`` (4, 4) or an unknown one (NaN), seen through ``camera``."""
+    pose = torch.full((4, 4), float("nan")) if pose is None else pose.float()
     return replace(dataset, camera=camera, images={QUERY_SPLIT: image[None]},
-                   poses={"train": dataset.poses["train"], QUERY_SPLIT: unknown},
-                   names={QUERY_SPLIT: ["photo"]})
+                   poses={"train": dataset.poses["train"], QUERY_SPLIT: pose[None]},
+                   names={QUERY_SPLIT: [name]})
 
 
 def estimate(result: TrialResult, image: str, dataset: SceneDataset) -> PhotoEstimate:
