@@ -91,10 +91,6 @@ class Sequence:
             raise ValueError(f"{self.source}: frames are {self.images.shape[2]}x{self.images.shape[1]}, the camera "
                              f"{self.camera.width}x{self.camera.height}")
 
-    @property
-    def has_truth(self) -> bool:
-        return bool(torch.isfinite(self.poses).all())
-
 
 @dataclass
 class FrameResult:
@@ -202,8 +198,7 @@ def track_sequence(config: TrialConfig, field: Field, dataset: SceneDataset, seq
     for k in range(len(sequence.names)):
         frame = frame_config(config, k, first_iterations)
         scene = photo_scene(dataset, sequence.images[k], sequence.camera, sequence.poses[k], sequence.names[k])
-        predicted = None
-        start = None
+        predicted = start = None
         if k > 0:
             predicted = prediction(estimates[-1], estimates[-2] if k > 1 else None, kind, motion)
             start = start_particles(predicted, kind, motion, frame.n_poses, motion_generator(config, k))
