@@ -48,16 +48,17 @@ def test_the_committed_replicates_cover_every_view_of_each_scene_before_repeatin
             assert sorted(views[start:start + n_views]) == list(range(n_views)), dataset
 
 
-def test_the_committed_sensitivity_report_is_made_from_the_committed_variants(tmp_path):
+@pytest.mark.parametrize("plan", ["sensitivity", "start_sensitivity"])
+def test_the_committed_sensitivity_report_is_made_from_the_committed_variants(tmp_path, plan):
     import shutil
 
     from orchestrator.sensitivity import load_plan, report
 
-    committed = REPO / "reproduction" / "sensitivity"
-    shutil.copytree(committed, tmp_path / "sensitivity")
-    report(load_plan(REPO / "experiments" / "sensitivity.yaml"), tmp_path / "sensitivity")
+    committed = REPO / "reproduction" / plan
+    shutil.copytree(committed, tmp_path / plan)
+    report(load_plan(REPO / "experiments" / f"{plan}.yaml"), tmp_path / plan)
     for name in ("report.md", "sensitivity.csv"):
-        assert (tmp_path / "sensitivity" / name).read_text() == (committed / name).read_text(), name
+        assert (tmp_path / plan / name).read_text() == (committed / name).read_text(), name
 
 
 def test_the_committed_trials_are_still_trials_of_their_grids():
