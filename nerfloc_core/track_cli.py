@@ -103,7 +103,7 @@ def run(args) -> tuple[TrackResult, object, object]:
     if args.frames < 2:
         raise ValueError(f"a sequence needs at least 2 frames, --frames is {args.frames}")
     dataset = load_trial_dataset(args.dataset, args.format, args.data_root, **dataset_options(args))
-    field = load_trial_field(args, dataset, args.device)
+    field, _ = load_trial_field(args, dataset, args.device)
     sequence = load_sequence(args, field, dataset)
     return track_sequence(config, field, dataset, sequence, motion, args.first_iterations, args.device), sequence, dataset
 
