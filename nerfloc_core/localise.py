@@ -497,7 +497,8 @@ def load_trial_dataset(name: str, format: str | None = None, data_root=None, que
     """A dataset as a trial needs it: for the procedural scenes, only the test views are rendered
     (a trial reads the train split's poses, never its images), and none without ``query_images``
     (a photo is the query); with ``cache`` (a folder: a launch's models location) the rendering is
-    read from there, or rendered once and kept there, the same file a launch renders."""
+    read from there, or rendered once and kept there (test views one at a time, when first used),
+    the same files a launch renders."""
     from nerfloc_core.datasets import dataset_format, load_dataset
 
     if dataset_format(name, format) == "procedural":

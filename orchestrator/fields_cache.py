@@ -4,9 +4,10 @@ Trained fields live under the models location (a local path or a URI) at
 ``<models>/<dataset>-<field key>/field.pt``; a later launch with the same dataset and field
 settings finds and reuses them. Missing ones are trained as Ray tasks, all datasets at once,
 before any trial runs. The procedural scene with ``field: exact`` needs no training; its
-rendered images are cached in the models location too (``procedural-views-<hash>.pt``,
-``nerfloc_core.datasets.procedural.rendering_name``, which the one-trial command reads as well)
-so workers need not render them.
+rendered images are cached in the models location too (``procedural-views-<hash>``,
+``nerfloc_core.datasets.procedural.rendering_name``, which the one-trial command reads as well):
+without train images one test view at a time, by the first trial that asks for it; with train
+images all at once, here, so workers need not render them.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import ray
 
 from nerfloc_core.datasets.procedural import rendering_name
 from orchestrator.grid import DatasetSpec, Grid, field_key, train_settings
-from orchestrator.runner import exists, load_scene_dataset, write_bytes
+from orchestrator.runner import cache_is_lazy, exists, load_scene_dataset, write_bytes
 
 REPORT_SECONDS = 2.0  # a training task sends its progress to the driver at most this often
 
@@ -133,7 +134,8 @@ def prepare(scenes: list[dict], num_cpus: float, num_gpus: float, progress_bar: 
     from ray.util.queue import Queue
 
     train = [s for s in scenes if needs_training(s)]
-    render = [s for s in scenes if s not in train and s["dataset_cache"] and not exists(s["dataset_cache"])]
+    render = [s for s in scenes if s not in train and s["dataset_cache"] and not cache_is_lazy(s["dataset_cache"])
+              and not exists(s["dataset_cache"])]
     if train or render:
         print(f"fields stage: training {', '.join(s['dataset']['name'] for s in train) or 'nothing'}; "
               f"rendering {', '.join(s['dataset']['name'] for s in render) or 'nothing'} into the cache", flush=True)

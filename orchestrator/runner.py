@@ -70,17 +70,46 @@ def check_image_size(spec: DatasetSpec, dataset):
     return dataset
 
 
+class Files:
+    """Whole files at paths or URIs (read_bytes, write_bytes, exists), for a procedural rendering's cache."""
+
+    read, write, exists = staticmethod(read_bytes), staticmethod(write_bytes), staticmethod(exists)
+
+
 def load_scene_dataset(scene: dict):
-    """The scene's dataset, from its rendered cache when it has one."""
-    from nerfloc_core.datasets.procedural import rendering_from_bytes, rendering_to_bytes
+    """The scene's dataset, from its rendered cache when it has one: a procedural rendering
+    without train images renders each test view the first time a trial asks for it
+    (``nerfloc_core.datasets.procedural.cached_rendering``)."""
+    from nerfloc_core.datasets.procedural import lazy_rendering, rendering_from_bytes, rendering_to_bytes
 
     cache = scene.get("dataset_cache")
+    spec = DatasetSpec(**scene["dataset"])
+    if cache and spec.format == "procedural" and cache_is_lazy(cache):
+        return lazy_rendering(cache, spec.name.endswith("_forward"), Files, **spec.options)
     if cache and exists(cache):
         return rendering_from_bytes(read_bytes(cache))
-    dataset = load_dataset_spec(DatasetSpec(**scene["dataset"]), scene["data_root"])
+    dataset = load_dataset_spec(spec, scene["data_root"])
     if cache:
         write_bytes(cache, rendering_to_bytes(dataset))
     return dataset
+
+
+def cache_is_lazy(cache: str) -> bool:
+    """A procedural rendering's cache that is a folder of views (``rendering_name`` without ``.pt``)."""
+    return not cache.endswith(".pt")
+
+
+def query_views(dataset, configs) -> None:
+    """Render (or read) the test views ``configs`` (TrialConfigs) will use, before their trials
+    time themselves, where the dataset renders its views lazily."""
+    from nerfloc_core.datasets.procedural import LazyViews
+    from nerfloc_core.localise import QUERY_SPLIT, resolve_query_view
+
+    views = dataset.images.get(QUERY_SPLIT)
+    if isinstance(views, LazyViews):
+        for view in {resolve_query_view(config, dataset) for config in configs}:
+            if 0 <= view < len(views):  # else the trial says what is wrong
+                views[view]
 
 
 def load_scene_field(scene: dict, device: str):
@@ -156,6 +185,7 @@ class LocaliseRunner:
                 configs = [TrialConfig(**params) for _, params in chunk]
                 for config in configs:
                     check_pixel_count(config, dataset)
+                query_views(dataset, configs)
                 if len(chunk) == 1:
                     results = [run_trial(configs[0], field, dataset, device)]
                 else:

@@ -133,8 +133,48 @@ def test_the_one_trial_command_and_a_launch_share_the_procedural_rendering(tmp_p
     cache = scene_for(grid, grid.datasets[0], "data", str(tmp_path))["dataset_cache"]
     assert cache == str(tmp_path / rendering_name(splits=["test"], **options))
     first = load_trial_dataset("procedural", cache=tmp_path, **options)
-    assert Path(cache).is_file()
-    monkeypatch.setattr("nerfloc_core.datasets.procedural.load_procedural", lambda **kw: pytest.fail("rendered again"))
+    assert not Path(cache).exists()  # nothing rendered before a view is used
+    view = first.images["test"][1]
+    assert sorted(p.name for p in Path(cache).iterdir()) == ["test-1.pt"]
+    monkeypatch.setattr("nerfloc_core.datasets.procedural.render_views", lambda *a, **k: pytest.fail("rendered again"))
     again = load_trial_dataset("procedural", cache=tmp_path, **options)
-    assert torch.equal(first.images["test"], again.images["test"]) and "train" not in again.images
+    assert torch.equal(view, again.images["test"][1]) and "train" not in again.images
     assert rendering_name(splits=["test"], **options) != rendering_name(splits=["test"], **{**options, "n_test": 3})
+
+
+def test_lazy_views_are_the_pixels_of_the_split_rendered_at_once(tmp_path):
+    """The launch's one-off procedural render drew all 25 test views although trials use a few."""
+    from nerfloc_core.datasets.procedural import cached_rendering, load_procedural
+
+    options = {"resolution": 16, "n_train": 3, "n_test": 3, "seed": 2}
+    whole = load_procedural(splits=("test",), **options)
+    lazy = cached_rendering(tmp_path, splits=("test",), **options)
+    assert lazy.images["test"].shape == whole.images["test"].shape and len(lazy.images["test"]) == 3
+    assert torch.equal(lazy.poses["train"], whole.poses["train"]) and torch.equal(lazy.poses["test"], whole.poses["test"])
+    for view in (2, 0):
+        assert torch.equal(lazy.images["test"][view], whole.images["test"][view])
+    assert sorted(p.name for p in next(tmp_path.iterdir()).iterdir()) == ["test-0.pt", "test-2.pt"]
+    with pytest.raises(IndexError, match=r"one view number in 0..2"):
+        lazy.images["test"][3]
+    forward = cached_rendering(tmp_path, forward=True, splits=("test",), resolution=16)
+    assert torch.equal(forward.images["test"][1], load_procedural(forward=True, splits=("test",), resolution=16).images["test"][1])
+
+
+def test_a_worker_renders_only_the_views_its_trials_use_before_timing_them(tmp_path, monkeypatch):
+    from nerfloc_core.localise import TrialConfig, resolve_query_view
+    from orchestrator.fields_cache import scene_for
+    from orchestrator.grid import load_grid
+    from orchestrator.runner import LocaliseRunner
+
+    grid = load_grid("experiments/quickstart.yaml", ["datasets=[{name: procedural, format: procedural, "
+                                                     "options: {resolution: 16, n_train: 4, n_test: 6, splits: [test]}}]"])
+    scene = scene_for(grid, grid.datasets[0], "data", str(tmp_path))
+    runner = LocaliseRunner(batch_trials=2)
+    loaded = runner.load(scene, "cpu")
+    assert not Path(scene["dataset_cache"]).exists()
+    trials = [(f"t{seed}", {"dataset": "procedural", "sampler": "rand", "mode": "pixel", "n_poses": 5, "n_pixels": 20,
+                            "n_pts": 4, "iterations": 1, "seed": seed}) for seed in (0, 1)]
+    outcomes = runner.run(loaded, trials, "cpu")
+    assert [o["status"] for o in outcomes] == ["ok", "ok"]
+    views = {resolve_query_view(TrialConfig(**params), loaded[1]) for _, params in trials}
+    assert sorted(p.name for p in Path(scene["dataset_cache"]).iterdir()) == sorted(f"test-{v}.pt" for v in views)

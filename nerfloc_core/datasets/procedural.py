@@ -121,15 +121,24 @@ LOAD_SIGNATURE = inspect.signature(load_procedural)
 
 
 def rendering_name(forward: bool = False, **options) -> str:
-    """The file name of a rendering of the procedural scene with these ``load_procedural`` options,
-    the same for a launch's cache and the one-trial command's: a hash of the options (defaults
-    filled in) and of the scene's code, so that other code renders again."""
+    """The name of a rendering of the procedural scene with these ``load_procedural`` options in a
+    cache, the same for a launch's and the one-trial command's: a hash of the options (defaults
+    filled in) and of the scene's code, so that other code renders again. A file
+    ``procedural-views-<hash>.pt`` holding every split, or, where no train images are asked for
+    (:func:`renders_lazily`), a folder ``procedural-views-<hash>`` of one file per test view."""
     bound = LOAD_SIGNATURE.bind(forward=forward, **options)
     bound.apply_defaults()
     settings = {k: list(v) if isinstance(v, tuple) else v for k, v in bound.arguments.items()}
     code = b"".join(Path(m.__file__).read_bytes() for m in (sys.modules[__name__], sys.modules[ProceduralField.__module__]))
     digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode() + code).hexdigest()[:16]
-    return f"procedural-views-{digest}.pt"
+    return f"procedural-views-{digest}" + ("" if renders_lazily(**options) else ".pt")
+
+
+def renders_lazily(**options) -> bool:
+    """Whether a cached rendering with these options renders its test views one at a time, the
+    first time each is used: when no train images are asked for (localisation with the exact
+    field reads a few test views, and the train split's poses only)."""
+    return "train" not in options.get("splits", ("train", "test"))
 
 
 def rendering_to_bytes(dataset: SceneDataset) -> bytes:
@@ -145,20 +154,91 @@ def rendering_from_bytes(data: bytes) -> SceneDataset:
     return SceneDataset(**{**saved, "camera": Camera(**saved["camera"])})
 
 
-def cached_rendering(folder: str | Path, forward: bool = False, **options) -> SceneDataset:
-    """``load_procedural(forward, **options)``, read from ``folder/rendering_name(...)`` when it is
-    there, else rendered and written there (atomically) for the next command or launch."""
-    import os
-    import tempfile
+class LocalFiles:
+    """Whole files in a local folder, written atomically (a temporary file renamed into place), so
+    that concurrent writers of the same file leave one complete copy. ``orchestrator.runner``'s
+    read_bytes, write_bytes and exists do the same for paths and URIs."""
 
-    path = Path(folder) / rendering_name(forward, **options)
-    if path.is_file():
-        return rendering_from_bytes(path.read_bytes())
+    @staticmethod
+    def read(path: str) -> bytes:
+        return Path(path).read_bytes()
+
+    @staticmethod
+    def exists(path: str) -> bool:
+        return Path(path).is_file()
+
+    @staticmethod
+    def write(path: str, data: bytes) -> None:
+        import os
+        import tempfile
+
+        target = Path(path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=target.parent, prefix=f".{target.name}.", delete=False) as tmp:
+            tmp.write(data)
+        os.replace(tmp.name, target)
+
+
+class LazyViews:
+    """A split's images, (n, H, W, 3), each view rendered the first time it is indexed and then
+    kept: in memory, and as ``<location>/<split>-<i>.pt`` through ``files`` (read there when another
+    command or worker rendered it first). The same pixels as the split rendered at once. Indexing
+    takes one view number; ``shape`` and ``len`` need no rendering."""
+
+    def __init__(self, field: Field, camera: Camera, poses: torch.Tensor, location: str, split: str = "test",
+                 files=LocalFiles):
+        self.field, self.camera, self.poses, self.files = field, camera, poses, files
+        self.location, self.split = location.rstrip("/"), split
+        self.shape = torch.Size([poses.shape[0], camera.height, camera.width, 3])
+        self.views: dict[int, torch.Tensor] = {}
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def path(self, view: int) -> str:
+        return f"{self.location}/{self.split}-{view}.pt"
+
+    def __getitem__(self, view) -> torch.Tensor:
+        if not isinstance(view, int) or not -len(self) <= view < len(self):
+            raise IndexError(f"the {self.split} views of a lazily rendered procedural dataset are indexed by one view "
+                             f"number in 0..{len(self) - 1}, got {view!r}")
+        view %= len(self)
+        if view not in self.views:
+            self.views[view] = self.load(view)
+        return self.views[view]
+
+    def load(self, view: int) -> torch.Tensor:
+        path = self.path(view)
+        if self.files.exists(path):
+            return torch.load(io.BytesIO(self.files.read(path)), weights_only=True)
+        image = render_views(self.field, self.camera, self.poses[view:view + 1])[0]
+        buffer = io.BytesIO()
+        torch.save(image, buffer)
+        self.files.write(path, buffer.getvalue())
+        return image
+
+
+def lazy_rendering(location: str, forward: bool = False, files=LocalFiles, **options) -> SceneDataset:
+    """``load_procedural(forward, **options)`` without train images, its test views rendered on
+    first use into ``location`` (:class:`LazyViews`)."""
+    options = {**options, "splits": ()}
     dataset = load_procedural(forward=forward, **options)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.name}.", delete=False) as tmp:
-        tmp.write(rendering_to_bytes(dataset))
-    os.replace(tmp.name, path)
+    dataset.images["test"] = LazyViews(exact_field(dataset), dataset.camera, dataset.poses["test"], location,
+                                       files=files)
+    return dataset
+
+
+def cached_rendering(folder: str | Path, forward: bool = False, files=LocalFiles, **options) -> SceneDataset:
+    """``load_procedural(forward, **options)`` kept in ``folder/rendering_name(...)`` for the next
+    command or launch: lazily, one test view at a time (:func:`renders_lazily`), or else read from
+    there when it is there, else rendered whole and written there (atomically)."""
+    path = f"{str(folder).rstrip('/')}/{rendering_name(forward, **options)}"
+    if renders_lazily(**options):
+        return lazy_rendering(path, forward, files, **options)
+    if files.exists(path):
+        return rendering_from_bytes(files.read(path))
+    dataset = load_procedural(forward=forward, **options)
+    files.write(path, rendering_to_bytes(dataset))
     return dataset
 
 
