@@ -20,6 +20,7 @@ import torch
 from pydantic import ValidationError
 
 from nerfloc_core.fields.base import Field
+from nerfloc_core.logs import add_flags, log as logger, setup
 from nerfloc_core.localise import (MODES, QUERY_SPLIT, RESAMPLER_SETTINGS, TEN_PERCENT, TrialConfig, TrialResult, describe,
                                    field_device, load_trial_dataset, run_trial)
 from nerfloc_core.samplers import SAMPLERS
@@ -119,11 +120,13 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help="the photo's focal length in its own pixels (default: the dataset camera's field of view)")
     parser.add_argument("--json", default=None, help="write the full result here")
     parser.add_argument("--figure", default=None, help="save a PNG: pixels, render at the estimate, error curve")
+    add_flags(parser)
     return parser.parse_args(argv)
 
 
 def main(argv=None) -> TrialResult:
     args = parse_args(argv)
+    setup(args)
     try:
         config = TrialConfig(dataset=args.dataset, sampler=args.sampler, mode=args.mode, n_poses=args.poses,
                              n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
@@ -141,7 +144,7 @@ def main(argv=None) -> TrialResult:
         raise SystemExit(f"error: invalid settings:\n{describe(error)}") from None
     except ValueError as error:  # DatasetError included: bad files or settings that do not fit the scene, named
         raise SystemExit(f"error: {error}") from None
-    print(summary(result))
+    logger.info(summary(result))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(result.to_dict(), indent=1))

@@ -22,6 +22,7 @@ from matplotlib.figure import Figure
 
 from dashboards.page import render_page
 from nerfloc_core.files import replace_path
+from nerfloc_core.logs import add_flags, log as logger, setup
 from orchestrator.grid import Grid, GridError, expand, parse_yaml
 from orchestrator.report import compare, figures, paper_tables, replicates
 from orchestrator.report.order import PAPER_ORDER, by_resampler, ordered
@@ -313,15 +314,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--te-re-pixels", type=int, default=100, help="N_pixels of the TE/RE table")
     parser.add_argument("--te-re-poses", type=int, default=45, help="N_poses of the TE/RE table")
+    add_flags(parser)
     args = parser.parse_args(argv)
+    setup(args)
     report = build_report(read_results(args.results), args.te_re_pixels, args.te_re_poses)
     try:
         write_report(report, args.out)
     except OSError as error:
         raise SystemExit(f"error: cannot write the report to {args.out}: {error}") from error
-    print(f"wrote {len(report.tables)} tables, {len(report.figures)} figures and {args.out / 'index.html'}")
+    logger.info(f"wrote {len(report.tables)} tables, {len(report.figures)} figures and {args.out / 'index.html'}")
     for note in report.notes:
-        print(f"note: {note}")
+        logger.info(f"note: {note}")
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import ray
 
+from nerfloc_core.logs import log as logger
 from nerfloc_core.datasets.procedural import rendering_name
 from orchestrator.grid import DatasetSpec, Grid, field_key, train_settings
 from orchestrator.runner import cache_is_lazy, exists, load_scene_dataset, write_bytes
@@ -137,8 +138,8 @@ def prepare(scenes: list[dict], num_cpus: float, num_gpus: float, progress_bar: 
     render = [s for s in scenes if s not in train and s["dataset_cache"] and not cache_is_lazy(s["dataset_cache"])
               and not exists(s["dataset_cache"])]
     if train or render:
-        print(f"fields stage: training {', '.join(s['dataset']['name'] for s in train) or 'nothing'}; "
-              f"rendering {', '.join(s['dataset']['name'] for s in render) or 'nothing'} into the cache", flush=True)
+        logger.info(f"fields stage: training {', '.join(s['dataset']['name'] for s in train) or 'nothing'}; "
+              f"rendering {', '.join(s['dataset']['name'] for s in render) or 'nothing'} into the cache")
     has_gpus = ray.cluster_resources().get("GPU", 0) > 0
     options = {"num_cpus": num_cpus, "num_gpus": num_gpus if has_gpus else 0}
     queue = Queue(actor_options={"num_cpus": 0}) if train else None
@@ -183,7 +184,7 @@ class FieldsProgress:
                      for i, name in enumerate(names)} if bar else {}
         self.every, self.clock, self.last_line = every, clock, clock()
         self.started, self.rendering = clock(), list(rendering)
-        self.write = write or (lambda line: tqdm.write(line) if bar else print(line, flush=True))
+        self.write = write or (lambda line: tqdm.write(line) if bar else logger.info(line))
 
     def update(self, name: str, progress: dict) -> None:
         self.latest[name] = progress

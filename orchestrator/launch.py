@@ -21,6 +21,7 @@ from pathlib import Path
 import yaml
 
 from nerfloc_core import native
+from nerfloc_core.logs import add_flags, log as logger, setup
 from orchestrator.estimate import (MAX_BUSY, busy_cores, calibration_device, calibration_trials, cost_from_calibration,
                                    estimate_lines)
 from orchestrator.grid import DatasetSpec, Grid, GridError, TrialSpec, canonical_hash, expand, load_grid, train_settings
@@ -68,6 +69,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--no-mlflow", action="store_true", help="do not log to MLflow (Parquet only)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--no-aggregate", action="store_true", help="do not run orchestrator.aggregate at the end")
+    add_flags(parser)
     return parser.parse_args(argv)
 
 
@@ -177,8 +179,7 @@ def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False, 
         from orchestrator.runner import load_scene_dataset, load_scene_field
 
         where = "one CPU thread" if device == "cpu" else device
-        print(f"dry run: timing {spec.name} (calibration trials, {where}, beside {beside} busy process(es)) ...",
-              file=sys.stderr, flush=True)
+        logger.info(f"dry run: timing {spec.name} (calibration trials, {where}, beside {beside} busy process(es)) ...")
         with busy_cores(beside, scene, calibration_trials(dataset_trials)):
             cost = cost_from_calibration(dataset_trials, load_scene_field(scene, device), load_scene_dataset(scene))
         if device != "cpu":
@@ -246,16 +247,16 @@ def run(plan: Plan, args: argparse.Namespace) -> int:
     try:
         store.check_writable()
     except OSError as error:
-        print(f"error: cannot write results to {store.location}: {error}", file=sys.stderr)
+        logger.error(f"error: cannot write results to {store.location}: {error}")
         return EXIT_RESULTS_UNWRITABLE
     try:
         with store.lock(launch_id):
             return run_locked(plan, args, store, launch_id)
     except LaunchLocked as error:
-        print(f"error: {error}", file=sys.stderr)
+        logger.error(f"error: {error}")
         return EXIT_LOCKED
     except LaunchError as error:
-        print(f"error: {error}", file=sys.stderr)
+        logger.error(f"error: {error}")
         return error.code
 
 
@@ -323,21 +324,21 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
             run_trials(plan, args, todo, scenes, recorder)
     except KeyboardInterrupt:
         status = "KILLED"
-        print("\ninterrupted: the finished trials are saved; relaunch the same command to resume", file=sys.stderr)
+        logger.warning("\ninterrupted: the finished trials are saved; relaunch the same command to resume")
     except BaseException:
         status = "FAILED"  # the launch's MLflow run too
         raise
     finally:
         stop(recorder, tracker, status)
     if recorder and recorder.fallback:
-        print(f"error: this launch's results from the first failed write on are in {recorder.fallback}, not in "
-              f"{store.location}: move its trials/ and iterations/ part files there", file=sys.stderr)
+        logger.error(f"error: this launch's results from the first failed write on are in {recorder.fallback}, not in "
+              f"{store.location}: move its trials/ and iterations/ part files there")
         return EXIT_RESULTS_UNWRITABLE
     summarise(store, plan, recorder, tracker, uri, time.monotonic() - started)
     if status == "KILLED":
         return 130
     if recorder and recorder.failed and not recorder.ok:
-        print(f"error: every trial of this launch failed ({recorder.failed})", file=sys.stderr)
+        logger.error(f"error: every trial of this launch failed ({recorder.failed})")
         return EXIT_ALL_FAILED
     return 0
 
@@ -347,12 +348,12 @@ def trials_to_run(plan: Plan, args: argparse.Namespace, store) -> list[TrialSpec
     the plan's trials less those done (and failed ones, unless --retry-failed) and missing datasets'."""
     store.makedirs()
     for line in store.quarantine():
-        print(f"warning: unreadable part file set aside in quarantine/, its trials run again: {line}", file=sys.stderr)
+        logger.warning(f"warning: unreadable part file set aside in quarantine/, its trials run again: {line}")
     store.write_text("grid.yaml", plan.grid_text)
     done = store.finished_ids(args.retry_failed)
     todo = [t for t in plan.trials if t.trial_id not in done and t.dataset.name not in set(plan.missing)]
-    print(f"grid {plan.grid.name}: {len(plan.trials)} trials, {len(plan.trials) - len(todo)} already done or skipped, "
-          f"{len(todo)} to run; results in {store.location}", flush=True)
+    logger.info(f"grid {plan.grid.name}: {len(plan.trials)} trials, {len(plan.trials) - len(todo)} already done or skipped, "
+          f"{len(todo)} to run; results in {store.location}")
     return todo
 
 
@@ -390,11 +391,10 @@ def report_to_mlflow(plan: Plan, args: argparse.Namespace) -> None:
     try:
         run_id = tracking.log_report(connect(), report_dir(plan.results, plan.grid.name), plan.grid_text)
     except Exception as error:  # noqa: BLE001 - MLflow never fails the launch
-        print(f"warning: the report was not attached to MLflow ({type(error).__name__}: {error})".splitlines()[0],
-              file=sys.stderr)
+        logger.warning(f"warning: the report was not attached to MLflow ({type(error).__name__}: {error})".splitlines()[0])
         return
     if run_id:
-        print(f"MLflow: report, tables, figures and grid.yaml attached to the launch run {run_id}", flush=True)
+        logger.info(f"MLflow: report, tables, figures and grid.yaml attached to the launch run {run_id}")
 
 
 def start_cluster(plan: Plan, args: argparse.Namespace) -> list[dict]:
@@ -409,7 +409,7 @@ def start_cluster(plan: Plan, args: argparse.Namespace) -> list[dict]:
               for d in grid.datasets if d.name not in set(plan.missing)]
     trained, rendered = fields_cache.prepare(scenes, res.num_cpus, res.train_num_gpus, not args.no_progress)
     if trained or rendered:
-        print(f"fields stage done: trained {trained} field(s), rendered {rendered} dataset(s)", flush=True)
+        logger.info(f"fields stage done: trained {trained} field(s), rendered {rendered} dataset(s)")
     return scenes
 
 
@@ -464,7 +464,7 @@ def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: fl
             serve = "" if uri.startswith(("http://", "https://")) else \
                 f"`mlflow ui --backend-store-uri {shlex.quote(uri)}`, then "
             lines.append(f"MLflow runs table: {serve}open {tracker.url}")
-    print("\n".join(lines), flush=True)
+    logger.info("\n".join(lines))
 
 
 HEARTBEAT_SECONDS = 25.0  # a stage with nothing else to say says it is still going this often
@@ -494,21 +494,22 @@ def aggregate(results: str, grid_name: str) -> bool:
     import subprocess
 
     out = str(report_dir(results, grid_name))
-    print(f"aggregate: building the report in {out} ...", flush=True)
+    logger.info(f"aggregate: building the report in {out} ...")
     process = subprocess.Popen([sys.executable, "-m", "orchestrator.aggregate", results, "--out", out])
     started = time.monotonic()
     while (code := wait(process, HEARTBEAT_SECONDS)) is None:  # never 30 s without a line
-        print(f"aggregate: still building the report ({time.monotonic() - started:.0f} s so far)", flush=True)
-    print(f"aggregate: {'tables and figures in ' + out if code == 0 else f'failed (exit {code})'}", flush=True)
+        logger.info(f"aggregate: still building the report ({time.monotonic() - started:.0f} s so far)")
+    logger.info(f"aggregate: {'tables and figures in ' + out if code == 0 else f'failed (exit {code})'}")
     return code == 0
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    setup(args)
     try:
         native.setting()  # refused here, not in every trial
     except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
+        logger.error(f"error: {error}")
         return EXIT_BAD_GRID
     if not args.address:
         os.environ[RAY_LOOPBACK_ENV] = "0"  # before ray is imported: see start_ray
@@ -517,14 +518,14 @@ def main(argv=None) -> int:
         if args.address and not args.dry_run:
             check_cluster_auth(args.allow_no_auth)
     except (GridError, LaunchError) as error:
-        print(f"error: {error}", file=sys.stderr)
+        logger.error(f"error: {error}")
         return EXIT_BAD_GRID
     if args.dry_run:
-        print(dry_run(plan, args.workers, args.skip_missing, args.address))
+        logger.info(dry_run(plan, args.workers, args.skip_missing, args.address))
         return 0
     if plan.missing and not args.skip_missing:
-        print(f"error: dataset(s) not found under the data root {plan.data_root}: {', '.join(plan.missing)} "
-              "(set --data-root or $NERFLOC_DATA_ROOT, or pass --skip-missing to leave them out)", file=sys.stderr)
+        logger.error(f"error: dataset(s) not found under the data root {plan.data_root}: {', '.join(plan.missing)} "
+              "(set --data-root or $NERFLOC_DATA_ROOT, or pass --skip-missing to leave them out)")
         return EXIT_MISSING_DATA
     from orchestrator.storage import ResultStore
 

@@ -12,6 +12,7 @@ import argparse
 import signal
 import sys
 
+from nerfloc_core.logs import add_flags, log as logger, setup
 from orchestrator.grid import GridError, parse_yaml
 from orchestrator.storage import LaunchLocked, ResultStore, read_file
 from orchestrator.launch import report_dir
@@ -33,14 +34,16 @@ def main(argv=None) -> int:
     parser.add_argument("--experiment", help="default: the grid's mlflow.experiment, else its name")
     parser.add_argument("--timeout", type=float, default=3600.0,
                         help="give up after this many seconds in all (default 3600; a server that trickles never times out a request)")
+    add_flags(parser)
     args = parser.parse_args(argv)
+    setup(args)
     previous = signal.signal(signal.SIGALRM, out_of_time)
     signal.setitimer(signal.ITIMER_REAL, args.timeout)
     try:
         return sync_results(args)
     except SyncTimeout:
-        print(f"error: MLflow sync of {args.results} not done after {args.timeout:g} s (--timeout); what was logged "
-              "stays, and running it again goes on from there", file=sys.stderr)
+        logger.error(f"error: MLflow sync of {args.results} not done after {args.timeout:g} s (--timeout); what was logged "
+              "stays, and running it again goes on from there")
         return 5
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
@@ -60,7 +63,7 @@ def sync_results(args: argparse.Namespace) -> int:
     try:
         settings = grid_settings(store)
     except (OSError, GridError) as error:
-        print(f"error: cannot read the launched grid of {store.location}: {error}", file=sys.stderr)
+        logger.error(f"error: cannot read the launched grid of {store.location}: {error}")
         return 2
     uri = args.tracking_uri or resolve_tracking_uri(store, settings.get("tracking_uri"))
     artifacts = local_path(store.location)
@@ -73,12 +76,12 @@ def sync_results(args: argparse.Namespace) -> int:
             attached = (report / "index.html").is_file() and log_report(
                 log, report, read_file(store.fs, store.path("grid.yaml")).decode("utf-8", errors="replace"))
     except LaunchLocked as error:
-        print(f"error: {error}", file=sys.stderr)
+        logger.error(f"error: {error}")
         return 4
-    print(f"MLflow at {uri}: {counts['trials']} trials, {counts['already_logged']} already logged, "
+    logger.info(f"MLflow at {uri}: {counts['trials']} trials, {counts['already_logged']} already logged, "
           f"{counts['logged']} logged now, {counts['deleted']} stale runs deleted"
           + (f"; the report in {report} attached to the launch run {attached}" if attached else ""))
-    print(f"MLflow runs table: open {log.runs_url()}")
+    logger.info(f"MLflow runs table: open {log.runs_url()}")
     return 0
 
 

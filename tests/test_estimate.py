@@ -83,7 +83,7 @@ def test_a_dry_run_times_calibration_trials_of_the_grid_itself(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "estimate:" in out.stdout and "on 1 worker for the 8 trials left" in out.stdout
     assert out.stdout.count("2 calibration trials now") == 2  # rand pixel's smallest, and its nearest the target size
-    assert "timing procedural" in out.stderr
+    assert "timing procedural" in out.stdout  # an info line of the nerfloc logger
 
 
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="a busy process needs a second core (the dry run caps them at the CPUs)")
