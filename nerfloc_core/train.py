@@ -68,6 +68,10 @@ class TrainConfig(BaseModel):
     curve_views: int = 5  # on this many test views (the final evaluation uses all)
     eval_pts: tuple[int, ...] = (16, 32, 64)  # renderer N_pts to report test PSNR at
     test_views: int = 0  # final evaluation on the first this many test views (0: all)
+    # The final evaluation renders one test view at a time (every sample count) and stops before a
+    # view that, at the mean time of the views so far, would take it past this fraction of the
+    # training wall time; at least one view. 0: no limit.
+    eval_fraction: float = 0.25
     checkpoint_every_s: float = 60.0
 
     @model_validator(mode="after")
@@ -254,6 +258,7 @@ class TrainProgress:
     wall_seconds: float  # training wall time so far, resumed runs included
     batch_psnr: float  # dB, on the last step's batch of rays
     test_psnr: float | None  # dB, the PSNR curve's last point (test subset); None before the first
+    evaluated: str = ""  # during the final evaluation: "test view 3 of 25"
 
 
 def train_field(dataset: SceneDataset, config: TrainConfig, out_dir: str | Path, progress_bar: bool = True,
@@ -286,7 +291,7 @@ def train_field(dataset: SceneDataset, config: TrainConfig, out_dir: str | Path,
                                       state.curve[-1]["psnr"] if state.curve else None))
     bar.close()
     state.save(state_path, config)
-    return finish(state, dataset, config, out_dir)
+    return finish(state, dataset, config, out_dir, on_progress)
 
 
 def step_bar(state: TrainState, config: TrainConfig, desc: str, enabled: bool) -> tqdm:
@@ -314,24 +319,51 @@ def add_curve_point(state: TrainState, dataset: SceneDataset, config: TrainConfi
     return f"step {state.step} at {state.seconds:.0f} s: test PSNR {psnr_now:.2f} dB ({config.curve_views} views)"
 
 
-def finish(state: TrainState, dataset: SceneDataset, config: TrainConfig, out_dir: Path) -> TrainSummary:
-    """Final evaluation on all test views; write field.pt, field.json and curve.png."""
+def finish(state: TrainState, dataset: SceneDataset, config: TrainConfig, out_dir: Path,
+           on_progress: Callable[[TrainProgress], None] | None = None) -> TrainSummary:
+    """Final evaluation on the test views the budget allows (``TrainConfig.eval_fraction``), one
+    view at a time with a progress report after each; write field.pt, field.json and curve.png."""
     started = time.perf_counter()
     field = state.field.eval()
-    views = config.test_views or None
-    test_psnr = {f"marched_{config.step_voxels:g}_voxels": marched_test_psnr(field, dataset, config, views)}
-    for n_pts in config.eval_pts:
-        test_psnr[f"n_pts_{n_pts}"] = renderer_test_psnr(field, dataset, n_pts, views)
+    views = evaluated_views(len(dataset.split("test")[0][:config.test_views or None]), config, state.wall_seconds,
+                            lambda view: view_psnrs(field, dataset, config, view), on_progress, state)
+    test_psnr = {name: sum(v[name] for v in views) / len(views) for name in views[0]}
     metadata = {"dataset": dataset.name, "dataset_source": dataset.source, "field_type": field.field_type,
                 "field_config": field.config(), "train_config": config.model_dump(), "steps": state.step,
                 "train_seconds": round(state.seconds, 2),
                 "train_clock": config.clock, "train_wall_seconds": round(state.wall_seconds, 2),
                 "eval_seconds": round(time.perf_counter() - started, 2),
-                "test_views": len(dataset.split("test")[0][:views]), "test_psnr": test_psnr, "curve": state.curve}
+                "test_views": len(views), "test_psnr": test_psnr, "curve": state.curve}
     field_path = out_dir / "field.pt"
     save_field(field, field_path, metadata)
     plot_curve(state.curve, test_psnr, dataset.name, out_dir / "curve.png")
     return TrainSummary(out_dir, field_path, metadata)
+
+
+def view_psnrs(field: GridField, dataset: SceneDataset, config: TrainConfig, view: int) -> dict[str, float]:
+    """PSNR of one test view: marched, and rendered at each of ``config.eval_pts``."""
+    one = SceneDataset(dataset.name, dataset.kind, dataset.camera, {"test": dataset.split("test")[0][view][None]},
+                       {"test": dataset.split("test")[1][view][None]})
+    return {f"marched_{config.step_voxels:g}_voxels": marched_test_psnr(field, one, config),
+            **{f"n_pts_{n}": renderer_test_psnr(field, one, n) for n in config.eval_pts}}
+
+
+def evaluated_views(n_views: int, config: TrainConfig, train_seconds: float, evaluate, on_progress=None,
+                    state: TrainState | None = None, clock=time.perf_counter) -> list[dict[str, float]]:
+    """``evaluate(view)`` for views 0, 1, ... of ``n_views``, stopping before one that would take
+    the evaluation past ``config.eval_fraction`` of ``train_seconds`` at the mean time per view so
+    far (at least one view); a ``TrainProgress`` to ``on_progress`` after each view."""
+    started, results = clock(), []
+    for view in range(n_views):
+        spent = clock() - started
+        if results and config.eval_fraction > 0 and spent + spent / len(results) > config.eval_fraction * train_seconds:
+            break
+        results.append(evaluate(view))
+        if on_progress and state is not None:
+            on_progress(TrainProgress(state.step, 1.0, state.wall_seconds, float("nan"),
+                                      state.curve[-1]["psnr"] if state.curve else None,
+                                      f"test view {view + 1} of {n_views}"))
+    return results
 
 
 def plot_curve(curve: list, test_psnr: dict, name: str, path: Path) -> None:

@@ -228,7 +228,7 @@ def describe(progress: dict) -> str:
     left = seconds * (1 - fraction) / fraction if fraction > 0 else math.inf
     parts = [f"step {progress['step']}",
              *([f"test PSNR {progress['test_psnr']:.2f} dB"] if progress["test_psnr"] is not None else []),
-             f"batch PSNR {progress['batch_psnr']:.2f} dB",
-             "evaluating" if fraction >= 1 else "starting" if not math.isfinite(left) else
+             *([f"batch PSNR {progress['batch_psnr']:.2f} dB"] if math.isfinite(progress["batch_psnr"]) else []),
+             f"evaluating {progress.get('evaluated') or ''}".strip() if fraction >= 1 else "starting" if not math.isfinite(left) else
              f"about {left / 60:.0f} min left" if left >= 90 else f"about {left:.0f} s left"]
     return ", ".join(parts)

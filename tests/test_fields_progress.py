@@ -102,3 +102,25 @@ def test_a_dataset_rendering_into_the_cache_gets_a_line_every_30_s_and_one_when_
     board.tick()
     assert len(lines) == 3
     board.close()
+
+
+def test_the_final_evaluation_reports_each_view_and_keeps_to_its_share_of_the_training_time():
+    """A 2-minute training run once evaluated silently for 7.5 minutes."""
+    from nerfloc_core.train import TrainConfig, evaluated_views
+
+    now = [0.0]
+
+    def evaluate(view):
+        now[0] += 10.0  # 10 s a view
+        return {"n_pts_16": float(view)}
+
+    reports = []
+    config = TrainConfig(steps=10, eval_fraction=0.25)
+    views = evaluated_views(25, config, 120.0, evaluate, reports.append, None, clock=lambda: now[0])
+    assert len(views) == 3 and now[0] == 30.0  # 25 % of 120 s: three views of 10 s
+    now[0] = 0.0
+    assert len(evaluated_views(25, TrainConfig(steps=10, eval_fraction=0), 120.0, evaluate, clock=lambda: now[0])) == 25
+    assert len(evaluated_views(25, config, 1.0, evaluate, clock=lambda: now[0])) == 1  # at least one
+    assert "evaluating test view 3 of 25" in describe({"step": 10, "fraction": 1.0, "wall_seconds": 120.0,
+                                                        "batch_psnr": float("nan"), "test_psnr": 20.0,
+                                                        "evaluated": "test view 3 of 25"})
