@@ -83,6 +83,14 @@ class TrainConfig(BaseModel):
         return self
 
 
+FINAL_EVALUATION_ONLY = ("eval_fraction",)  # settings a run resumes across: they change no training step
+
+
+def training_settings(settings: dict) -> dict:
+    """A TrainConfig's settings (as a dict) less the final evaluation's own (``FINAL_EVALUATION_ONLY``)."""
+    return {k: v for k, v in settings.items() if k not in FINAL_EVALUATION_ONLY}
+
+
 @torch.no_grad()
 def marched_test_psnr(field: GridField, dataset: SceneDataset, config: TrainConfig, views: int | None = None,
                       chunk_rays: int = 8192) -> float:
@@ -166,7 +174,7 @@ class TrainState:
     @classmethod
     def load(cls, path: Path, config: TrainConfig) -> "TrainState":
         saved = torch.load(path, weights_only=True)
-        if as_json(saved["config"]) != as_json(config.model_dump()):
+        if as_json(training_settings(saved["config"])) != as_json(training_settings(config.model_dump())):
             raise ValueError(f"{path} was written by a run with a different TrainConfig; use another out dir")
         field = GridField(**saved["field_config"])
         field.load_state_dict(saved["field_state"])

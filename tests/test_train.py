@@ -43,7 +43,10 @@ def test_same_seed_gives_the_same_checkpoint(small_scene, tmp_path):
             for i in range(2)]
     assert_same_state(*runs)
     assert [(r.step, r.fraction) for r in reports[:8]] == [(step, step / 8) for step in range(1, 9)]
-    assert all(r.test_psnr is None and r.batch_psnr > 0 for r in reports)  # no curve point at eval_every_s 1e9
+    training = [r for r in reports if not r.evaluated]
+    assert all(r.test_psnr is None and r.batch_psnr > 0 for r in training)  # no curve point at eval_every_s 1e9
+    evaluated = [r.evaluated for r in reports if r.evaluated]  # the final evaluation's, after each view
+    assert evaluated.count("test view 1 of 2") == 2 and set(evaluated) <= {"test view 1 of 2", "test view 2 of 2"}
     other = trained_state(train_field(small_scene, TrainConfig(steps=8, seed=4, **QUICK), tmp_path / "other",
                                       False).out_dir)
     assert not torch.equal(other["state"]["features"], runs[0]["state"]["features"])
@@ -93,7 +96,7 @@ FERN_SETTINGS = {"minutes": 10, "test_views": 10, "batch_rays": 4096, "step_voxe
 
 def test_a_run_saved_before_still_resumes_with_the_same_settings():
     """TrainState.load compares the saved config with the run's as JSON values."""
-    assert train.as_json(TrainConfig(**FERN_SETTINGS).model_dump()) == FERN_SAVED
+    assert train.as_json(train.training_settings(TrainConfig(**FERN_SETTINGS).model_dump())) == FERN_SAVED
 
 
 @pytest.mark.parametrize(("settings", "fault"), [({"clock": "gpu"}, "clock"), ({"resolutions": (32,)}, "same length"),
