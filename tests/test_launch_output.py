@@ -14,7 +14,7 @@ from orchestrator_support import REPO, SMALL_SCENE, command, small_grid, stop_gr
 GAP_SECONDS = 30.0
 
 
-@pytest.mark.slow  # a real launch: Ray, the fields stage (a render into a fresh cache), trials, aggregate
+@pytest.mark.slow  # a real launch: Ray, trials rendering their views into a fresh cache, aggregate
 def test_a_launch_without_progress_bars_is_never_silent_for_30_s_and_keeps_a_log(tmp_path):
     results = tmp_path / "results"
     scene = {**SMALL_SCENE, "options": {**SMALL_SCENE["options"], "resolution": 48, "n_test": 6}}
@@ -44,6 +44,7 @@ def test_a_launch_without_progress_bars_is_never_silent_for_30_s_and_keeps_a_log
     gaps = [(b - a, line) for a, b, (_, line) in zip(times, times[1:], stamped + [(ended, "<exit>")])]
     worst = max(gaps)
     assert worst[0] < GAP_SECONDS, f"{worst[0]:.0f} s without a line before {worst[1]!r}:\n{output}"
-    assert "rendered into the cache" in output and "MLflow runs table" in output
+    assert "MLflow runs table" in output and "rendered into the cache" not in output  # views rendered by the trials
+    assert list((tmp_path / "models").glob("procedural-views-*/test-*.pt"))
     log = (results / "launch.log").read_text()
     assert "--- launch at" in log and "MLflow runs table" in log and "done in" in log and "report, tables" in log
