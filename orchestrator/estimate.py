@@ -102,8 +102,10 @@ def cost_from_calibration(trials: list[TrialSpec], field, dataset) -> TrialCost:
 
     from nerfloc_core.compiling import steady_state
     from nerfloc_core.localise import run_trial
+    from orchestrator.runner import query_views
 
     chosen = calibration_trials(trials)
+    query_views(dataset, [trial.config for trial in chosen])  # a lazily rendered view is no trial's time
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
