@@ -4,9 +4,10 @@ Trained fields live under the models location (a local path or a URI) at
 ``<models>/<dataset>-<field key>/field.pt``; a later launch with the same dataset and field
 settings finds and reuses them. Missing ones are trained as Ray tasks, all datasets at once,
 before any trial runs. The procedural scene with ``field: exact`` needs no training; its
-rendered images are cached in the models location too (``procedural-views-<hash>.pt``,
-``nerfloc_core.datasets.procedural.rendering_name``, which the one-trial command reads as well)
-so workers need not render them.
+rendered images are cached in the models location too (``procedural-views-<hash>``,
+``nerfloc_core.datasets.procedural.rendering_name``, which the one-trial command reads as well):
+without train images one test view at a time, by the first trial that asks for it; with train
+images all at once, here, so workers need not render them.
 """
 
 from __future__ import annotations
@@ -20,9 +21,10 @@ from pathlib import Path
 
 import ray
 
+from nerfloc_core.logs import log as logger
 from nerfloc_core.datasets.procedural import rendering_name
 from orchestrator.grid import DatasetSpec, Grid, field_key, train_settings
-from orchestrator.runner import exists, load_scene_dataset, write_bytes
+from orchestrator.runner import cache_is_lazy, exists, load_scene_dataset, write_bytes
 
 REPORT_SECONDS = 2.0  # a training task sends its progress to the driver at most this often
 
@@ -133,10 +135,11 @@ def prepare(scenes: list[dict], num_cpus: float, num_gpus: float, progress_bar: 
     from ray.util.queue import Queue
 
     train = [s for s in scenes if needs_training(s)]
-    render = [s for s in scenes if s not in train and s["dataset_cache"] and not exists(s["dataset_cache"])]
+    render = [s for s in scenes if s not in train and s["dataset_cache"] and not cache_is_lazy(s["dataset_cache"])
+              and not exists(s["dataset_cache"])]
     if train or render:
-        print(f"fields stage: training {', '.join(s['dataset']['name'] for s in train) or 'nothing'}; "
-              f"rendering {', '.join(s['dataset']['name'] for s in render) or 'nothing'} into the cache", flush=True)
+        logger.info(f"fields stage: training {', '.join(s['dataset']['name'] for s in train) or 'nothing'}; "
+              f"rendering {', '.join(s['dataset']['name'] for s in render) or 'nothing'} into the cache")
     has_gpus = ray.cluster_resources().get("GPU", 0) > 0
     options = {"num_cpus": num_cpus, "num_gpus": num_gpus if has_gpus else 0}
     queue = Queue(actor_options={"num_cpus": 0}) if train else None
@@ -181,7 +184,7 @@ class FieldsProgress:
                      for i, name in enumerate(names)} if bar else {}
         self.every, self.clock, self.last_line = every, clock, clock()
         self.started, self.rendering = clock(), list(rendering)
-        self.write = write or (lambda line: tqdm.write(line) if bar else print(line, flush=True))
+        self.write = write or (lambda line: tqdm.write(line) if bar else logger.info(line))
 
     def update(self, name: str, progress: dict) -> None:
         self.latest[name] = progress
@@ -225,7 +228,7 @@ def describe(progress: dict) -> str:
     left = seconds * (1 - fraction) / fraction if fraction > 0 else math.inf
     parts = [f"step {progress['step']}",
              *([f"test PSNR {progress['test_psnr']:.2f} dB"] if progress["test_psnr"] is not None else []),
-             f"batch PSNR {progress['batch_psnr']:.2f} dB",
-             "evaluating" if fraction >= 1 else "starting" if not math.isfinite(left) else
+             *([f"batch PSNR {progress['batch_psnr']:.2f} dB"] if math.isfinite(progress["batch_psnr"]) else []),
+             f"evaluating {progress.get('evaluated') or ''}".strip() if fraction >= 1 else "starting" if not math.isfinite(left) else
              f"about {left / 60:.0f} min left" if left >= 90 else f"about {left:.0f} s left"]
     return ", ".join(parts)
