@@ -124,7 +124,7 @@ def check_dashboard(results: Path, out: Path) -> dict:
     for (mode, sampler), group in trials.groupby(["mode", "sampler"]):
         cells = dict(zip(datasets, body_row(mean_error, mode, sampler)))
         for dataset, errors in group.groupby("dataset")["error_pct"]:
-            assert cells[dataset].split(" ± ")[0] == f"{errors.mean():.2f}"
+            assert cells[dataset].split(" ")[0] == f"{errors.mean():.2f}"  # "mean [low, high] n=..."
 
     shot = image.imread(out / "screenshot.png")
     assert shot.shape[0] > 1000 and shot[..., :3].std() > 0.05, "blank screenshot"
@@ -152,10 +152,10 @@ def test_dashboard_in_chromium(synthetic):
     compare = tables["T_compare_mean_error"]
     paper = pd.read_csv(Path(__file__).parents[1] / "orchestrator/reference/paper_table_mean_error.csv")
     paper = paper.set_index(KEYS)["mean_error_pct"]
-    row = body_row(compare, "patch", "MSERrand")  # lego ours, paper, diff, drums ours, paper, diff, ...
+    row = body_row(compare, "patch", "MSERrand")  # lego ours, paper, difference: the only dataset both have
     ours = trials[(trials["mode"] == "patch") & (trials["sampler"] == "MSERrand") & (trials["dataset"] == "lego")]
-    assert row[:2] == [f"{ours['error_pct'].mean():.2f}", f"{paper['patch', 'MSERrand', 'lego']:.2f}"]
-    assert row[3:5] == ["missing", f"{paper['patch', 'MSERrand', 'drums']:.2f}"]
+    assert len(row) == 3 and [cell.split(" ± ")[0] for cell in row[:2]] == [
+        f"{ours['error_pct'].mean():.2f}", f"{paper['patch', 'MSERrand', 'lego']:.2f}"]
     failed = tables["T_failed_trials"]
     assert failed[-1][0] == "bad" and failed[-1][-1] == "worker <died> & gone"  # escaped, shown as text
     notes = (out / "index.html").read_text()
@@ -169,3 +169,25 @@ def test_console_check_catches_errors(tmp_path):
     page.write_text('<!doctype html><link rel="icon" href="data:,"><script>console.error("broken"); notDefined();</script>')
     _, console = chromium(page, "--dump-dom")
     assert '"broken"' in console and "notDefined is not defined" in console
+
+
+WIDTH_PROBE = """<script>window.onload = function () {
+  var wide = [];
+  document.querySelectorAll("div.table").forEach(function (item) {
+    var right = item.querySelector("table").getBoundingClientRect().right;
+    if (right > document.documentElement.clientWidth) wide.push(item.id + ":" + Math.round(right));
+  });
+  var out = document.createElement("pre"); out.id = "wide"; out.textContent = "WIDE[" + wide.join(",") + "]";
+  document.body.appendChild(out);
+};</script>"""
+
+
+def test_every_table_fits_a_1280_pixel_page_with_all_five_of_the_papers_datasets(tmp_path):
+    write_results(tmp_path / "results", trial_rows(datasets=("lego", "drums", "chair", "fern", "flower")))
+    main([str(tmp_path / "results"), "--out", str(tmp_path / "out")])
+    probe = tmp_path / "out" / "probe.html"  # the page with a script that lists tables wider than the window
+    probe.write_text((tmp_path / "out" / "index.html").read_text().replace("</body>", WIDTH_PROBE + "</body>"))
+    dom, _ = chromium(probe, "--window-size=1280,2000", "--virtual-time-budget=5000", "--dump-dom")
+    found = re.search(r'<pre id="wide">WIDE\[([^\]]*)\]', dom)
+    assert found is not None, "the width probe did not run"
+    assert found.group(1) == "", f"tables wider than 1280 px: {found.group(1)}"
