@@ -29,10 +29,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import yaml
-from scipy import stats
 
+from nerfloc_core.localise import TEN_PERCENT
 from orchestrator.grid import GridError
-from orchestrator.report.compare import QUANTITIES, _spearman, paired
+from orchestrator.report.compare import QUANTITIES, paired
 from orchestrator.report.order import ordered
 from orchestrator.report.paper_tables import mean_error_data
 from orchestrator.report import replicates
@@ -91,8 +91,8 @@ def variant_rows(name: str, trials: pd.DataFrame) -> list[dict]:
         ours = compared[(compared["dataset"] == dataset) & (compared["n_trials"] > 0)]
         row = {"variant": name, "dataset": dataset, "trials": len(group),
                "mean_error_pct": group["error_pct"].mean(),
-               "converged_share": float((group["error_pct"] <= replicates.TEN_PERCENT).mean()),
-               "spearman_vs_paper": _spearman(ours["ours"], ours["paper"]), "cells": len(ours)}
+               "converged_share": float((group["error_pct"] <= TEN_PERCENT).mean()),
+               "spearman_vs_paper": replicates.spearman(ours["ours"], ours["paper"]), "cells": len(ours)}
         row |= {f"{mode} {sampler}": value for mode, sampler, value in
                 cells[cells["dataset"] == dataset][["mode", "sampler", "mean_error_pct"]].itertuples(index=False)}
         row |= mser_rand_beats_orb(group)

@@ -3,16 +3,15 @@ sampler rankings agree (Spearman correlation per dataset)."""
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from orchestrator.report.order import KEYS, ordered
+from orchestrator.report.replicates import spearman
 from orchestrator.report.paper_tables import format_count
 from orchestrator.report.table import MISSING, NONE_REACHED, Table
 
@@ -137,7 +136,7 @@ def rank_agreement(ours: dict[str, pd.DataFrame]) -> Table | None:
         for dataset in shared:
             cells = data[data["dataset"] == dataset].dropna(subset=["ours", "paper"])
             rows.append({"quantity": quantity.label, "dataset": dataset, "n_cells": len(cells),
-                         "spearman_rho": _spearman(cells["ours"], cells["paper"])})  # fmt: skip
+                         "spearman_rho": spearman(cells["ours"], cells["paper"])})  # fmt: skip
     if not rows:
         return None
     data = pd.DataFrame(rows)
@@ -161,11 +160,3 @@ def rank_agreement(ours: dict[str, pd.DataFrame]) -> Table | None:
         data=data,
         display=display.rename_axis(columns=None),
     )
-
-
-def _spearman(a: pd.Series, b: pd.Series) -> float:
-    if len(a) < 3:
-        return np.nan
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", stats.ConstantInputWarning)
-        return float(stats.spearmanr(a, b).statistic)

@@ -24,13 +24,13 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from nerfloc_core.localise import TEN_PERCENT
 from orchestrator.report.order import KEYS, ordered
-from orchestrator.report.table import MISSING, Table
+from orchestrator.report.table import Table
 
 SETTING = ["n_poses", "n_pixels", "n_pts"]  # a cell of a replicate
 CONFIDENCE = 0.95
 N_RESAMPLES = 2000
-TEN_PERCENT = 10.0
 
 
 def unit_labels(trials: pd.DataFrame) -> pd.Series:
@@ -304,7 +304,7 @@ def rank_agreement(trials: pd.DataFrame, reference: pd.DataFrame, seed: int = 0)
         low, high = np.nanpercentile(spearman_rows(draws, target), [2.5, 97.5]) if len(values) > 1 else (np.nan, np.nan)
         per_unit = spearman_rows(values, target)
         rows.append({"dataset": dataset, "n_replicates": len(values), "n_cells": len(arms),
-                     "spearman_rho": _spearman(values.mean(axis=0), target), "ci95_low": low, "ci95_high": high,
+                     "spearman_rho": spearman(values.mean(axis=0), target), "ci95_low": low, "ci95_high": high,
                      "median_replicate_rho": float(np.nanmedian(per_unit)),
                      "replicates_rho_above_half": int(np.sum(np.asarray(per_unit) > 0.5))})
     return pd.DataFrame(rows, columns=["dataset", "n_replicates", "n_cells", "spearman_rho", "ci95_low", "ci95_high",
@@ -410,13 +410,6 @@ def convergence_table(trials: pd.DataFrame, iterations: pd.DataFrame) -> Table:
     )
 
 
-def has_replicates(trials: pd.DataFrame) -> bool:
-    """Whether ``trials`` hold at least two replicates of some dataset (else nothing to bootstrap)."""
-    if trials.empty:
-        return False
-    return bool(with_units(trials).groupby("dataset", observed=True)["unit"].nunique().max() >= 2)
-
-
 def _signed_interval(mean: float, low: float, high: float) -> str:
     if pd.isna(mean):
         return "n/a"
@@ -445,7 +438,10 @@ def spearman_rows(rows: np.ndarray, target: np.ndarray) -> np.ndarray:
         return np.where(norm > 0, ranks @ reference / norm, np.nan)
 
 
-def _spearman(a: np.ndarray, b: np.ndarray) -> float:
+def spearman(a, b) -> float:
+    """Spearman correlation of two equal-length sequences; NaN with fewer than 3 values or a constant one."""
+    if len(a) < 3:
+        return np.nan
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", stats.ConstantInputWarning)
         return float(stats.spearmanr(a, b).statistic)
