@@ -121,7 +121,7 @@ def test_the_cli_takes_every_knob_as_a_flag_and_switches_booleans_off():
 def test_a_short_lego_run_beats_its_psnr_floor(data_root, tmp_path):
     lego = load_dataset("lego", "blender", data_root)
     config = TrainConfig(steps=60, batch_rays=4096, resolutions=(64,), stage_starts=(0.0,), lr_final_factor=1.0,
-                         eval_every_s=1e9, eval_pts=(64,), test_views=3)
+                         eval_every_s=1e9, eval_pts=(64,), test_views=3, eval_fraction=0.0)
     summary = train_field(lego, config, tmp_path, False)
     metadata = json.loads((tmp_path / "field.json").read_text())
     assert metadata["steps"] == 60 and metadata["dataset"] == "lego" and metadata["test_views"] == 3
