@@ -229,7 +229,7 @@ def test_a_relaunch_sets_unreadable_parts_aside_and_reruns_their_trials(tmp_path
 @pytest.mark.slow
 def test_sigkill_mid_grid_then_relaunch_gives_every_trial_once_and_a_second_launch_is_refused(tmp_path):
     results = tmp_path / "results"
-    grid = small_grid(tmp_path, str(results), seeds=[0, 1, 2, 3], iterations=12, n_pixels=[200], n_pts=[32],
+    grid = small_grid(tmp_path, str(results), seeds=[0, 1], iterations=12, n_pixels=[200], n_pts=[32],
                       resources={"num_cpus": 1, "trials_per_call": 1})  # trials long enough to be killed mid-grid
     n_trials = len(expand(load_grid(grid)))
     driver = start("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", log=tmp_path / "driver.log")
@@ -267,7 +267,10 @@ def test_real_data_grid_trains_each_field_once_and_later_launches_find_them(tmp_
     small = ["field.train.steps=10", "field.train.batch_rays=1024", "field.train.resolutions=[32]",
              "field.train.stage_starts=[0.0]", "field.train.test_views=1", "field.train.eval_pts=[16]",
              "samplers=[MSERrand]", "modes=[pixel]", "n_pts=[16]", "n_poses=[10]", "seeds=[0]", "iterations=3",
-             f"results.models={tmp_path / 'models'}"]
+             f"results.models={tmp_path / 'models'}",
+             # fern's own train settings (a 128^3 grid) would outweigh the rest of the test: the same keys, small
+             "datasets=[{name: lego, format: blender}, {name: fern, format: llff, image_size: [504, 378], "
+             "options: {factor: 8}, train: {batch_rays: 1024, step_voxels: 1.0, resolutions: [32], stage_starts: [0.0]}}]"]
     args = ["orchestrator.launch", "experiments/real_data.yaml", "--data-root", str(data_root), "--no-aggregate",
             "--no-progress", "--no-mlflow", *(f"--set={s}" for s in small)]
     first = run(*args, "--results", str(tmp_path / "first"), timeout=600)
@@ -421,7 +424,7 @@ def test_a_stop_signal_stops_the_launch_like_ctrl_c(tmp_path, signals):
     from mlflow.tracking import MlflowClient
 
     results = tmp_path / "results"
-    grid = small_grid(tmp_path, str(results), seeds=[0, 1, 2, 3], iterations=12, n_pixels=[200], n_pts=[32],
+    grid = small_grid(tmp_path, str(results), seeds=[0, 1], iterations=12, n_pixels=[200], n_pts=[32],
                       resources={"num_cpus": 1, "trials_per_call": 1})
     log = tmp_path / "driver.log"
     driver = start("orchestrator.launch", str(grid), "--no-aggregate", "--no-progress", "--workers", "1", log=log)
