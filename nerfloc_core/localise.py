@@ -8,7 +8,9 @@ of the same dataset with one concatenated call, with identical results.
 
 Likelihood: ``e_ave`` (Eq. 2) on colours scaled by ``colour_scale`` (default 255, 8-bit values)
 and ``w = exp(-e_ave / sigma_e)``. In patch mode the error compares each rendered 3x3 patch with the
-observed patch pixel by pixel, i.e. Eq. 2 over every pixel of every patch. By default
+observed patch pixel by pixel, i.e. Eq. 2 over every pixel of every patch; ``error_metric="ssim"``
+(patch mode only) instead scores each patch by its SSIM, the patch likelihood the paper's Section 7
+proposes (:func:`nerfloc_core.likelihood.ssim_error`). By default
 (``resampling="elite"``) CEM and pick-and-perturb use only the ranking of the weights, so
 ``sigma_e`` and ``colour_scale`` change the reported ``best_weight`` but not the particles; with
 ``resampling="weighted"`` they use the values. ``error_metric`` and ``orb_detector`` select the
@@ -52,7 +54,7 @@ from pydantic import (BaseModel, ConfigDict, NonNegativeFloat, PositiveFloat, Po
                       model_validator)
 
 from nerfloc_core.fields.base import Field
-from nerfloc_core.likelihood import ERROR_METRICS, average_error, weights as likelihood_weights
+from nerfloc_core.likelihood import ERROR_METRICS, PATCH_METRICS, average_error, weights as likelihood_weights
 from nerfloc_core.metrics import pose_errors, top_indices
 from nerfloc_core.poses import perturb_poses, pose_spherical, spherical_range
 from nerfloc_core.rays import pixel_rays
@@ -102,7 +104,7 @@ class TrialConfig(BaseModel):
     query_view: int | None = None  # index into the test split; else from the replicate, else from the seed
     n_top: PositiveInt = 5  # particles averaged by the metrics
     # The paper's ambiguities, as switches (REPRODUCTION.md measures each):
-    error_metric: Literal[ERROR_METRICS] = "mae"  # Eq. 2 as written ("mae", mean absolute difference) or the text's "mse"
+    error_metric: Literal[ERROR_METRICS] = "mae"  # Eq. 2 as written ("mae"), the text's "mse", or "ssim" (patch mode)
     resampling: Literal[RESAMPLING] = "elite"  # "elite": the resamplers use the weights' ranking only; "weighted": their values too
     orb_detector: Literal[tuple(ORB_SETTINGS)] = DEFAULT_ORB_DETECTOR  # "strongest" of a large low-threshold detection, or "opencv" defaults
     # CEM (object-centric scenes): the elite is the best ceil(fraction * n_poses), at least 2; its
@@ -144,6 +146,9 @@ class TrialConfig(BaseModel):
             raise ValueError(f"n_poses ({self.n_poses}) must be at least n_top ({self.n_top}), the particles averaged")
         if self.mode == "patch" and self.n_pixels < 9:
             raise ValueError(f"patch mode renders 3x3 patches: n_pixels must be at least 9, got {self.n_pixels}")
+        if self.error_metric in PATCH_METRICS and self.mode != "patch":
+            raise ValueError(f"error_metric {self.error_metric!r} compares 3x3 patches: it needs mode 'patch', "
+                             f"not {self.mode!r}")
         return self
 
     def check_dataset(self, dataset: SceneDataset) -> None:

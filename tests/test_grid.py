@@ -71,6 +71,8 @@ MALFORMED = {
     "GPU fraction above one": (changed(resources={"num_gpus": 2}), "resources.num_gpus"),
     "unknown trial setting": (changed(trial={"n_topp": 3}), "trial.n_topp: unknown key"),
     "axis set under trial": (changed(trial={"seed": 3}), "trial: Value error"),
+    "SSIM in pixel mode": (changed(modes=["pixel", "patch"], trial={"error_metric": "ssim"}),
+                           "error_metric 'ssim' compares 3x3 patches: it needs mode 'patch', not 'pixel'"),
     "unknown training setting": (changed(field={"type": "grid", "train": {"stepz": 5}}),
                                  "field.train.stepz: unknown key"),
     "unknown training setting of a dataset": (

@@ -174,6 +174,7 @@ def test_command_line_writes_json_and_figure(scene, tmp_path, monkeypatch, capsy
 
 
 @pytest.mark.parametrize("switch", [{"resampling": "weighted"}, {"error_metric": "mse"},
+                                    {"error_metric": "ssim", "mode": "patch"},
                                     {"orb_detector": "opencv", "sampler": "ORB"}, {"cem_min_std_deg": 30.0}])
 def test_each_ambiguity_switch_reaches_algorithm_1(scene, field, switch):
     if "orb_detector" in switch:  # OpenCV's defaults find no ORB keypoint 31 pixels or less from the border
@@ -190,6 +191,15 @@ def test_each_ambiguity_switch_reaches_algorithm_1(scene, field, switch):
 def test_bad_switch_values_are_refused_naming_the_setting(setting, value):
     with pytest.raises(ValueError, match=setting):
         TrialConfig(dataset="procedural", **{setting: value})
+
+
+def test_the_ssim_error_is_for_patch_mode_only_and_localises_there(scene, field):
+    with pytest.raises(ValueError, match="error_metric 'ssim' compares 3x3 patches: it needs mode 'patch'"):
+        TrialConfig(dataset="procedural", error_metric="ssim")
+    results = [run_trial(TrialConfig(dataset="procedural", sampler="MSERrand", mode="patch", n_poses=40, n_pixels=198,
+                                     n_pts=16, iterations=10, seed=seed, error_metric="ssim"), field, scene)
+               for seed in range(3)]
+    assert statistics.median(r.error_pct for r in results) < 5.0, [r.error_pct for r in results]
 
 
 def test_weights_that_underflow_still_rank_the_particles(scene, field):

@@ -63,3 +63,39 @@ def test_psnr_of_a_uniform_error_and_of_clamped_colours():
 def test_an_unknown_true_pose_gives_nan_errors_not_an_exception():
     errors = pose_errors(np.full((4, 4), np.nan), np.eye(4)[None], 12.0)
     assert all(np.isnan(value) for value in vars(errors).values())
+
+
+def test_patch_ssim_is_scikit_images_on_each_3x3_patch():
+    """One window per patch, equal weights, population statistics, Wang et al.'s constants: the
+    centre value of scikit-image's SSIM map with a 3x3 uniform window, per patch and channel."""
+    from skimage.metrics import structural_similarity
+
+    from nerfloc_core.likelihood import patch_ssim
+
+    rng = np.random.default_rng(4)
+    observed = rng.random((5 * 9, 3))
+    rendered = np.stack([observed + rng.normal(0, scale, observed.shape) for scale in (0.0, 0.05, 0.3)]).clip(0, 1)
+    ours = patch_ssim(torch.as_tensor(rendered), torch.as_tensor(observed)).numpy()  # (3 poses, 5 patches, 3)
+    for pose in range(3):
+        for patch in range(5):
+            for channel in range(3):
+                x = rendered[pose, patch * 9:(patch + 1) * 9, channel].reshape(3, 3)
+                y = observed[patch * 9:(patch + 1) * 9, channel].reshape(3, 3)
+                _, full = structural_similarity(x, y, win_size=3, data_range=1.0, use_sample_covariance=False,
+                                                gaussian_weights=False, full=True)
+                assert math.isclose(ours[pose, patch, channel], full[1, 1], rel_tol=1e-9, abs_tol=1e-12)
+    assert np.allclose(ours[0], 1.0)
+
+
+def test_the_ssim_error_is_zero_for_identical_patches_grows_with_noise_and_needs_whole_patches():
+    rng = np.random.default_rng(5)
+    observed = torch.as_tensor(rng.random((4 * 9, 3)))
+    rendered = torch.stack([observed + torch.as_tensor(rng.normal(0, s, observed.shape)) for s in (0.0, 0.02, 0.2)])
+    errors = average_error(rendered.clamp(0, 1), observed, metric="ssim")
+    assert errors[0] == 0.0 and 0 < errors[1] < errors[2] <= 255.0
+    try:
+        average_error(rendered[:, :10], observed[:10], metric="ssim")
+    except ValueError as error:
+        assert "whole patches of 9" in str(error)
+    else:
+        raise AssertionError("10 pixels are not whole 3x3 patches")
