@@ -3,7 +3,8 @@
     python -m orchestrator.sensitivity experiments/sensitivity.yaml --data-root ../shared/datasets [--only NAME ...]
 
 The file names a base grid and its variants; each variant is the base grid with TrialConfig
-settings added to some of its datasets (``datasets[i].trial``), and optionally fewer samplers::
+settings added to some of its datasets (``datasets[i].trial``), and optionally its own samplers,
+modes or iteration count::
 
     base: sensitivity_base.yaml          # relative to this file
     results: results/sensitivity
@@ -11,6 +12,7 @@ settings added to some of its datasets (``datasets[i].trial``), and optionally f
       - {name: baseline}
       - {name: weighted, note: "...", trial: {resampling: weighted}}
       - {name: spread_15deg, datasets: [fern], trial: {init_rotation_deg: 15.0, init_translation: 0.3}}
+      - {name: ssim, modes: [patch], trial: {error_metric: ssim}}
 
 Every variant is launched (``orchestrator.launch``, so it resumes and reuses trained fields) into
 ``<results>/<name>/``; then ``<results>/report.md`` (and ``sensitivity.csv``) gives, per dataset
@@ -51,7 +53,7 @@ def load_plan(path: Path) -> dict:
     if any(not isinstance(n, str) or not n for n in names) or len(set(names)) != len(names):
         raise GridError(f"{path}: every variant needs a distinct 'name', got {names}")
     for variant in plan["variants"]:
-        unknown = set(variant) - {"name", "note", "datasets", "samplers", "trial", "iterations"}
+        unknown = set(variant) - {"name", "note", "datasets", "samplers", "modes", "trial", "iterations"}
         if unknown:
             raise GridError(f"{path}: variant {variant['name']!r}: unknown keys {sorted(unknown)}")
     plan["base"] = str((path.parent / plan["base"]).resolve())
@@ -59,12 +61,12 @@ def load_plan(path: Path) -> dict:
 
 
 def variant_grid(base: dict, variant: dict) -> dict:
-    """The base grid (raw YAML mapping) with the variant's datasets, samplers, iterations and trial settings."""
+    """The base grid (raw YAML mapping) with the variant's datasets, samplers, modes, iterations and trial settings."""
     grid = {**base, "name": f"{base['name']}-{variant['name']}"}
     chosen = variant.get("datasets")
     datasets = [d for d in base["datasets"] if chosen is None or d["name"] in chosen]
     grid["datasets"] = [{**d, "trial": {**d.get("trial", {}), **variant.get("trial", {})}} for d in datasets]
-    for key in ("samplers", "iterations"):
+    for key in ("samplers", "modes", "iterations"):
         if key in variant:
             grid[key] = variant[key]
     return grid
@@ -113,18 +115,19 @@ def mser_rand_beats_orb(trials: pd.DataFrame) -> dict:
 
 
 def with_baseline_cells(trials: pd.DataFrame, baseline: pd.DataFrame | None) -> pd.DataFrame:
-    """A variant's trials plus the baseline's for the samplers the variant did not run (so a
-    variant of some samplers is judged on the whole table)."""
+    """A variant's trials plus the baseline's for the (sampler, mode) cells the variant did not run
+    (so a variant of some samplers or modes is judged on the whole table)."""
     if baseline is None:
         return trials
-    missing = baseline[baseline["dataset"].isin(trials["dataset"].unique())
-                       & ~baseline["sampler"].isin(trials["sampler"].unique())]
+    own = pd.MultiIndex.from_frame(trials[["sampler", "mode"]].astype(str).drop_duplicates())
+    cells = pd.MultiIndex.from_frame(baseline[["sampler", "mode"]].astype(str))
+    missing = baseline[baseline["dataset"].isin(trials["dataset"].unique()) & ~cells.isin(own)]
     return ordered(pd.concat([trials, missing], ignore_index=True))
 
 
 def report(plan: dict, results: Path) -> pd.DataFrame:
     """The sensitivity table of every variant with results, written as CSV and Markdown. A variant
-    of some samplers is shown with the baseline variant's cells for the others."""
+    of some samplers or modes is shown with the baseline variant's cells for the others."""
     rows, notes = [], []
     baseline = None
     if (results / "baseline" / "trials").is_dir():
@@ -136,7 +139,7 @@ def report(plan: dict, results: Path) -> pd.DataFrame:
         trials = ordered(read_results(folder).trials)
         if len(trials):
             own = trials.groupby("dataset", observed=True).size()  # the variant's own trials per dataset
-            if "samplers" in variant:
+            if "samplers" in variant or "modes" in variant:
                 trials = with_baseline_cells(trials, baseline)
             rows += [row | {"trials": int(own[row["dataset"]])} for row in variant_rows(variant["name"], trials)]
             notes.append(f"- **{variant['name']}**: {variant.get('note', '')} "
@@ -153,8 +156,8 @@ def report(plan: dict, results: Path) -> pd.DataFrame:
             "at <= 10% error; `replicates`: independent "
             "starts (seeds) of the variant, `MSERrand_lower_in`: in how many of them MSERrand erred less than ORB "
             "over its matched cells, `p_MSERrand_below_ORB`: one-sided Wilcoxon signed-rank test over those "
-            "replicates (with 5 of them, p cannot go below 0.031). A variant of some samplers only is shown with "
-            "the baseline's cells for the other samplers.", "", shown.to_markdown(index=False), "",
+            "replicates (with 5 of them, p cannot go below 0.031). A variant of some samplers or modes only is "
+            "shown with the baseline's cells for the others.", "", shown.to_markdown(index=False), "",
             "Variants:", *notes, ""]
     (results / "report.md").write_text("\n".join(text))
     return table

@@ -81,6 +81,19 @@ def test_two_variants_launch_and_report(tmp_path):
     assert (table["trials"] == 4).all() and (table["replicates"] == 2).all()
 
 
+def test_a_variant_of_one_mode_is_judged_with_the_baselines_other_mode(tmp_path):
+    plan = load_plan(write_plan(tmp_path, [{"name": "baseline"},
+                                           {"name": "ssim", "modes": ["patch"], "trial": {"error_metric": "ssim"}}]))
+    assert variant_grid(BASE, plan["variants"][1])["modes"] == ["patch"]
+    rows = trial_rows(datasets=("lego",))
+    write_results(tmp_path / "out" / "baseline", rows)
+    write_results(tmp_path / "out" / "ssim", [{**r, "error_pct": 1.0} for r in rows if r["mode"] == "patch"])
+    table = report(plan, tmp_path / "out").set_index("variant")
+    assert table.loc["ssim", "patch ORB"] == 1.0 and table.loc["ssim", "patch MSERrand"] == 1.0  # its own cells
+    assert table.loc["ssim", "pixel ORB"] == table.loc["baseline", "pixel ORB"]  # the baseline's pixel cells
+    assert table.loc["ssim", "cells"] == 12 and table.loc["ssim", "trials"] == len(rows) // 2
+
+
 def test_a_variant_may_change_the_iteration_count():
     grid = variant_grid(BASE, {"name": "long", "iterations": 60})
     assert grid["iterations"] == 60 and BASE.get("iterations") != 60
