@@ -1,6 +1,6 @@
-"""Localisation accuracy and cost per sampler: the issue's convergence check and the lego check.
+"""Localisation accuracy and cost per sampler: the procedural scene's convergence check, and lego.
 
-Default (the procedural scene's exact field; the issue's check): 100 poses, 1000 pixels, 32 pts,
+Default (the procedural scene's exact field: the convergence check): 100 poses, 1000 pixels, 32 pts,
 20 iterations, 5 seeds, all six samplers, pixel mode. rand and MSERrand should reach a median
 error under 3%.
 

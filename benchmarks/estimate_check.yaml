@@ -1,4 +1,5 @@
-# The dry run's estimate against a real launch (issue 11 item 6; benchmarks/check_estimate.py):
+# The dry run's estimate against a real launch (benchmarks/check_estimate.py; BENCHMARKS.md,
+# "The dry-run estimate"):
 # 480 short real-data trials, lego and fern with the reproduction grid's fields.
 name: estimate_check
 description: A small real-data grid to check the dry run's time estimate against

@@ -1,6 +1,7 @@
 /* Memory reads on this machine: a chain of dependent random reads (latency) and independent
  * random reads (how many lines the core keeps in flight), one 64-byte line each, over a buffer
- * of the given size. BENCHMARKS.md, session 8: why fern's table lookups cost what they do.
+ * of the given size. BENCHMARKS.md, "A paper-setting trial per scene": why fern's table lookups
+ * cost what they do.
  *
  *     cc -O2 benchmarks/memory_reads.c -o /tmp/memory_reads && for mb in 1 8 32 83 256; do /tmp/memory_reads $mb; done
  */

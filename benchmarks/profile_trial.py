@@ -1,4 +1,6 @@
-"""Where a paper-setting trial spends its time, stage by stage (issue 11's profile).
+"""Where a paper-setting trial spends its time, stage by stage.
+
+Figures: BENCHMARKS.md, "A paper-setting trial per scene".
 
 Wraps the functions a trial calls with timers that count each stage's own (exclusive) time, runs
 the trial a few times on one thread and prints the share of each stage:

@@ -1,7 +1,7 @@
-# Beyond the paper (issue 15): the added resamplers (Loc-NeRF's Monte Carlo localisation, CEM with a
+# Beyond the paper: the added resamplers (Loc-NeRF's Monte Carlo localisation, CEM with a
 # smoothed update) beside the paper's, with MSERrand at the paper's Table 2 setting (100 px, 45 poses,
 # 16 pts; 5 seeds), pixel mode. Datasets and field settings are experiments/sensitivity_base.yaml's,
-# so the launch reuses its trained fields (models/). BENCHMARKS.md records the results.
+# so the launch reuses its trained fields (models/). BENCHMARKS.md ("Beyond the paper") records the results.
 #   python -m orchestrator.launch experiments/beyond_resamplers.yaml --data-root ../shared/datasets
 name: beyond_resamplers
 description: Monte Carlo localisation and smoothed CEM beside the paper's resamplers, MSERrand, Table 2 setting

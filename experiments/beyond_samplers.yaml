@@ -1,7 +1,7 @@
-# Beyond the paper (issue 15): the added pixel samplers beside MSERrand at the paper's Table 2
+# Beyond the paper: the added pixel samplers beside MSERrand at the paper's Table 2
 # setting (100 px, 45 poses, 16 pts; 5 seeds), pixel mode, the paper's resamplers (CEM on lego,
 # pick-and-perturb on fern). Datasets and field settings are experiments/sensitivity_base.yaml's,
-# so the launch reuses its trained fields (models/). BENCHMARKS.md records the results.
+# so the launch reuses its trained fields (models/). BENCHMARKS.md ("Beyond the paper") records the results.
 #   python -m orchestrator.launch experiments/beyond_samplers.yaml --data-root ../shared/datasets
 name: beyond_samplers
 description: SIFT, GFTT, FAST, AKAZE and Canny samplers (fixed and rand) beside MSERrand, Table 2 setting

@@ -9,7 +9,7 @@ data_root: ../shared/datasets
 datasets:
   - {name: lego, format: blender, image_size: [200, 200]}   # the staged lego is 200x200 already
   - {name: fern, format: llff, image_size: [504, 378], trial: {init_rotation_deg: 15.0, init_translation: 0.3},
-     options: {factor: 8},   # forward-facing: settings measured best in BENCHMARKS.md
+     options: {factor: 8},   # forward-facing: settings measured best in BENCHMARKS.md, "Training"
      train: {batch_rays: 4096, step_voxels: 1.0, resolutions: [64, 96, 128], stage_starts: [0.0, 0.2, 0.5]}}
 samplers: [rand, randfix, ORB, ORBrand, MSER, MSERrand]
 modes: [pixel, patch]

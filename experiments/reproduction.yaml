@@ -1,4 +1,4 @@
-# The paper's study on the real scenes (issue 10): every sampler, mode, N_pixels, N_pts and N_poses
+# The paper's study on the real scenes: every sampler, mode, N_pixels, N_pts and N_poses
 # value of the paper's grid (Section 5), three seeds per cell, on every staged real scene.
 #   python -m orchestrator.launch experiments/reproduction.yaml --data-root ../shared/datasets --skip-missing
 # Staged here: lego (nerf_synthetic, 200x200) and fern (nerf_llff_data, images_8, 504x378); drums,

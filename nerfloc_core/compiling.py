@@ -7,7 +7,7 @@ C++: the index arithmetic and element-wise steps fused into a few loops). Compil
 5 s a process with inductor's disk cache warm, 18 s the first time on a machine, so short runs,
 the tests and the quickstart never pay it, while a grid worker does once. On the real scenes'
 trials the compiled kernels agree with the eager ones to one float32 ulp, and the trials'
-outcomes are identical (BENCHMARKS.md, session 6).
+outcomes are identical (BENCHMARKS.md, "The torch path").
 
 ``NERFLOC_COMPILE`` chooses: ``auto`` (the default: after ``COMPILE_AFTER_ROWS`` rows), ``always``
 (from the first call) or ``never``. Where compiling fails (no C++ compiler, an unsupported

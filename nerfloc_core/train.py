@@ -54,7 +54,7 @@ class TrainConfig(BaseModel):
     resolutions: tuple[int, ...] = (64, 96, 128, 160)  # vertices along the box's longest side, per stage
     stage_starts: tuple[float, ...] = (0.0, 0.1, 0.25, 0.45)  # progress at which each stage begins
     n_features: int = 12
-    hidden: int = 32  # colour MLP width: 32 trained lego and fern further in 10 minutes than 64 (BENCHMARKS.md)
+    hidden: int = 32  # colour MLP width: 32 trains further in 10 minutes than 64 (BENCHMARKS.md, "Training")
     object_bound: float = 1.5  # initial box of object scenes: [-b, b]^3 (NDC scenes: around the train rays)
     shrink_margin: float = 0.05  # margin added around the occupied box, as a fraction of its size
     occupied_alpha: float = 1e-3  # a voxel is occupied when its density gives this alpha over one voxel

@@ -40,8 +40,8 @@ MIN_FINISHED = 10
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 MAX_BUSY = 15  # at most this many busy processes beside a calibration (a dry run stays light on big machines)
 # Forward passes of the larger calibration trials (2-7 s each on a CPU). A trial's cost per forward
-# pass still grows above 5e6 (BENCHMARKS.md, session 7): lines through 5e6 put a lego seed's 108
-# trials at N_poses 45 at 0.77 of their measured time, through 2e7 at 0.86.
+# pass still grows above 5e6 (BENCHMARKS.md, "The dry-run estimate"): lines through 5e6 put a lego
+# seed's 108 trials at N_poses 45 at 0.77 of their measured time, through 2e7 at 0.86.
 CALIBRATION_POINTS = 2e7
 
 

@@ -161,7 +161,7 @@ class Resources(Strict):
     num_gpus: Annotated[float, Field(ge=0, le=1)] = 0.25  # used only where the cluster has GPUs
     workers: PositiveInt | None = None  # worker slots; default: as many as the cluster fits
     # trials of one dataset rendered together (run_trials_batched): on CPU 1.1-2.8x faster than one
-    # by one, same outcomes (BENCHMARKS.md, session 4); at most trials_per_call of them
+    # by one, same outcomes (BENCHMARKS.md, "Batching trials of one scene"); at most trials_per_call
     batch_trials: PositiveInt = 4
     trials_per_call: PositiveInt = 4  # trials sent to a worker in one call (scheduling overhead)
     max_retries: Annotated[int, Field(ge=0)] = 2  # extra attempts of a failed trial

@@ -133,7 +133,7 @@ def test_query_view_from_the_seed(scene, field):
 
 
 def test_rand_and_mserrand_converge_on_the_exact_field(scene, field):
-    """CI-sized version of the issue's check (full size: benchmarks/bench_localise.py)."""
+    """A smaller version of the convergence check (full size: benchmarks/bench_localise.py)."""
     for sampler in ("rand", "MSERrand"):
         results = [run_trial(TrialConfig(dataset="procedural", sampler=sampler, n_poses=40, n_pixels=200, n_pts=16,
                                          iterations=10, seed=seed), field, scene) for seed in range(3)]

@@ -27,8 +27,9 @@ from nerfloc_core.occupancy import OccupancyGrid
 WORTH_SKIPPING = 0.9  # occupied share of the cells under which the renderer skips empty ones
 COLOUR_EVERYWHERE = 0.8  # share of samples with sigma > 0 above which colour is computed at all (no gather)
 # Samples per render chunk where empty space is skipped: 4x the default, so that each field call
-# still gets tens of thousands of points (lego evaluates 12 % of its samples); trials 1.14-1.36x faster
-# on lego, identical outcomes (BENCHMARKS.md, session 5). Without skipping the default stays best.
+# still gets tens of thousands of points (lego evaluates 12 % of its samples); trials 1.14-1.36x
+# faster on lego, identical outcomes (BENCHMARKS.md, "The torch path"). Without skipping the default
+# stays best.
 SKIPPING_CHUNK_POINTS = 1 << 18
 
 

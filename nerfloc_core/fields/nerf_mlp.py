@@ -103,7 +103,7 @@ def pack_weight(weight: torch.Tensor, rows: int) -> torch.Tensor:
 
     Packing once, instead of letting every call reorder the plain weight, ran a 256-wide layer on
     4096 rows at 1.16-1.2x the speed of the plain one (one thread, a per-layer timing; the renderer
-    gain is in BENCHMARKS.md).
+    gain is in BENCHMARKS.md, "NeRFMLP on CPU").
     """
     return torch.ops.mkldnn._reorder_linear_weight(weight.detach(), rows)
 

@@ -7,9 +7,9 @@ lookup, colour MLP, compositing). Whether it runs is decided here, in :func:`use
 ``$NERFLOC_NATIVE`` = ``on`` / ``off`` / ``auto`` (the default; ``1/0``, ``true/false``,
 ``yes/no`` are read as on and off). Under ``auto`` the kernel runs only where a short measurement
 on this CPU found it faster than the torch path (it is slower than torch on some CPUs: on an AVX2
-AMD EPYC it took 0.52-0.59x torch's speed, BENCHMARKS.md); the measurement is cached beside the
-built library, by the same key. Where no compiler works the kernels warn once and the torch path
-runs.
+AMD EPYC it took 0.52-0.59x torch's speed, BENCHMARKS.md, "The render path on every CPU"); the
+measurement is cached beside the built library, by the same key. Where no compiler works the
+kernels warn once and the torch path runs.
 
 The cache is ``$NERFLOC_NATIVE_CACHE`` (default ``~/.cache/nerfloc/native``), keyed by a hash of
 the source, the flags, the compiler and the CPU's model and flags, so machines sharing a home

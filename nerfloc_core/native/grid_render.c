@@ -13,7 +13,7 @@
  * vector width in floats: 16 with AVX-512, 8 with AVX/AVX2, 4 otherwise (SSE, NEON), so that a
  * block is one register and an AVX2 build does not work two 8-wide halves of each. On a forward-facing
  * scene the eight rows' cache misses are most of the time; software prefetching did not help
- * (BENCHMARKS.md, session 8).
+ * (BENCHMARKS.md, "A paper-setting trial per scene").
  */
 #include <math.h>
 #include <stdint.h>
@@ -254,7 +254,7 @@ int render_rays(const GridField *f, int64_t n_rays, int64_t n_pts, const float *
         return -1;
     /* Rays go in groups of about GROUP_SAMPLES samples: every hit of a group is found, then
      * coloured (BLOCK hits to a vector, whichever rays they lie on), then composited. Colouring
-     * while the next group is found was no faster (BENCHMARKS.md, session 8). */
+     * while the next group is found was no faster (BENCHMARKS.md, "A paper-setting trial per scene"). */
     int64_t group = n_pts >= GROUP_SAMPLES ? 1 : GROUP_SAMPLES / n_pts, blocks = (n_pts + BLOCK - 1) / BLOCK;
     Hit *hits = aligned_alloc(_Alignof(Hit), sizeof(Hit) * group * n_pts);
     if (!hits) return -2;
