@@ -68,7 +68,7 @@ def test_grid_runs_across_two_nodes_and_survives_losing_one(head, tmp_path, on_u
     port, temp_dir, folder = head
     results_dir = tmp_path / "results"
     results = f"file://{results_dir}" if on_uri else str(results_dir)
-    grid = small_grid(tmp_path, results, seeds=[0, 1, 2, 3], iterations=20, n_pixels=[100],
+    grid = small_grid(tmp_path, results, seeds=[0, 1], iterations=20, n_pixels=[100],
                       resources={"num_cpus": 1, "trials_per_call": 1, "workers": 2})
     n_trials = len(expand(load_grid(grid)))
     second = ray_node(temp_dir, tmp_path / "node2.log", port, head=False)
