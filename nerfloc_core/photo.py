@@ -20,7 +20,7 @@ render at the estimate, their absolute difference).
 from __future__ import annotations
 
 import json
-import sys
+import logging
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -37,6 +37,7 @@ from nerfloc_core.scene import Camera, SceneDataset
 OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])  # camera axes: flip y and z
 FOCAL_TOLERANCE = 0.01  # NDC scenes: relative difference from the dataset's focal accepted
 FIGURE_PTS = 64  # samples per ray of the figure's render (the trial's few leave it blurred)
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -185,14 +186,14 @@ def photo_main(args, config: TrialConfig, field: Field, dataset: SceneDataset, m
     it as JSON (``--json``, default ``<photo>.pose.json``) and the figure (``--figure``, default
     ``<photo>.pose.png``)."""
     found, scene = localise_photo(config, field, dataset, args.image, args.focal, args.device)
-    print(summary(found))
+    logger.info(summary(found))
     warning = psnr_warning(metadata or {}, config.n_pts)
     if warning:
-        print(warning, file=sys.stderr)
+        logger.warning(warning)
     json_path = Path(args.json or Path(args.image).with_suffix(".pose.json"))
     json_path.parent.mkdir(parents=True, exist_ok=True)
     json_path.write_text(json.dumps(found.to_dict(), indent=1))
     figure_path = Path(args.figure or Path(args.image).with_suffix(".pose.png"))
     save_photo_figure(found, field, scene, config.n_pts, figure_path)
-    print(f"wrote {json_path} and {figure_path}")
+    logger.info(f"wrote {json_path} and {figure_path}")
     return found

@@ -184,7 +184,7 @@ class FieldsProgress:
                      for i, name in enumerate(names)} if bar else {}
         self.every, self.clock, self.last_line = every, clock, clock()
         self.started, self.rendering = clock(), list(rendering)
-        self.write = write or (lambda line: tqdm.write(line) if bar else logger.info(line))
+        self.write = write or logger.info
 
     def update(self, name: str, progress: dict) -> None:
         self.latest[name] = progress

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import os
 import shlex
 import signal
@@ -23,7 +24,7 @@ from pathlib import Path
 import yaml
 
 from nerfloc_core import native
-from nerfloc_core.logs import add_flags, log as logger, setup
+from nerfloc_core.logs import add_flags, level_flags, log as logger, setup
 from orchestrator.estimate import (MAX_BUSY, busy_cores, calibration_device, calibration_trials, cost_from_calibration,
                                    estimate_lines)
 from orchestrator.grid import DatasetSpec, Grid, GridError, TrialSpec, canonical_hash, expand, load_grid, train_settings
@@ -83,8 +84,8 @@ def on_stop_signal(signum: int, frame) -> None:
 
 
 def exit_now(signum: int) -> None:
-    print(f"\n{signal.Signals(signum).name} again: exiting now; the trials written are kept and the next launch "
-          "closes this launch's MLflow run", file=sys.stderr, flush=True)
+    logger.warning(f"\n{signal.Signals(signum).name} again: exiting now; the trials written are kept and the next "
+                   "launch closes this launch's MLflow run")
     os._exit(128 + signum)
 
 
@@ -114,7 +115,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--no-aggregate", action="store_true", help="do not run orchestrator.aggregate at the end")
     add_flags(parser)
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    args.no_progress |= args.quiet  # -q: warnings and errors only, no progress bars either
+    return args
 
 
 @dataclass
@@ -288,8 +291,9 @@ def start_ray(address: str | None) -> None:
 
 
 def init_ray(ray, **options) -> None:
+    """``ray.init(**options)``, its own lines at the launch's level (info at most: Ray's debug lines are many)."""
     try:
-        ray.init(**options)
+        ray.init(**options, logging_level=max(logging.INFO, logger.getEffectiveLevel()))
         if STOPPING["caught"]:
             catch_stop_signals()
     except Exception as error:  # Ray's own failures (a node that timed out starting, ...) come as many types
@@ -608,7 +612,7 @@ def aggregate(results: str, grid_name: str) -> bool:
 
     out = str(report_dir(results, grid_name))
     logger.info(f"aggregate: building the report in {out} ...")
-    process = subprocess.Popen([sys.executable, "-m", "orchestrator.aggregate", results, "--out", out])
+    process = subprocess.Popen([sys.executable, "-m", "orchestrator.aggregate", results, "--out", out, *level_flags()])
     started = time.monotonic()
     while (code := wait(process, HEARTBEAT_SECONDS)) is None:  # never 30 s without a line
         logger.info(f"aggregate: still building the report ({time.monotonic() - started:.0f} s so far)")
@@ -624,7 +628,7 @@ def main(argv=None) -> int:
         return launch(argv)
     except KeyboardInterrupt:  # a stop signal outside the trials (while planning, or while stopping)
         signum = STOPPING["signum"] or signal.SIGINT
-        print(f"\nstopped ({signal.Signals(signum).name})", file=sys.stderr)
+        logger.warning(f"\nstopped ({signal.Signals(signum).name})")
         return 128 + signum
     finally:
         for number, handler in previous.items():

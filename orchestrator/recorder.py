@@ -9,7 +9,7 @@ file is written, so MLflow holds only what Parquet holds.
 from __future__ import annotations
 
 import json
-import sys
+import logging
 import tempfile
 import time
 import uuid
@@ -24,6 +24,7 @@ from orchestrator.storage import ResultStore, utc_now
 
 FLUSH_SECONDS, FLUSH_ROWS = 2.0, 256
 LINE_SECONDS = 25.0  # without a progress bar, a line this often
+logger = logging.getLogger(__name__)
 
 
 def trial_rows(spec, outcome: dict, attempts: int, launch_id: str, field: str) -> tuple[dict, list[dict]]:
@@ -64,22 +65,22 @@ class Recorder:
             self.forward_passes += row["forward_passes"] or 0
         else:
             self.failed += 1
-            self.bar.write(f"trial {row['trial_id']} failed after {row['attempts']} attempts: "
-                           f"{(row['error_message'] or '').splitlines()[0]}")
+            self.warn(f"trial {row['trial_id']} failed after {row['attempts']} attempts: "
+                      f"{(row['error_message'] or '').splitlines()[0]}")
         elapsed = max(time.monotonic() - self.started, 1e-9)
         self.bar.set_postfix(failed=self.failed, fp_per_s=f"{self.forward_passes / elapsed:.3g}", refresh=False)
         self.bar.update(1)
         self.tick()
 
     def warn(self, message: str) -> None:
-        self.bar.write(f"warning: {message}", file=sys.stderr)
+        logger.warning(f"warning: {message}")
 
     def tick(self) -> None:
         if not self.progress and time.monotonic() - self.last_line >= LINE_SECONDS:
             self.last_line = time.monotonic()
             elapsed = time.monotonic() - self.started
-            print(f"trials: {self.ok + self.failed} of {self.total} done ({self.failed} failed) in {elapsed:.0f} s, "
-                  f"{self.forward_passes / max(elapsed, 1e-9):.3g} forward passes/s", flush=True)
+            logger.info(f"trials: {self.ok + self.failed} of {self.total} done ({self.failed} failed) in {elapsed:.0f} s, "
+                        f"{self.forward_passes / max(elapsed, 1e-9):.3g} forward passes/s")
         if self.trials and (len(self.trials) >= FLUSH_ROWS or time.monotonic() - self.last_flush >= FLUSH_SECONDS):
             self.flush()
 

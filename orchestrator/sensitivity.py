@@ -31,6 +31,7 @@ import pandas as pd
 import yaml
 
 from nerfloc_core.localise import TEN_PERCENT
+from nerfloc_core.logs import add_flags, level_flags, log as logger, setup
 from orchestrator.grid import GridError
 from orchestrator.report.compare import QUANTITIES, paired
 from orchestrator.report.order import ordered
@@ -71,13 +72,14 @@ def variant_grid(base: dict, variant: dict) -> dict:
 
 
 def launch(grid: dict, folder: Path, extra: list[str]) -> int:
-    """Run one variant's grid with orchestrator.launch into ``folder``; returns its exit code."""
+    """Run one variant's grid with orchestrator.launch (at this command's -v/-q) into ``folder``;
+    returns its exit code."""
     folder.mkdir(parents=True, exist_ok=True)
     grid_file = folder.parent / f"{folder.name}.grid.yaml"  # (with_suffix would cut a name like elite_0.4)
     grid_file.write_text(yaml.safe_dump(grid, sort_keys=False))
     command = [sys.executable, "-m", "orchestrator.launch", str(grid_file), "--results", str(folder),
-               "--no-aggregate", "--no-progress", *extra]
-    print("$ " + " ".join(command), flush=True)
+               "--no-aggregate", "--no-progress", *level_flags(), *extra]
+    logger.info("$ " + " ".join(command))
     return subprocess.call(command)
 
 
@@ -168,11 +170,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", help="folder of the variants' results (default: the plan's results)")
     parser.add_argument("--data-root", help="passed to orchestrator.launch")
     parser.add_argument("--workers", help="passed to orchestrator.launch")
+    add_flags(parser)
     args = parser.parse_args(argv)
+    setup(args)
     try:
         plan = load_plan(Path(args.plan))
     except GridError as error:
-        print(f"error: {error}", file=sys.stderr)
+        logger.error(f"error: {error}")
         return 2
     results = Path(args.results or plan.get("results", "results/sensitivity"))
     base = yaml.safe_load(Path(plan["base"]).read_text())
@@ -184,9 +188,9 @@ def main(argv: list[str] | None = None) -> int:
         if launch(variant_grid(base, variant), results / variant["name"], extra) != 0:
             failed.append(variant["name"])
     table = report(plan, results)
-    print(f"report: {results / 'report.md'} ({len(table)} rows)")
+    logger.info(f"report: {results / 'report.md'} ({len(table)} rows)")
     if failed:
-        print(f"error: variants whose launch failed: {failed}", file=sys.stderr)
+        logger.error(f"error: variants whose launch failed: {failed}")
     return 1 if failed else 0
 
 

@@ -36,6 +36,7 @@ import pyarrow.parquet as pq
 import yaml
 
 from nerfloc_core.files import atomic_path
+from nerfloc_core.logs import add_flags, log as logger, setup
 from orchestrator.grid import SAMPLER_SETTING_NAMES, GridError, TrialSpec, expand, load_grid
 from orchestrator.storage import TABLES, LaunchLocked, ResultStore, read_file
 
@@ -129,20 +130,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override of --grid's settings")
     parser.add_argument("--complete-cells", action="store_true", help="with --grid: keep only the cells (a dataset, "
                         "N_poses, N_pixels, N_pts, seed) in which every sampler and mode of the grid has finished ok")
+    add_flags(parser)
     args = parser.parse_args(argv)
+    setup(args)
     if args.complete_cells and not args.grid:
-        print("error: --complete-cells needs --grid (the grid says which samplers and modes a cell has)", file=sys.stderr)
+        logger.error("error: --complete-cells needs --grid (the grid says which samplers and modes a cell has)")
         return 2
     target = Path(args.target)
     if any(target.resolve() == Path(ResultStore(s).root).resolve() for s in args.sources):
-        print("error: the snapshot must go to another folder than its sources", file=sys.stderr)
+        logger.error("error: the snapshot must go to another folder than its sources")
         return 2
     grid_text, trial_ids = None, None
     if args.grid:
         try:
             grid = load_grid(args.grid, args.set)
         except GridError as error:
-            print(f"error: {error}", file=sys.stderr)
+            logger.error(f"error: {error}")
             return 2
         trials = expand(grid)
         if args.complete_cells:
@@ -153,15 +156,14 @@ def main(argv: list[str] | None = None) -> int:
         refuse_a_held_lock(target)
         written, unreadable = snapshot(args.sources, target, grid_text, trial_ids)
     except NotASnapshot as error:
-        print(f"error: {error}", file=sys.stderr)
+        logger.error(f"error: {error}")
         return 2
     except LaunchLocked as error:
-        print(f"error: {error}", file=sys.stderr)
+        logger.error(f"error: {error}")
         return 4
     for path, why in sorted(unreadable.items()):
-        print(f"warning: unreadable part file left out of the snapshot (named in {INFO}): {path}: {why}",
-              file=sys.stderr)
-    print(", ".join(f"{table}: {n} rows" for table, n in written.items()) + f" -> {target}")
+        logger.warning(f"warning: unreadable part file left out of the snapshot (named in {INFO}): {path}: {why}")
+    logger.info(", ".join(f"{table}: {n} rows" for table, n in written.items()) + f" -> {target}")
     return 0
 
 

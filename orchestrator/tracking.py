@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import re
 import numbers
 import os
 import queue
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -39,6 +39,7 @@ from mlflow.tracking import MlflowClient  # noqa: E402
 from orchestrator import records  # noqa: E402
 from orchestrator.storage import ResultStore, local_path  # noqa: E402
 
+logger = logging.getLogger(__name__)
 FINAL_METRICS = records.names(records.TRIAL_COLUMNS, mlflow="metric")
 STEP_METRICS = records.names(records.ITERATION_COLUMNS, mlflow="metric")  # logged by iteration
 ROW_PARAMS = [c for c in records.TRIAL_COLUMNS if c.mlflow == "param"]  # params beside the trial's settings
@@ -265,8 +266,8 @@ class BackgroundTracker:
                 self.logged += 1
         except Exception as error:  # noqa: BLE001 - MLflow must never fail the grid
             self.error = f"{type(error).__name__}: {error}".splitlines()[0][:300]
-            print(f"MLflow logging stopped ({self.error}); the Parquet results stay complete: "
-                  "run `python -m orchestrator.sync_mlflow RESULTS` later", file=sys.stderr)
+            logger.warning(f"warning: MLflow logging stopped ({self.error}); the Parquet results stay complete: "
+                           "run `python -m orchestrator.sync_mlflow RESULTS` later")
 
 
 PROGRESS_SECONDS = 30.0  # a sync that logs many runs says how far it is at least this often
@@ -338,9 +339,9 @@ def sync(store: ResultStore, log: MlflowLog, skip_launch: str | None = None) -> 
             log.client.delete_run(run.info.run_id)
             deleted += 1
     if store.unreadable:
-        print(f"warning: {len(store.unreadable)} part file(s) of {store.location} did not read "
-              f"({', '.join(sorted(store.unreadable))}); the {kept_unread} MLflow run(s) of trials not in the "
-              "readable parts are kept", file=sys.stderr)
+        logger.warning(f"warning: {len(store.unreadable)} part file(s) of {store.location} did not read "
+                       f"({', '.join(sorted(store.unreadable))}); the {kept_unread} MLflow run(s) of trials not in the "
+                       "readable parts are kept")
     by_attempt = {a: g.to_dict("records") for a, g in iterations.groupby("attempt_id")}
     parents: dict[str, str] = {}
     missing = [a for a in kept if a not in logged]
@@ -348,7 +349,7 @@ def sync(store: ResultStore, log: MlflowLog, skip_launch: str | None = None) -> 
     for done, attempt in enumerate(missing):
         if time.monotonic() - said >= PROGRESS_SECONDS:
             said = time.monotonic()
-            print(f"MLflow sync: {done} of {len(missing)} trial runs logged", file=sys.stderr, flush=True)
+            logger.info(f"MLflow sync: {done} of {len(missing)} trial runs logged")
         row = kept[attempt]
         if row["launch_id"] not in parents:
             parents[row["launch_id"]] = log.parent_run(row["launch_id"], "sync", len(trials))

@@ -8,6 +8,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from nerfloc_core.logs import setup
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -28,6 +30,12 @@ def data_root() -> Path:
 # no test's numbers depend on how many rows the process has rendered before it; the compiled
 # kernels have their own tests (tests/test_compiling.py).
 os.environ.setdefault("NERFLOC_COMPILE", "never")
+
+
+@pytest.fixture(autouse=True)
+def _command_output():
+    """The modules' lines printed as a command prints them (nerfloc_core.logs.setup at the default level)."""
+    setup()
 
 
 @pytest.fixture(autouse=True)

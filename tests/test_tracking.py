@@ -481,7 +481,7 @@ def test_a_long_sync_says_how_far_it_is(tmp_path, monkeypatch, capsys):
     store.makedirs()
     store.write([attempt(f"t{i}", "ok") for i in range(3)], [])
     sync(store, MlflowLog(sqlite_uri(tmp_path / "mlflow.db"), "grid", store.canonical))
-    assert "MLflow sync: 2 of 3 trial runs logged" in capsys.readouterr().err
+    assert "MLflow sync: 2 of 3 trial runs logged" in capsys.readouterr().out  # an info line
 
 
 def test_without_a_progress_bar_the_trials_get_a_line_every_25_s(tmp_path, monkeypatch, capsys):
