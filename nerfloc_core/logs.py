@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 
 from tqdm import tqdm
@@ -48,7 +49,8 @@ def level_flags() -> list[str]:
 def setup(args: argparse.Namespace | None = None) -> logging.Logger:
     """The loggers of :data:`LOGGERS` at the level of ``args``' -v/-q (info without them),
     printing bare messages through :class:`StandardStreams`; calling it again replaces the earlier
-    setting. Returns the ``nerfloc`` logger."""
+    setting. With -q MLflow says only its warnings too (``MLFLOW_LOGGING_LEVEL``, unless set).
+    Returns the ``nerfloc`` logger."""
     level = logging.DEBUG if getattr(args, "verbose", False) else \
         logging.WARNING if getattr(args, "quiet", False) else logging.INFO
     handler = StandardStreams()
@@ -60,4 +62,8 @@ def setup(args: argparse.Namespace | None = None) -> logging.Logger:
         logger.addHandler(handler)
         logger.setLevel(level)
         logger.propagate = False
+    if level >= logging.WARNING:  # MLflow's own info lines too (it reads the variable when it is imported)
+        os.environ.setdefault("MLFLOW_LOGGING_LEVEL", "WARNING")
+        if "mlflow" in sys.modules:
+            logging.getLogger("mlflow").setLevel(os.environ["MLFLOW_LOGGING_LEVEL"])
     return log

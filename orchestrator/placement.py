@@ -6,13 +6,17 @@ of trials per scene, sends each worker a call of up to ``trials_per_call`` trial
 never idle waiting for the driver, and hands every finished trial to ``on_outcome`` at once.
 A trial whose attempt fails (an error in the trial, or its worker dying with its node) is queued
 again up to ``max_retries`` times, then reported failed; a dead worker is replaced by a new actor
-that joins once Ray has placed it.
+that joins once Ray has placed it. The Python warnings a call raises come back with its outcomes
+and are said once per launch for each kind (``Scheduler.run``'s ``on_warning``), not once per
+worker process.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import time
+import warnings
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -22,6 +26,7 @@ from orchestrator.grid import STALL_SECONDS
 
 IN_FLIGHT_PER_WORKER = 2
 MAX_FAILED_STARTS_PER_WORKER = 3
+logger = logging.getLogger(__name__)
 
 
 @ray.remote
@@ -40,15 +45,23 @@ class TrialWorker:
         return self.name
 
     def run(self, scene: dict, trials: list[tuple[str, dict]]) -> list[dict]:
-        try:
-            if scene["key"] not in self.scenes:
-                self.scenes[scene["key"]] = self.runner.load(scene, self.device)
-            outcomes = self.runner.run(self.scenes[scene["key"]], trials, self.device)
-        except Exception as error:  # noqa: BLE001 - a scene that cannot load fails its trials, as values
-            from orchestrator.runner import failure
+        """The trials' outcomes, each with this worker's name and the warnings the call raised."""
+        with warnings.catch_warnings(record=True) as caught:  # the process's filters, recorded not printed
+            try:
+                if scene["key"] not in self.scenes:
+                    self.scenes[scene["key"]] = self.runner.load(scene, self.device)
+                outcomes = self.runner.run(self.scenes[scene["key"]], trials, self.device)
+            except Exception as error:  # noqa: BLE001 - a scene that cannot load fails its trials, as values
+                from orchestrator.runner import failure
 
-            outcomes = [failure(trial_id, error) for trial_id, _ in trials]
-        return [{**o, "worker": self.name} for o in outcomes]
+                outcomes = [failure(trial_id, error) for trial_id, _ in trials]
+        said = warning_lines(caught)
+        return [{**o, "worker": self.name, "warnings": said} for o in outcomes]
+
+
+def warning_lines(caught: list[warnings.WarningMessage]) -> list[str]:
+    """``Category: message`` of each distinct warning in ``caught``, in order."""
+    return list(dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught))
 
 
 @dataclass
@@ -150,15 +163,18 @@ class Scheduler:
         self.slots: list[Slot] = []
         self.calls: dict = {}  # run() ref -> (slot, list[Pending])
         self.failed_starts = 0
+        self.warned: set[str] = set()  # the kinds of worker warnings said so far
 
     def start_worker(self) -> None:
         actor, ready = self.ray.start(self.runner, self.options, int(max(1, self.options["num_cpus"])))
         self.starting[ready] = actor
 
-    def run(self, trials: list[Pending], on_outcome, on_tick=lambda: None, on_stall=print) -> None:
+    def run(self, trials: list[Pending], on_outcome, on_tick=lambda: None,
+            on_warning=lambda message: logger.warning(f"warning: {message}")) -> None:
         """Run ``trials``; ``on_outcome(pending, outcome)`` gets each final outcome as it arrives,
-        ``on_tick()`` is called at least once a second, ``on_stall(message)`` every ``stall_seconds``
-        in which no worker was placed and no call returned."""
+        ``on_tick()`` is called at least once a second, ``on_warning(message)`` every ``stall_seconds``
+        in which no worker was placed and no call returned, and once for each kind of warning the
+        workers raise."""
         for trial in trials:
             self.queues.setdefault(trial.key, deque()).append(trial)
         self.n_workers = min(self.n_workers, -(-len(trials) // self.trials_per_call))  # no idle workers
@@ -170,11 +186,11 @@ class Scheduler:
                 self.dispatch()
                 ready = self.ray.wait([*self.calls, *self.starting], timeout=1.0)
                 for ref in ready:
-                    self.settle(ref, on_outcome)
+                    self.settle(ref, on_outcome, on_warning)
                 if ready:
                     progress = time.monotonic()
                 elif time.monotonic() - progress >= self.stall_seconds:
-                    on_stall(self.stall_message(time.monotonic() - progress))
+                    on_warning(self.stall_message(time.monotonic() - progress))
                     progress = time.monotonic()
                 on_tick()
         finally:
@@ -215,7 +231,7 @@ class Scheduler:
         queue = self.queues[key]
         return [queue.popleft() for _ in range(min(self.trials_per_call, len(queue)))]
 
-    def settle(self, ref, on_outcome) -> None:
+    def settle(self, ref, on_outcome, on_warning) -> None:
         if ref in self.starting:
             actor = self.starting.pop(ref)
             try:
@@ -238,6 +254,10 @@ class Scheduler:
                          "worker": None} for t in batch]
         by_id = {t.trial_id: t for t in batch}
         for outcome in outcomes:
+            for line in outcome.pop("warnings", ()):
+                if line not in self.warned:
+                    self.warned.add(line)
+                    on_warning(f"{line} (worker {outcome['worker']}; said once, other workers may raise it too)")
             trial = by_id[outcome["trial_id"]]
             trial.attempts += 1
             if outcome["status"] == "ok" or trial.attempts > self.max_retries:

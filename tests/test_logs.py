@@ -1,8 +1,17 @@
-"""The commands' output goes through the ``nerfloc`` logger, with -v and -q."""
+"""The commands' output goes through ``logging`` (the ``nerfloc`` logger and the modules' own), with -v and -q."""
 
 import argparse
+import os
 
-from nerfloc_core.logs import add_flags, log, setup
+import pytest
+
+from nerfloc_core.logs import add_flags, level_flags, log, setup
+
+
+@pytest.fixture(autouse=True)
+def _mlflow_level_kept(monkeypatch):
+    """setup(-q) sets MLFLOW_LOGGING_LEVEL where it is unset: not for the tests after these."""
+    monkeypatch.setenv("MLFLOW_LOGGING_LEVEL", os.environ.get("MLFLOW_LOGGING_LEVEL", "INFO"))
 
 
 def flags(*argv: str) -> argparse.Namespace:
@@ -38,3 +47,25 @@ def test_the_commands_take_v_and_q():
 
     assert parse_args(["--dataset", "procedural", "-q"]).quiet
     assert launch_args(["experiments/quickstart.yaml", "-v"]).verbose
+
+
+def test_a_command_passes_its_level_on_to_the_commands_it_starts(monkeypatch, tmp_path):
+    from orchestrator import sensitivity
+
+    for argv, passed in [((), []), (("-q",), ["-q"]), (("-v",), ["-v"])]:
+        setup(flags(*argv))
+        assert level_flags() == passed
+    started = []
+    monkeypatch.setattr(sensitivity.subprocess, "call", lambda command: started.append(command) or 0)
+    setup(flags("-q"))
+    sensitivity.launch({"name": "g"}, tmp_path / "baseline", [])
+    assert started[0][-1] == "-q"
+
+
+def test_library_modules_print_through_the_same_setup(capsys):
+    import logging
+
+    setup(flags("-q"))
+    logging.getLogger("orchestrator.recorder").info("trials: 1 of 2 done")
+    logging.getLogger("nerfloc_core.photo").warning("warning: low PSNR")
+    assert capsys.readouterr() == ("", "warning: low PSNR\n")

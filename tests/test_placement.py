@@ -110,3 +110,35 @@ def test_the_default_worker_count_is_at_most_one_per_cpu():
     assert default_workers({"num_cpus": 0.5, "num_gpus": 0}, {"CPU": 16.0}) == 16
     assert default_workers({"num_cpus": 2, "num_gpus": 0}, {"CPU": 16.0}) == 8
     assert default_workers({"num_cpus": 1, "num_gpus": 0.25}, {"CPU": 2.0, "GPU": 1.0}) == 2
+
+
+def test_each_kind_of_worker_warning_is_said_once():
+    """Every worker process raises its own copy (the native kernel's fallback, say): the launch says it once."""
+    class Warns(FakeRay):
+        def call(self, worker, scene, trials):
+            ref = super().call(worker, scene, trials)
+            for outcome in ref.value:
+                outcome["warnings"] = ["RuntimeWarning: native kernel grid_render: no C compiler; using the torch path",
+                                       f"UserWarning: {scene['key']}"]
+            return ref
+
+    said = []
+    scenes = {key: {"key": key} for key in "ab"}
+    scheduler = Scheduler(None, scenes, ray=Warns(), workers=2, trials_per_call=1)
+    scheduler.run(trials("a", 3) + trials("b", 3), lambda pending, outcome: None, on_warning=said.append)
+    assert sorted(line.split(" (worker")[0] for line in said) == [
+        "RuntimeWarning: native kernel grid_render: no C compiler; using the torch path", "UserWarning: a", "UserWarning: b"]
+    assert all("said once" in line for line in said)
+
+
+def test_a_worker_call_returns_the_warnings_it_raised_each_once():
+    import warnings
+
+    from orchestrator.placement import warning_lines
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for _ in range(3):
+            warnings.warn("fallback", RuntimeWarning)
+        warnings.warn("other")
+    assert warning_lines(caught) == ["RuntimeWarning: fallback", "UserWarning: other"]
