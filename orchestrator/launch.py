@@ -571,6 +571,8 @@ def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: fl
              f"grid {plan.grid.name}: {ok} of {len(wanted)} trials ok, {len(present) - ok} failed; "
              f"results (Parquet): {store.location}/trials, {store.location}/iterations"]
     if tracker:
+        from orchestrator.tracking import chart_url
+
         if tracker.repaired and tracker.repaired["logged"] + tracker.repaired["deleted"]:
             lines.append(f"MLflow: repaired what a killed launch left: {tracker.repaired['logged']} trial run(s) "
                          f"logged, {tracker.repaired['deleted']} partial run(s) deleted")
@@ -581,6 +583,7 @@ def summarise(store, plan: Plan, recorder, tracker, uri: str | None, seconds: fl
             serve = "" if uri.startswith(("http://", "https://")) else \
                 f"`mlflow ui --backend-store-uri {shlex.quote(uri)}`, then "
             lines.append(f"MLflow runs table: {serve}open {tracker.url}")
+            lines.append(f"MLflow samplers chart (error_pct against n_poses): open {chart_url(tracker.url)}")
     logger.info("\n".join(lines))
 
 

@@ -16,7 +16,7 @@ from nerfloc_core.logs import add_flags, log as logger, setup
 from orchestrator.grid import GridError, parse_yaml
 from orchestrator.storage import LaunchLocked, ResultStore, read_file
 from orchestrator.launch import report_dir
-from orchestrator.tracking import MlflowLog, local_path, log_report, resolve_tracking_uri, sync
+from orchestrator.tracking import MlflowLog, chart_url, local_path, log_report, resolve_tracking_uri, sync
 
 
 def grid_settings(store: ResultStore) -> dict:
@@ -88,6 +88,7 @@ def sync_results(args: argparse.Namespace) -> int:
           f"{counts['logged']} logged now, {counts['deleted']} stale runs deleted"
           + (f"; the report in {report} attached to the launch run {attached}" if attached else ""))
     logger.info(f"MLflow runs table: open {log.runs_url()}")
+    logger.info(f"MLflow samplers chart (error_pct against n_poses): open {chart_url(log.runs_url())}")
     return 0
 
 

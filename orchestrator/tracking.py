@@ -49,10 +49,19 @@ EXPERIMENT_KIND_TAG, EXPERIMENT_KIND = "mlflow.experimentKind", "custom_model_de
 # workflow switch (`?workflowType=` in the URL, else the browser's localStorage, else "genai", whose
 # page is "Send your first trace"; `Fi` and `Z0` in its bundle). A shared view (an experiment tag
 # `mlflow.sharedViewState.<key>`, opened by `?viewStateShareKey=<key>`) chooses the runs table's
-# filter, order and columns; a filter or an order other than by date shows the runs flat, not
-# folded under their launch's run.
+# filter, order, columns and grouping (the UI state keys of its bundle's shared-view list:
+# selectedColumns, groupBy, ...); a filter or an order other than by date shows the runs flat, not
+# folded under their launch's run. Grouped by the sampler param, each group's row shows its runs'
+# average metrics, the runs listed under it; `&compareRunsMode=CHART` opens the view's charts (its
+# own, not one per metric): here error_pct against n_poses, a colour per sampler.
 VIEW_KEY = "nerfloc_trials"
 VIEW = {"searchFilter": f"tags.`{TAG}role` = 'trial'", "orderByKey": "params.`sampler`", "orderByAsc": True,
+        "groupBy": {"aggregateFunction": "average", "groupByKeys": [{"mode": "param", "groupByData": "sampler"}]},
+        "compareRunSections": [{"uuid": "nerfloc_samplers", "name": "Samplers", "display": True, "isReordered": False,
+                                "deleted": False, "isGenerated": False}],
+        "compareRunCharts": [{"uuid": "nerfloc_error_by_poses", "type": "SCATTER", "runsCountToCompare": 100,
+                              "metricSectionId": "nerfloc_samplers", "deleted": False, "isGenerated": False,
+                              "xaxis": {"key": "n_poses", "type": "PARAM"}, "yaxis": {"key": "error_pct", "type": "METRIC"}}],
         "selectedColumns": ["attributes.`Duration`", *(f"params.`{k}`" for k in (
             "dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed", "resampler")),
             *(f"metrics.`{k}`" for k in ("error_pct", "translation_error_pct", "rotation_error_deg",
@@ -225,6 +234,11 @@ class MlflowLog:
 
     def trial_runs(self) -> list:
         return self.search(f"tags.`{TAG}role` = 'trial'")
+
+
+def chart_url(runs_url: str) -> str:
+    """The chart view of :meth:`MlflowLog.runs_url`'s runs: error_pct against n_poses, per sampler."""
+    return runs_url + "&compareRunsMode=CHART"
 
 
 class BackgroundTracker:

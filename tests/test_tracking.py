@@ -22,8 +22,8 @@ from orchestrator.grid import GridError, expand, load_grid
 from orchestrator.recorder import trial_rows
 from orchestrator.storage import ResultStore, utc_now
 from orchestrator.runner import failure
-from orchestrator.tracking import (BackgroundTracker, MlflowLog, literal, log_report, resolve_tracking_uri, run_name,
-                                   sqlite_uri, sync)
+from orchestrator.tracking import (BackgroundTracker, MlflowLog, chart_url, literal, log_report, resolve_tracking_uri,
+                                   run_name, sqlite_uri, sync)
 from orchestrator_support import parquet_rows, run, small_grid, start, stop_group, trial_runs, wait_for
 
 
@@ -280,9 +280,11 @@ def test_the_report_goes_to_the_latest_launch_run_with_a_metric_per_cell(tmp_pat
 
 
 @pytest.mark.slow
-def test_the_printed_url_opens_on_the_trial_runs_in_the_mlflow_ui(tmp_path):
+def test_the_printed_urls_open_on_the_trial_runs_grouped_by_sampler_and_their_chart_in_the_mlflow_ui(tmp_path):
     """MLflow 3.18's UI ignores mlflow.experimentKind (a fresh browser gets the GenAI "Send your first
-    trace" page): the URL the launch prints picks the workflow and a shared view of the trial runs."""
+    trace" page): the URLs the launch prints pick the workflow and a shared view of the trial runs,
+    grouped by sampler (a row per sampler with its runs' averages), and its chart of error_pct
+    against n_poses with a colour per sampler."""
     log, _, rows = logged_trials(tmp_path)
     if shutil.which("chromium") is None:
         pytest.fail("chromium not installed: run `bash scripts/system-packages.sh`")
@@ -294,6 +296,7 @@ def test_the_printed_url_opens_on_the_trial_runs_in_the_mlflow_ui(tmp_path):
         wait_for(lambda: healthy(f"http://127.0.0.1:{port}"), 120, "mlflow ui")
         url = log.runs_url().replace("127.0.0.1:5000", f"127.0.0.1:{port}")
         text = page_text(url, tmp_path / "profile")
+        chart = page_text(chart_url(url), tmp_path / "profile3", 60000)
         bare = page_text(f"http://127.0.0.1:{port}/#/experiments/{log.experiment_id}", tmp_path / "profile2")
     finally:
         stop_group(server)
@@ -302,6 +305,9 @@ def test_the_printed_url_opens_on_the_trial_runs_in_the_mlflow_ui(tmp_path):
     for row in rows:
         assert f"procedural {row['sampler']} pixel 5p 10px 8pts s{row['params_json'][-2]}" in text, text[:2000]
     assert "12.5s" in text and "error_pct" in text and "sampler" in text  # the trial's duration, columns
+    assert "Group by: sampler" in text and "Group: ORB 1" in text and "Group: rand 2" in text, text[:2000]
+    assert "1.5 (average)" in text  # a group's row: its runs' mean error_pct
+    assert "n_poses vs. error_pct" in chart and re.search(r"n_poses error_pct (rand ORB|ORB rand)", chart), chart[:2000]
 
 
 def healthy(uri: str) -> bool:
@@ -311,11 +317,11 @@ def healthy(uri: str) -> bool:
         return False
 
 
-def page_text(url: str, profile: Path) -> str:
-    """The visible text of ``url`` in headless Chromium after 30 s of virtual time (killed after 120 s)."""
+def page_text(url: str, profile: Path, budget_ms: int = 30000) -> str:
+    """The visible text of ``url`` in headless Chromium after ``budget_ms`` of virtual time (killed after 120 s)."""
     process = subprocess.Popen(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
                                 "--disable-background-networking", f"--user-data-dir={profile}",
-                                "--virtual-time-budget=30000", "--window-size=1400,1000", "--dump-dom", url],
+                                f"--virtual-time-budget={budget_ms}", "--window-size=1400,1000", "--dump-dom", url],
                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, start_new_session=True)
     try:
         dom, _ = process.communicate(timeout=120)
