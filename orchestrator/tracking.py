@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import re
 import numbers
 import os
 import queue
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -39,6 +39,7 @@ from mlflow.tracking import MlflowClient  # noqa: E402
 from orchestrator import records  # noqa: E402
 from orchestrator.storage import ResultStore, local_path  # noqa: E402
 
+logger = logging.getLogger(__name__)
 FINAL_METRICS = records.names(records.TRIAL_COLUMNS, mlflow="metric")
 STEP_METRICS = records.names(records.ITERATION_COLUMNS, mlflow="metric")  # logged by iteration
 ROW_PARAMS = [c for c in records.TRIAL_COLUMNS if c.mlflow == "param"]  # params beside the trial's settings
@@ -48,10 +49,19 @@ EXPERIMENT_KIND_TAG, EXPERIMENT_KIND = "mlflow.experimentKind", "custom_model_de
 # workflow switch (`?workflowType=` in the URL, else the browser's localStorage, else "genai", whose
 # page is "Send your first trace"; `Fi` and `Z0` in its bundle). A shared view (an experiment tag
 # `mlflow.sharedViewState.<key>`, opened by `?viewStateShareKey=<key>`) chooses the runs table's
-# filter, order and columns; a filter or an order other than by date shows the runs flat, not
-# folded under their launch's run.
+# filter, order, columns and grouping (the UI state keys of its bundle's shared-view list:
+# selectedColumns, groupBy, ...); a filter or an order other than by date shows the runs flat, not
+# folded under their launch's run. Grouped by the sampler param, each group's row shows its runs'
+# average metrics, the runs listed under it; `&compareRunsMode=CHART` opens the view's charts (its
+# own, not one per metric): here error_pct against n_poses, a colour per sampler.
 VIEW_KEY = "nerfloc_trials"
 VIEW = {"searchFilter": f"tags.`{TAG}role` = 'trial'", "orderByKey": "params.`sampler`", "orderByAsc": True,
+        "groupBy": {"aggregateFunction": "average", "groupByKeys": [{"mode": "param", "groupByData": "sampler"}]},
+        "compareRunSections": [{"uuid": "nerfloc_samplers", "name": "Samplers", "display": True, "isReordered": False,
+                                "deleted": False, "isGenerated": False}],
+        "compareRunCharts": [{"uuid": "nerfloc_error_by_poses", "type": "SCATTER", "runsCountToCompare": 100,
+                              "metricSectionId": "nerfloc_samplers", "deleted": False, "isGenerated": False,
+                              "xaxis": {"key": "n_poses", "type": "PARAM"}, "yaxis": {"key": "error_pct", "type": "METRIC"}}],
         "selectedColumns": ["attributes.`Duration`", *(f"params.`{k}`" for k in (
             "dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed", "resampler")),
             *(f"metrics.`{k}`" for k in ("error_pct", "translation_error_pct", "rotation_error_deg",
@@ -226,6 +236,11 @@ class MlflowLog:
         return self.search(f"tags.`{TAG}role` = 'trial'")
 
 
+def chart_url(runs_url: str) -> str:
+    """The chart view of :meth:`MlflowLog.runs_url`'s runs: error_pct against n_poses, per sampler."""
+    return runs_url + "&compareRunsMode=CHART"
+
+
 class BackgroundTracker:
     """Queue trial results for MLflow on a daemon thread; the first failure switches it off."""
 
@@ -265,8 +280,8 @@ class BackgroundTracker:
                 self.logged += 1
         except Exception as error:  # noqa: BLE001 - MLflow must never fail the grid
             self.error = f"{type(error).__name__}: {error}".splitlines()[0][:300]
-            print(f"MLflow logging stopped ({self.error}); the Parquet results stay complete: "
-                  "run `python -m orchestrator.sync_mlflow RESULTS` later", file=sys.stderr)
+            logger.warning(f"warning: MLflow logging stopped ({self.error}); the Parquet results stay complete: "
+                           "run `python -m orchestrator.sync_mlflow RESULTS` later")
 
 
 PROGRESS_SECONDS = 30.0  # a sync that logs many runs says how far it is at least this often
@@ -338,9 +353,9 @@ def sync(store: ResultStore, log: MlflowLog, skip_launch: str | None = None) -> 
             log.client.delete_run(run.info.run_id)
             deleted += 1
     if store.unreadable:
-        print(f"warning: {len(store.unreadable)} part file(s) of {store.location} did not read "
-              f"({', '.join(sorted(store.unreadable))}); the {kept_unread} MLflow run(s) of trials not in the "
-              "readable parts are kept", file=sys.stderr)
+        logger.warning(f"warning: {len(store.unreadable)} part file(s) of {store.location} did not read "
+                       f"({', '.join(sorted(store.unreadable))}); the {kept_unread} MLflow run(s) of trials not in the "
+                       "readable parts are kept")
     by_attempt = {a: g.to_dict("records") for a, g in iterations.groupby("attempt_id")}
     parents: dict[str, str] = {}
     missing = [a for a in kept if a not in logged]
@@ -348,7 +363,7 @@ def sync(store: ResultStore, log: MlflowLog, skip_launch: str | None = None) -> 
     for done, attempt in enumerate(missing):
         if time.monotonic() - said >= PROGRESS_SECONDS:
             said = time.monotonic()
-            print(f"MLflow sync: {done} of {len(missing)} trial runs logged", file=sys.stderr, flush=True)
+            logger.info(f"MLflow sync: {done} of {len(missing)} trial runs logged")
         row = kept[attempt]
         if row["launch_id"] not in parents:
             parents[row["launch_id"]] = log.parent_run(row["launch_id"], "sync", len(trials))
