@@ -18,8 +18,10 @@ and MCL take the start as they take a drawn one:
 
 A frame's estimate is its highest-weight particle; its errors are a trial's (Section 5.1, mean
 over the top ``n_top`` particles). Frame k runs the sequence's TrialConfig (its own ``iterations``,
-``first_iterations`` for frame 0) as replicate k of its seed: its pixels and particles come from
-their own stream, and its motion noise from ``SeedSequence([seed, crc32(dataset), TRACK_STREAM, k])``.
+``first_iterations`` for frame 0) as replicate ``first_replicate + k`` of its seed: its pixels and
+particles come from their own stream, and its motion noise from
+``SeedSequence([seed, crc32(dataset), TRACK_STREAM, first_replicate + k])`` (``first_replicate`` 0
+unless independent sequences of one seed are wanted).
 
 Sequences (:class:`Sequence`): a smooth path rendered from a field (:func:`path_sequence`), a
 dataset's views in name order (:func:`view_sequence`), or a folder of photos with no ground truth
@@ -171,10 +173,10 @@ def motion_generator(config: TrialConfig, frame: int) -> np.random.Generator:
 
 # ---- tracking -------------------------------------------------------------------------------
 
-def frame_config(config: TrialConfig, frame: int, first_iterations: int | None) -> TrialConfig:
-    """Frame ``frame``'s trial: the sequence's config as replicate ``frame`` of its seed, on the
-    frame (the only test view of its scene)."""
-    update = {"query_view": 0, "replicate": frame}
+def frame_config(config: TrialConfig, frame: int, first_iterations: int | None, first_replicate: int = 0) -> TrialConfig:
+    """Frame ``frame``'s trial: the sequence's config as replicate ``first_replicate + frame`` of
+    its seed, on the frame (the only test view of its scene)."""
+    update = {"query_view": 0, "replicate": first_replicate + frame}
     if frame == 0 and first_iterations is not None:
         update["iterations"] = first_iterations
     return TrialConfig(**(config.model_dump() | update))
@@ -190,18 +192,18 @@ def check_track(config: TrialConfig, sequence: Sequence, first_iterations: int |
 @torch.no_grad()
 def track_sequence(config: TrialConfig, field: Field, dataset: SceneDataset, sequence: Sequence,
                    motion: MotionModel = MotionModel(), first_iterations: int | None = None,
-                   device=None) -> TrackResult:
+                   device=None, first_replicate: int = 0) -> TrackResult:
     """Localise every frame of ``sequence`` in order (see the module); ``dataset`` gives the scene
     kind and the training poses' range of the first frame."""
     check_track(config, sequence, first_iterations)
     kind, estimates, frames = dataset.kind, [], []
     for k in range(len(sequence.names)):
-        frame = frame_config(config, k, first_iterations)
+        frame = frame_config(config, k, first_iterations, first_replicate)
         scene = photo_scene(dataset, sequence.images[k], sequence.camera, sequence.poses[k], sequence.names[k])
         predicted = start = None
         if k > 0:
             predicted = prediction(estimates[-1], estimates[-2] if k > 1 else None, kind, motion)
-            start = start_particles(predicted, kind, motion, frame.n_poses, motion_generator(config, k))
+            start = start_particles(predicted, kind, motion, frame.n_poses, motion_generator(config, frame.replicate))
         began = time.perf_counter()
         result = run_trial(frame, field, scene, device=device, start=start)
         best = np.array(result.top_poses[0])

@@ -12,6 +12,18 @@ the detector they ran, and setting it renames no rand trial. Resamplers likewise
 optional ``resamplers`` axis (or a dataset's own) gives each trial a ``resampler``; a trial states
 the settings of its resampler only (``mcl_*`` for "mcl"), and the paper's resampler is never
 stated, so grids written before the axis keep their trial ids.
+
+``iterations`` is one number shared by every trial, or a list: then an axis like the others.
+
+A grid with a ``sequence`` mapping is a *tracking grid*: each trial tracks one sequence of frames
+(:mod:`nerfloc_core.track`), every frame a trial of the axes' budget (poses, pixels, points,
+iterations), later frames started from the motion model. Its ``length``, ``motion_rotation_deg``
+and ``motion_translation`` are axes too; a dataset's own ``sequence`` mapping changes its other
+settings (``kind: views`` for a scene whose photos are a sequence). A tracking trial's id also
+hashes its sequence settings (:func:`sequence_settings`); grids without ``sequence`` hash nothing
+new, so they keep their trial ids. Replicate r of a tracking grid is an independent sequence: it
+starts at test view ``start_view + r`` (``views``: at the ``start_view + r``-th view) and its
+frames draw their pixels and particles as replicates ``r * REPLICATE_STRIDE + k`` of the seed.
 """
 
 from __future__ import annotations
@@ -28,7 +40,7 @@ from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator,
-                      model_validator)
+                      model_serializer, model_validator)
 
 from nerfloc_core.localise import MODES, OBJECT_ONLY_RESAMPLERS, RESAMPLER_SETTINGS, TrialConfig, describe
 from nerfloc_core.samplers import SAMPLERS as SAMPLER_REGISTRY
@@ -53,6 +65,9 @@ MAX_GRID_NODES = 100_000  # YAML nodes of a grid with its aliases expanded (an a
 MAX_TRIALS = 200_000  # trials of one grid, counted before any is made (the paper's full grid has 17,820)
 MAX_NAME = 100  # characters of a grid's or a dataset's name: it becomes folder names (<dataset>-<field key>/)
 MAX_SEED = 2**32  # seeds are below it (numpy's SeedSequence takes any; a Parquet int64 column does not)
+SEQUENCE_KINDS = ("path", "views")  # nerfloc_core.track's path_sequence and view_sequence
+SEQUENCE_AXES = ("length", "motion_rotation_deg", "motion_translation")
+REPLICATE_STRIDE = 10_000  # a tracking replicate's frames are replicates r * stride + k (so at most this many frames)
 
 
 def not_only_dots(name: str) -> str:
@@ -98,7 +113,52 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class DatasetSpec(Strict):
+class WithoutUnsetSequence(Strict):
+    """A model whose plain data leaves out ``sequence`` where it is None: the grids and datasets
+    that track nothing dump (into ``grid.yaml``, into field keys) as before tracking grids."""
+
+    @model_serializer(mode="wrap")
+    def _drop_unset_sequence(self, handler):
+        data = handler(self)
+        if isinstance(data, dict) and data.get("sequence", 0) is None:
+            del data["sequence"]
+        return data
+
+
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+
+class SequenceSpec(Strict):
+    """What a tracking grid's trials track (:mod:`nerfloc_core.track`): a ``path`` rendered from the
+    field from a test view, or a dataset's ``views`` of ``split`` in name order; ``length`` frames
+    (an axis); later frames start from the motion model with noise ``motion_rotation_deg`` and
+    ``motion_translation`` (axes; :class:`~nerfloc_core.track.MotionModel`); the first frame runs
+    ``first_iterations`` (default: the grid's iterations)."""
+
+    kind: Literal[SEQUENCE_KINDS] = "path"
+    length: Annotated[list[Annotated[int, Field(ge=2, le=REPLICATE_STRIDE)]], Field(min_length=1)] = [8]
+    motion_rotation_deg: Annotated[list[NonNegative], Field(min_length=1)] = [2.0]
+    motion_translation: Annotated[list[NonNegative], Field(min_length=1)] = [0.05]
+    constant_velocity: bool = True
+    first_iterations: PositiveInt | None = None
+    start_view: Annotated[int, Field(ge=0)] = 0  # path: its first test view; views: the first view
+    split: str = "test"  # views: the split, or "all" (every split's views, in name order)
+    path_rotation_deg: Annotated[float, Field(allow_inf_nan=False)] = 2.0  # path: degrees per frame
+    path_translation: Annotated[float, Field(allow_inf_nan=False)] = 0.02  # path, forward-facing: shift per frame
+
+    @field_validator(*SEQUENCE_AXES)
+    @classmethod
+    def _no_repeats(cls, values):
+        repeated = sorted({str(v) for v in values if values.count(v) > 1})
+        if repeated:
+            raise ValueError(f"repeated values {repeated}")
+        return values
+
+
+SequenceSettings = some_settings(SequenceSpec)  # a dataset's own sequence settings, over the grid's
+
+
+class DatasetSpec(WithoutUnsetSequence):
     """One scene: its name, format, and folder relative to the data root (default per format)."""
 
     name: Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-z0-9_.-]+$")]
@@ -109,6 +169,7 @@ class DatasetSpec(Strict):
     train: TrainSettings = {}  # TrainConfig settings for this dataset's grid field, over field.train
     trial: TrialSettings = {}  # TrialConfig settings for this dataset's trials, over the grid's trial
     image_size: tuple[PositiveInt, PositiveInt] | None = None  # (width, height) the loaded images must have
+    sequence: SequenceSettings | None = None  # a tracking grid's sequence settings for this dataset, over the grid's
 
     _name = field_validator("name")(not_only_dots)
 
@@ -182,7 +243,10 @@ class MlflowSpec(Strict):
     experiment: str | None = None  # default: the grid name
 
 
-class Grid(Strict):
+TRIAL_ITERATIONS = TrialConfig.model_fields["iterations"].default
+
+
+class Grid(WithoutUnsetSequence):
     """A whole grid file."""
 
     name: Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-z0-9_.-]+$")]
@@ -199,18 +263,19 @@ class Grid(Strict):
     # independent starts per seed: replicate r runs test view r mod n_views from its own start
     # (TrialConfig.replicate); unset, a seed is one start on one view, as in grids written before
     replicates: PositiveInt | None = None
-    iterations: int = TrialConfig.model_fields["iterations"]  # TrialConfig's default and check
+    iterations: int | Annotated[list[int], Field(min_length=1)] = TRIAL_ITERATIONS  # a list: an axis
     sigma_e: float = TrialConfig.model_fields["sigma_e"]
     trial: TrialSettings = {}  # further TrialConfig settings shared by every trial
     field: FieldSpec = FieldSpec()
     resources: Resources = Resources()
     results: ResultsSpec = ResultsSpec()
     mlflow: MlflowSpec = MlflowSpec()
+    sequence: SequenceSpec | None = None  # set: a tracking grid (the module)
 
-    @field_validator("datasets", "resamplers", *AXES)
+    @field_validator("datasets", "resamplers", "iterations", *AXES)
     @classmethod
     def _no_repeats(cls, values):
-        if values is None:
+        if values is None or isinstance(values, int):
             return values
         keys = [v.name if isinstance(v, DatasetSpec) else v for v in values]
         repeated = sorted({str(k) for k in keys if keys.count(k) > 1})
@@ -219,6 +284,14 @@ class Grid(Strict):
         return values
 
     _name = field_validator("name")(not_only_dots)
+
+    @field_validator("iterations")
+    @classmethod
+    def _positive_iterations(cls, value):
+        low = [v for v in ([value] if isinstance(value, int) else value) if v < 1]
+        if low:
+            raise ValueError(f"iterations must be at least 1, got {low[0]}")
+        return value
 
     @model_validator(mode="after")
     def _exact_field_needs_procedural(self):
@@ -241,19 +314,58 @@ class Grid(Strict):
         return self
 
     @model_validator(mode="after")
+    def _sequences_fit_the_grid(self):
+        own = [d.name for d in self.datasets if d.sequence is not None]
+        if own and self.sequence is None:
+            raise ValueError(f"datasets {own} have 'sequence' settings, but the grid has no 'sequence': "
+                             "only a tracking grid tracks sequences")
+        for dataset in self.datasets if self.sequence is not None else []:
+            spec = dataset_sequence(self, dataset)
+            if dataset.format == "procedural" and spec.kind == "views":
+                raise ValueError(f"dataset {dataset.name!r}: sequence kind 'views' needs a dataset with photos; "
+                                 "the procedural scenes track a 'path'")
+        return self
+
+    @model_validator(mode="after")
     def _not_too_many_trials(self):
         count = trial_count(self)
         if count > MAX_TRIALS:
-            axes = " x ".join([f"{len(getattr(self, a))} {a}" for a in AXES] + [f"{self.replicates or 1} replicates"])
-            raise ValueError(f"the axes make {count:,} trials ({axes}, per dataset and resampler), more than the "
+            axes = [f"{len(getattr(self, a))} {a}" for a in AXES] + [f"{self.replicates or 1} replicates"]
+            axes += [] if isinstance(self.iterations, int) else [f"{len(self.iterations)} iterations"]
+            per = "dataset and resampler" + ("" if self.sequence is None else " and sequence")
+            raise ValueError(f"the axes make {count:,} trials ({' x '.join(axes)}, per {per}), more than the "
                              f"limit {MAX_TRIALS:,}: split the grid")
         return self
 
 
 def trial_count(grid: Grid) -> int:
     """The number of trials ``expand`` makes, from the axes' lengths alone (nothing expanded)."""
-    per_dataset = math.prod(len(getattr(grid, a)) for a in AXES) * (grid.replicates or 1)
-    return sum(per_dataset * len(dataset_resamplers(grid, d)) for d in grid.datasets)
+    per_dataset = math.prod(len(getattr(grid, a)) for a in AXES) * (grid.replicates or 1) * len(iteration_values(grid))
+    return sum(per_dataset * len(dataset_resamplers(grid, d)) * len(sequence_axes(grid, d)) for d in grid.datasets)
+
+
+def iteration_values(grid: Grid) -> list[int]:
+    """The grid's iterations as an axis: its list, or its one number."""
+    return [grid.iterations] if isinstance(grid.iterations, int) else grid.iterations
+
+
+def dataset_sequence(grid: Grid, dataset: DatasetSpec) -> SequenceSpec | None:
+    """A tracking grid's sequence settings for a dataset: the grid's, then the dataset's own; None: no tracking."""
+    if grid.sequence is None:
+        return None
+    return SequenceSpec(**(grid.sequence.model_dump() | (dataset.sequence or {})))
+
+
+def sequence_axes(grid: Grid, dataset: DatasetSpec) -> list[dict | None]:
+    """Every sequence a dataset's trials track for each budget: a trial's sequence settings
+    (:func:`sequence_settings`, less the replicate) per combination of the sequence axes; [None]
+    in a grid that tracks nothing."""
+    spec = dataset_sequence(grid, dataset)
+    if spec is None:
+        return [None]
+    shared = spec.model_dump(exclude=set(SEQUENCE_AXES))
+    return [shared | dict(zip(SEQUENCE_AXES, values))
+            for values in itertools.product(*(getattr(spec, a) for a in SEQUENCE_AXES))]
 
 
 def dataset_resamplers(grid: Grid, dataset: DatasetSpec) -> list[str | None]:
@@ -274,16 +386,32 @@ class TrialSpec:
     dataset: DatasetSpec
     field_key: str
     params: dict  # keyword arguments of nerfloc_core.localise.TrialConfig, as the grid states them
+    sequence: dict | None = None  # a tracking trial's sequence settings (SequenceSpec's, one value per axis)
 
     @property
     def config(self) -> TrialConfig:
         return TrialConfig(**self.params)
 
     @property
-    def forward_passes(self) -> int:
-        """Field queries the trial will make: poses x pixels x points x iterations."""
+    def work(self) -> dict:
+        """What a worker is given: the params, and a tracking trial's sequence under ``sequence``."""
+        return self.params if self.sequence is None else {**self.params, "sequence": self.sequence}
+
+    @property
+    def frame_passes(self) -> list[int]:
+        """Field queries of each localisation the trial makes (poses x pixels x points x iterations):
+        one, or one per frame of its sequence (the first frame at ``first_iterations``)."""
         p = self.params
-        return p["n_poses"] * p["n_pixels"] * p["n_pts"] * p["iterations"]
+        per_iteration = p["n_poses"] * p["n_pixels"] * p["n_pts"]
+        if self.sequence is None:
+            return [per_iteration * p["iterations"]]
+        first = self.sequence["first_iterations"] or p["iterations"]
+        return [per_iteration * first] + [per_iteration * p["iterations"]] * (self.sequence["length"] - 1)
+
+    @property
+    def forward_passes(self) -> int:
+        """Field queries the trial will make, over all its frames."""
+        return sum(self.frame_passes)
 
 
 def load_grid(path: str | Path, overrides: list[str] = ()) -> Grid:
@@ -433,7 +561,7 @@ def train_settings(grid: Grid, dataset: DatasetSpec) -> dict[str, Any]:
 
 def field_key(grid: Grid, dataset: DatasetSpec) -> str:
     """The identity of the field a dataset's trials run in: the dataset and the field settings."""
-    described = dataset.model_dump(exclude={"train", "trial", "image_size", "resamplers"})  # the same keys as before datasets had settings
+    described = dataset.model_dump(exclude={"train", "trial", "image_size", "resamplers", "sequence"})  # the same keys as before datasets had settings
     field = grid.field.model_dump() | {"train": train_settings(grid, dataset)}
     return canonical_hash({"dataset": described, "field": field})
 
@@ -469,16 +597,18 @@ def expand(grid: Grid) -> list[TrialSpec]:
     trials = []
     for dataset in grid.datasets:
         key = field_key(grid, dataset)
-        axes = [getattr(grid, a) for a in AXES] + [grid_replicates(grid), dataset_resamplers(grid, dataset)]
-        for sampler, mode, n_poses, n_pixels, n_pts, seed, replicate, resampler in itertools.product(*axes):
+        axes = [getattr(grid, a) for a in AXES] + [grid_replicates(grid), dataset_resamplers(grid, dataset),
+                                                   iteration_values(grid), sequence_axes(grid, dataset)]
+        for sampler, mode, n_poses, n_pixels, n_pts, seed, replicate, resampler, iterations, sequence in \
+                itertools.product(*axes):
             params = {
                 "dataset": dataset.name, "sampler": sampler, "mode": mode, "n_poses": n_poses,
-                "n_pixels": n_pixels, "n_pts": n_pts, "seed": seed, "iterations": grid.iterations,
+                "n_pixels": n_pixels, "n_pts": n_pts, "seed": seed, "iterations": iterations,
                 "sigma_e": grid.sigma_e, **grid.trial, **dataset.trial,
                 **({} if replicate is None else {"replicate": replicate}),
                 **({} if resampler is None else {"resampler": resampler}),
             }
             params = with_resampler_settings(with_sampler_settings(params))
-            trial_id = canonical_hash({"params": params, "field": key})
-            trials.append(TrialSpec(trial_id, dataset, key, params))
+            identity = {"params": params, "field": key} | ({} if sequence is None else {"sequence": sequence})
+            trials.append(TrialSpec(canonical_hash(identity), dataset, key, params, sequence))
     return trials

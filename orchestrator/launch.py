@@ -519,14 +519,15 @@ def run_trials(plan: Plan, args: argparse.Namespace, todo: list[TrialSpec], scen
                recorder: Recorder) -> None:
     """Run ``todo`` on worker actors (orchestrator.placement), each outcome going to ``recorder``."""
     from orchestrator.placement import Pending, Scheduler
-    from orchestrator.runner import LocaliseRunner
+    from orchestrator.runner import LocaliseRunner, TrackRunner
 
     res = plan.grid.resources
     specs = {t.trial_id: t for t in todo}
-    scheduler = Scheduler(LocaliseRunner(res.batch_trials), {s["key"]: s for s in scenes}, res.num_cpus,
+    runner = LocaliseRunner(res.batch_trials) if plan.grid.sequence is None else TrackRunner()
+    scheduler = Scheduler(runner, {s["key"]: s for s in scenes}, res.num_cpus,
                           res.num_gpus, args.workers or res.workers, res.trials_per_call, res.max_retries,
                           res.stall_seconds)
-    scheduler.run([Pending(t.trial_id, t.field_key, t.params) for t in todo],
+    scheduler.run([Pending(t.trial_id, t.field_key, t.work) for t in todo],
                   lambda p, o: recorder.add(specs[p.trial_id], p, o), recorder.tick, recorder.warn)
 
 

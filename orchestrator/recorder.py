@@ -1,7 +1,7 @@
 """The driver's record of finished trials: Parquet rows (``trial_rows``), MLflow, the progress bar.
 
-Every outcome a worker returns becomes one trials row and its iterations rows (the columns of
-``orchestrator.records``), buffered and written as one part
+Every outcome a worker returns becomes one trials row and its iterations rows (a tracking trial's:
+its frames rows; the columns of ``orchestrator.records``), buffered and written as one part
 file every ``FLUSH_SECONDS`` (or ``FLUSH_ROWS`` rows); a row goes to MLflow only once its part
 file is written, so MLflow holds only what Parquet holds.
 """
@@ -23,6 +23,7 @@ from orchestrator.grid import TrialSpec
 from orchestrator.storage import ResultStore, utc_now
 
 FLUSH_SECONDS, FLUSH_ROWS = 2.0, 256
+TRACK = records.names(records.TRIAL_COLUMNS, source="track")  # null in a localisation trial's row
 LINE_SECONDS = 25.0  # without a progress bar, a line this often
 
 
@@ -30,13 +31,18 @@ def trial_rows(spec, outcome: dict, attempts: int, launch_id: str, field: str) -
     """The trials row and iterations rows of one finished trial attempt (a grid TrialSpec and a
     worker outcome, see orchestrator.runner)."""
     attempt_id = uuid.uuid4().hex
-    row = {**records.from_params(spec.params), **outcome["metrics"],
+    row = {**records.from_params(spec.params, spec.sequence), **dict.fromkeys(TRACK), **outcome["metrics"],
            "trial_id": spec.trial_id, "field": f"{field}:{spec.field_key}", "status": outcome["status"],
            "error_message": outcome["error_message"], "attempts": attempts,
            "params_json": json.dumps(spec.params, sort_keys=True), "launch_id": launch_id,
            "attempt_id": attempt_id, "worker": outcome.get("worker"), "finished_at": utc_now()}
     iterations = [{**it, "trial_id": spec.trial_id, "attempt_id": attempt_id} for it in outcome["iterations"]]
     return row, iterations
+
+
+def frame_rows(row: dict, outcome: dict) -> list[dict]:
+    """The frames rows of a tracking trial's attempt (its trials ``row``); none for a localisation trial."""
+    return [{**frame, "trial_id": row["trial_id"], "attempt_id": row["attempt_id"]} for frame in outcome.get("frames", [])]
 
 
 class Recorder:
@@ -46,7 +52,7 @@ class Recorder:
 
     def __init__(self, store, tracker, launch_id: str, field_name: str, total: int, progress: bool):
         self.store, self.tracker, self.launch_id, self.field_name = store, tracker, launch_id, field_name
-        self.trials, self.iterations, self.unlogged = [], [], []
+        self.trials, self.unlogged = [], []
         self.fallback = None  # where results went when the results location could not be written
         self.last_flush = time.monotonic()
         self.ok = self.failed = self.forward_passes = 0
@@ -57,8 +63,7 @@ class Recorder:
     def add(self, spec: TrialSpec, pending, outcome: dict) -> None:
         row, iterations = trial_rows(spec, outcome, pending.attempts, self.launch_id, self.field_name)
         self.trials.append(row)
-        self.iterations += iterations
-        self.unlogged.append((row, iterations))
+        self.unlogged.append((row, iterations, frame_rows(row, outcome)))
         if row["status"] == "ok":
             self.ok += 1
             self.forward_passes += row["forward_passes"] or 0
@@ -85,17 +90,18 @@ class Recorder:
 
     def flush(self) -> None:
         written = self.write(self.unlogged)
-        for row, iterations in written if self.tracker else []:
-            self.tracker.log(row, iterations)
-        self.trials, self.iterations, self.unlogged = [], [], []
+        for row, iterations, frames in written if self.tracker else []:
+            self.tracker.log(row, iterations, frames)
+        self.trials, self.unlogged = [], []
         self.last_flush = time.monotonic()
 
-    def write(self, finished: list[tuple[dict, list[dict]]]) -> list[tuple[dict, list[dict]]]:
-        """Write ``finished`` (trials rows with their iterations rows) as one part file; where a
+    def write(self, finished: list[tuple[dict, list[dict], list[dict]]]) -> list[tuple[dict, list[dict], list[dict]]]:
+        """Write ``finished`` (trials rows with their iterations and frames rows) as one part file; where a
         row cannot be stored (a value its column cannot hold), each trial alone, leaving out (with a
         warning) only those that cannot. Returns what was written."""
         try:
-            self.write_rows([row for row, _ in finished], [it for _, its in finished for it in its])
+            self.write_rows([row for row, _, _ in finished], [it for _, its, _ in finished for it in its],
+                            [f for _, _, frames in finished for f in frames])
             return finished
         except (ValueError, TypeError, OverflowError, pa.ArrowException) as error:
             if len(finished) > 1:
@@ -104,12 +110,12 @@ class Recorder:
                       "it is not saved and runs again at the next launch")
             return []
 
-    def write_rows(self, trials: list[dict], iterations: list[dict]) -> None:
+    def write_rows(self, trials: list[dict], iterations: list[dict], frames: list[dict] = ()) -> None:
         try:
-            self.store.write(trials, iterations)
+            self.store.write(trials, iterations, frames)
         except OSError as error:  # keep this launch's results: write them elsewhere from now on
             self.store = self.fallback_store(error)
-            self.store.write(trials, iterations)
+            self.store.write(trials, iterations, frames)
 
     def fallback_store(self, error: OSError):
         """A results location in the working directory (else the temporary one) for the rest of the launch."""

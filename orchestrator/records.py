@@ -1,4 +1,4 @@
-"""The one definition of a trial's records: the trials row and the iterations rows.
+"""The one definition of a trial's records: the trials row, the iterations rows and the frames rows.
 
 Each column has a name, an Arrow type (the Parquet schema, ``storage.TABLES``), a source and what
 MLflow makes of it:
@@ -7,12 +7,21 @@ MLflow makes of it:
   where the params may lack it, e.g. rows of trials launched before the setting existed);
   ``result``: the attribute of that name of the worker's ``TrialResult`` (trials) or of each of
   its iterations (iterations), which ``runner.success`` returns; ``launch``: what the driver
-  adds (ids, status, field, times; ``recorder.trial_rows``).
+  adds (ids, status, field, times; ``recorder.trial_rows``); ``sequence``: a tracking trial's
+  sequence setting of that name (``TrialSpec.sequence``; its ``kind`` and ``length`` are the
+  columns ``sequence`` and ``sequence_length``), null for a localisation trial; ``track``: a tracking trial's summary over its
+  frames (``runner.TrackRunner``), null for a localisation trial.
+- A tracking trial (a grid with ``sequence``) has one frames row per frame (``FRAME_COLUMNS``,
+  source ``result``: the attribute of that name of ``nerfloc_core.track.FrameResult``; MLflow logs
+  their metrics by frame as ``<name>_by_frame``) and no iterations rows. Its trials row holds the
+  summary: the Section 5.1 errors are their means over the frames after the first, the forward
+  passes and seconds their sums over every frame, ``query_view`` the sequence's first test view (a
+  path's) or null (views); the other result columns are null.
 - mlflow ``param`` / ``metric`` (``tracking.trial_payload``; iterations' metrics are logged by
   iteration as ``<name>_by_iteration``), or None. Every TrialConfig setting is logged as a param
   from ``params_json`` as well.
 
-Adding a column is one line in ``TRIAL_COLUMNS`` (or ``ITERATION_COLUMNS``); give it a ``default``
+Adding a column is one line in ``TRIAL_COLUMNS`` (or ``ITERATION_COLUMNS``, ``FRAME_COLUMNS``); give it a ``default``
 (or accept nulls) so that part files written before it still read: a reader fills a column a
 file lacks with nulls. Columns are appended, never reordered, so that files keep their layout.
 """
@@ -29,7 +38,7 @@ import pyarrow as pa
 class Column:
     name: str
     type: pa.DataType
-    source: str  # "params", "result" or "launch"
+    source: str  # "params", "result", "launch", "sequence" or "track"
     mlflow: str | None = None  # "param", "metric" or None
     default: Any = None  # params columns: the value where a trial's params lack the setting (None: required)
 
@@ -69,6 +78,14 @@ TRIAL_COLUMNS = (
     Column("finished_at", pa.timestamp("us", tz="UTC"), "launch"),
     Column("resampler", STRING, "params", default="paper"),  # null in rows written before it existed: the paper's
     Column("replicate", INT, "params", default=NULL),  # null: the seed's own start
+    # tracking trials only (null in every other row): the sequence's settings and summary
+    Column("sequence", STRING, "sequence", "param"),  # its kind: "path" or "views"
+    Column("sequence_length", INT, "sequence", "param"),  # frames
+    Column("motion_rotation_deg", FLOAT, "sequence", "param"),
+    Column("motion_translation", FLOAT, "sequence", "param"),
+    Column("first_iterations", INT, "sequence", "param"),  # null: the grid's iterations
+    Column("frames_lost", INT, "track", "metric"),  # frames after the first with error above LOST_PCT
+    Column("forward_passes_per_frame", FLOAT, "track", "metric"),  # over every frame
 )
 
 ITERATION_COLUMNS = (
@@ -78,6 +95,19 @@ ITERATION_COLUMNS = (
     Column("best_weight", FLOAT, "result", "metric"),
     Column("cumulative_forward_passes", INT, "result", "metric"),
     Column("cumulative_points_evaluated", INT, "result"),
+    Column("attempt_id", STRING, "launch"),
+)
+
+
+FRAME_COLUMNS = (
+    Column("trial_id", STRING, "launch"),
+    Column("frame", INT, "result"),  # 0-based, in sequence order
+    Column("name", STRING, "result"),  # the frame's image name
+    *POSE_ERRORS,  # null without ground truth
+    Column("forward_passes", INT, "result", "metric"),
+    Column("iterations", INT, "result"),
+    Column("wall_seconds", FLOAT, "result", "metric"),
+    Column("pose_json", STRING, "result"),  # the estimate, (4, 4) camera-to-world, OpenGL axes, as JSON
     Column("attempt_id", STRING, "launch"),
 )
 
@@ -92,14 +122,17 @@ def names(columns: tuple[Column, ...], source: str | None = None, mlflow: str | 
     return tuple(c.name for c in columns if source in (None, c.source) and mlflow in (None, c.mlflow))
 
 
-def from_params(params: dict) -> dict:
-    """The trials row's ``params`` columns of a trial's params (KeyError for a required one missing)."""
+def from_params(params: dict, sequence: dict | None = None) -> dict:
+    """The trials row's ``params`` columns of a trial's params (KeyError for a required one
+    missing), and its ``sequence`` columns of a tracking trial's sequence settings (else null)."""
     def value(column: Column):
         if column.default is None:
             return params[column.name]
         return params.get(column.name, None if column.default is NULL else column.default)
 
-    return {c.name: value(c) for c in TRIAL_COLUMNS if c.source == "params"}
+    settings = {} if sequence is None else {**sequence, "sequence": sequence["kind"], "sequence_length": sequence["length"]}
+    return {c.name: value(c) for c in TRIAL_COLUMNS if c.source == "params"} | \
+        {c.name: settings.get(c.name) for c in TRIAL_COLUMNS if c.source == "sequence"}
 
 
-TRIALS_SCHEMA, ITERATIONS_SCHEMA = schema(TRIAL_COLUMNS), schema(ITERATION_COLUMNS)
+TRIALS_SCHEMA, ITERATIONS_SCHEMA, FRAMES_SCHEMA = schema(TRIAL_COLUMNS), schema(ITERATION_COLUMNS), schema(FRAME_COLUMNS)

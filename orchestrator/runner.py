@@ -7,7 +7,7 @@ A *scene* is described by a plain dict (it crosses Ray as data)::
      "dataset_cache": path or URI of a cached rendered dataset, or None}
 
 A trial outcome is a dict ``{"trial_id", "status": "ok" | "failed", "metrics", "iterations",
-"error_message"}``: failures are values, never exceptions.
+"error_message"}`` (a tracking trial's also ``"frames"``): failures are values, never exceptions.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ from orchestrator.storage import is_local, open_location, published, read_file
 
 METRICS = records.names(records.TRIAL_COLUMNS, source="result")  # TrialResult attributes an outcome carries
 ITERATION_FIELDS = records.names(records.ITERATION_COLUMNS, source="result")
+FRAME_FIELDS = records.names(records.FRAME_COLUMNS, source="result")  # FrameResult attributes (pose_json: its pose)
+ERRORS = tuple(c.name for c in records.POSE_ERRORS)
 
 
 def read_bytes(location: str) -> bytes:
@@ -185,6 +187,89 @@ class LocaliseRunner:
             except Exception as error:  # noqa: BLE001 - a failed trial is a value
                 outcomes += [failure(trial_id, error) for trial_id, _ in chunk]
         return outcomes
+
+
+class TrackRunner(LocaliseRunner):
+    """Runs tracking trials (nerfloc_core.track) in a loaded scene: each trial's params are
+    TrialConfig kwargs with its sequence settings under ``sequence`` (``TrialSpec.work``)."""
+
+    def run(self, loaded, trials: list[tuple[str, dict]], device: str) -> list[dict]:
+        outcomes = []
+        for trial_id, work in trials:
+            try:
+                outcomes.append(tracked(trial_id, track(loaded, work, device)))
+            except Exception as error:  # noqa: BLE001 - a failed trial is a value
+                outcomes.append(failure(trial_id, error))
+        return outcomes
+
+
+def track(loaded, work: dict, device: str):
+    """The TrackResult of one tracking trial (``TrialSpec.work``) and its query view (a path's first test view, or None)."""
+    from nerfloc_core.localise import TrialConfig
+    from nerfloc_core.track import MotionModel, track_sequence
+
+    from orchestrator.grid import REPLICATE_STRIDE
+
+    field, dataset = loaded
+    params = dict(work)
+    settings = params.pop("sequence")
+    config = TrialConfig(**params)
+    check_pixel_count(config, dataset)
+    replicate = config.replicate or 0
+    sequence, start = trial_sequence(field, dataset, settings, replicate)
+    motion = MotionModel(settings["motion_rotation_deg"], settings["motion_translation"], settings["constant_velocity"])
+    result = track_sequence(config.model_copy(update={"replicate": None}), field, dataset, sequence, motion,
+                            settings["first_iterations"], device, first_replicate=replicate * REPLICATE_STRIDE)
+    return result, start
+
+
+def trial_sequence(field, dataset, settings: dict, replicate: int):
+    """(the Sequence replicate ``replicate`` tracks, its first test view or None): a path from test
+    view ``start_view + replicate`` (mod the test views), or ``length`` views from the
+    ``start_view + replicate``-th (a ValueError naming the dataset where there are fewer)."""
+    from nerfloc_core.localise import QUERY_SPLIT
+    from nerfloc_core.track import path_sequence, view_sequence
+
+    length = settings["length"]
+    if settings["kind"] == "path":
+        view = (settings["start_view"] + replicate) % len(dataset.poses[QUERY_SPLIT])
+        return path_sequence(field, dataset, length, view, settings["path_rotation_deg"],
+                             settings["path_translation"]), view
+    first = settings["start_view"] + replicate
+    sequence = view_sequence(dataset, settings["split"], length, first)
+    if len(sequence.names) < length:
+        raise ValueError(f"{dataset.name!r}: the {settings['split']!r} views from the {first}-th have "
+                         f"{len(sequence.names)} frames, not {length} (lower sequence.length, start_view or replicates)")
+    return sequence, None
+
+
+def tracked(trial_id: str, outcome) -> dict:
+    """The outcome of a tracked sequence: the trials row's summary (errors: means over the frames
+    after the first; forward passes, points and seconds: sums over every frame; frames lost, forward
+    passes per frame) and a frames row per frame; failed if an error is not finite."""
+    import json
+
+    import numpy as np
+
+    from nerfloc_core.track import LOST_PCT
+
+    result, start = outcome
+    later = result.later()
+    means = {k: float(np.mean([getattr(f, k) for f in later])) if all(getattr(f, k) is not None for f in later)
+             else None for k in ERRORS}
+    frames = [{k: getattr(f, k) for k in FRAME_FIELDS if k != "pose_json"} | {"pose_json": json.dumps(f.pose_opengl)}
+              for f in result.frames]
+    passes = [f.forward_passes for f in result.frames]
+    metrics = {k: None for k in METRICS} | means | {
+        "query_view": start, "forward_passes": sum(passes), "wall_seconds": sum(f.wall_seconds for f in result.frames),
+        "frames_lost": None if means["error_pct"] is None else sum(f.error_pct > LOST_PCT for f in later),
+        "forward_passes_per_frame": float(np.mean(passes))}
+    bad = {k: v for k, v in means.items() if v is not None and not math.isfinite(v)}
+    if bad:
+        return {"trial_id": trial_id, "status": "failed", "metrics": {}, "iterations": [], "frames": [],
+                "error_message": f"non-finite result {bad}: the field or the scene gives NaN or inf"}
+    return {"trial_id": trial_id, "status": "ok", "error_message": None, "metrics": metrics, "iterations": [],
+            "frames": frames}
 
 
 class NoopRunner:

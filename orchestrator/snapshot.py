@@ -41,6 +41,7 @@ from orchestrator.storage import TABLES, LaunchLocked, ResultStore, read_file
 
 PART = "part-snapshot.parquet"
 INFO = "snapshot.json"  # sources, rows per table, the sources' unreadable part files
+ORDER = {"iterations": "iteration", "frames": "frame"}  # the rows of one attempt, in this column's order
 OWN = (*TABLES, "grid.yaml", INFO)  # what a snapshot writes; any other entry of the target is kept
 
 
@@ -92,14 +93,17 @@ def snapshot(sources: list[str], target: Path, grid_text: str | None = None,
 
 
 def write_tables(stores: list[ResultStore], folder: Path, trial_ids: set[str] | None) -> dict[str, int]:
-    """Each table of ``stores`` as ``folder/<table>/part-snapshot.parquet``; rows per table."""
+    """Each table of ``stores`` as ``folder/<table>/part-snapshot.parquet``; rows per table (no
+    frames table where there are no frames: a grid that tracks nothing)."""
     written = {}
     for table in TABLES:
         rows = pa.concat_tables([store.read(table) for store in stores])
         if trial_ids is not None:
             rows = rows.filter(pc.is_in(rows["trial_id"], pa.array(sorted(trial_ids))))
+        if table == "frames" and not rows.num_rows:
+            continue
         rows = rows.sort_by([("trial_id", "ascending"), ("attempt_id", "ascending")] +
-                            ([("iteration", "ascending")] if table == "iterations" else []))
+                            ([(ORDER[table], "ascending")] if table in ORDER else []))
         (folder / table).mkdir(parents=True)
         pq.write_table(rows, folder / table / PART, compression="zstd")
         written[table] = rows.num_rows
@@ -112,7 +116,8 @@ def complete_cells(trials: list[TrialSpec], ok: set[str]) -> list[TrialSpec]:
     own = {"sampler", "mode", *SAMPLER_SETTING_NAMES}
 
     def cell(trial: TrialSpec) -> tuple:
-        return trial.dataset.name, tuple(sorted((k, str(v)) for k, v in trial.params.items() if k not in own))
+        settings = {**trial.params, **({} if trial.sequence is None else {"sequence": trial.sequence})}
+        return trial.dataset.name, tuple(sorted((k, str(v)) for k, v in settings.items() if k not in own))
 
     cells: dict[tuple, list[TrialSpec]] = {}
     for trial in trials:

@@ -5,6 +5,7 @@ Layout under a results location (a local path, or a URI pyarrow understands: ``f
 
     trials/part-*.parquet       one row per trial attempt that ended (ok or failed)
     iterations/part-*.parquet   one row per iteration of those attempts
+    frames/part-*.parquet       one row per frame of a tracking trial's attempts (tracking grids only)
     LOCK (local) or LOCK.json (other filesystems)   held by the running launch
 
 Single writer: workers return results as values and only the driver writes. Each write is one
@@ -36,12 +37,13 @@ import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
 from nerfloc_core.files import atomic_path
-from orchestrator.records import ITERATIONS_SCHEMA, TRIALS_SCHEMA
+from orchestrator.records import FRAMES_SCHEMA, ITERATIONS_SCHEMA, TRIALS_SCHEMA
 
-TABLES = {"trials": TRIALS_SCHEMA, "iterations": ITERATIONS_SCHEMA}
+TABLES = {"trials": TRIALS_SCHEMA, "iterations": ITERATIONS_SCHEMA, "frames": FRAMES_SCHEMA}
 # Columns every part file of a table has had from the start (later ones may be absent from old parts).
 REQUIRED = {"trials": ("trial_id", "dataset", "sampler", "mode", "status", "attempt_id", "finished_at"),
-            "iterations": ("trial_id", "iteration", "attempt_id")}
+            "iterations": ("trial_id", "iteration", "attempt_id"), "frames": ("trial_id", "frame", "attempt_id")}
+DETAIL_TABLES = ("iterations", "frames")  # rows of a trials row's attempt, written before it
 
 
 def check_schema(found: pa.Schema, table: str) -> None:
@@ -161,12 +163,15 @@ class ResultStore:
             with os.fdopen(fd, "wb") as stream:
                 stream.write(text.encode())
 
-    def write(self, trial_rows: list[dict], iteration_rows: list[dict]) -> None:
-        """Append one part file per table: iterations first, so a visible trial has its iterations."""
+    def write(self, trial_rows: list[dict], iteration_rows: list[dict], frame_rows: list[dict] = ()) -> None:
+        """Append one part file per table: iterations and frames (where there are any) first, so
+        that a visible trial has its iterations and frames."""
         if not trial_rows:
             return
         self._sequence += 1
         name = f"part-{utc_now():%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}-{self._sequence:06d}.parquet"
+        if frame_rows:
+            self._write_table("frames", name, list(frame_rows))
         self._write_table("iterations", name, iteration_rows)
         self._write_table("trials", name, trial_rows)
 
@@ -200,15 +205,15 @@ class ResultStore:
         """Move every unreadable part file, with the part of the same name in the other table, to
         ``quarantine/<table>/`` (never deleted, never over an earlier file there), so that their
         trials count as not run; so too what a write cut short left: hidden partial files, and
-        iterations parts with no trials part (``write`` makes both). Only the holder of the results
+        iterations and frames parts with no trials part (``write`` makes the trials part last). Only the holder of the results
         lock calls this. Returns one line per file set aside: path and why."""
         self.unreadable.clear()
         for table in TABLES:
             self.read(table)
         found, self.unreadable = self.unreadable, {}
         trial_names = {path.rsplit("/", 1)[-1] for path in self.parts("trials")}
-        found.update({path: "no trials part of the same name (a write cut short)"
-                      for path in self.parts("iterations") if path.rsplit("/", 1)[-1] not in trial_names})
+        found.update({path: "no trials part of the same name (a write cut short)" for table in DETAIL_TABLES
+                      for path in self.parts(table) if path.rsplit("/", 1)[-1] not in trial_names})
         for name in sorted({path.rsplit("/", 1)[-1] for path in found}):
             self._set_aside(name)
         for path in self.partial_files():
@@ -242,8 +247,15 @@ class ResultStore:
 
     def iterations(self):
         """The iterations of the attempts that ``trials()`` keeps."""
+        return self.of_kept_attempts("iterations")
+
+    def frames(self):
+        """The frames of the attempts that ``trials()`` keeps (a tracking grid's; else empty)."""
+        return self.of_kept_attempts("frames")
+
+    def of_kept_attempts(self, table: str):
         kept = set(self.trials()["attempt_id"])
-        frame = self.read("iterations").to_pandas()
+        frame = self.read(table).to_pandas()
         return frame[frame["attempt_id"].isin(kept)].reset_index(drop=True)
 
     def finished_ids(self, retry_failed: bool = False) -> set[str]:

@@ -1,7 +1,8 @@
 """MLflow: one parent run per launch, one nested child run per trial.
 
 A child run has every trial setting as a param, the final errors and forward passes as metrics,
-the per-iteration errors as step metrics, and tags for the trial id, attempt, status and git
+the per-iteration errors as step metrics (a tracking trial's per-frame errors and forward passes,
+``<name>_by_frame`` with the frame as the step), and tags for the trial id, attempt, status and git
 commit. Logging happens on a background thread in batches (``MlflowClient.log_batch``) and never
 blocks or fails the grid: if MLflow is unreachable the tracker stops trying, the Parquet results
 stay complete, and ``python -m orchestrator.sync_mlflow RESULTS`` later makes MLflow match them.
@@ -41,6 +42,7 @@ from orchestrator.storage import ResultStore, local_path  # noqa: E402
 
 FINAL_METRICS = records.names(records.TRIAL_COLUMNS, mlflow="metric")
 STEP_METRICS = records.names(records.ITERATION_COLUMNS, mlflow="metric")  # logged by iteration
+FRAME_METRICS = records.names(records.FRAME_COLUMNS, mlflow="metric")  # logged by frame
 ROW_PARAMS = [c for c in records.TRIAL_COLUMNS if c.mlflow == "param"]  # params beside the trial's settings
 TAG = "nerfloc."  # prefix of this project's tags
 EXPERIMENT_KIND_TAG, EXPERIMENT_KIND = "mlflow.experimentKind", "custom_model_development"
@@ -125,13 +127,15 @@ def trial_times(row: dict) -> tuple[int, int]:
     return (end - int(seconds * 1000) if is_number(seconds) else end), end
 
 
-def trial_payload(row: dict, iteration_rows: list[dict], commit: str) -> tuple[list, list, list]:
+def trial_payload(row: dict, iteration_rows: list[dict], commit: str, frame_rows: list[dict] = ()) -> tuple[list, list, list]:
     """(params, metrics, tags) of one trial attempt's child run."""
     params = trial_params(row)
     stamp = trial_times(row)[1]
     metrics = [Metric(key, float(row[key]), stamp, 0) for key in FINAL_METRICS if is_number(row.get(key))]
     metrics += [Metric(f"{key}_by_iteration", float(it[key]), stamp, int(it["iteration"]))
                 for it in iteration_rows for key in STEP_METRICS if is_number(it.get(key))]
+    metrics += [Metric(f"{key}_by_frame", float(frame[key]), stamp, int(frame["frame"]))
+                for frame in frame_rows for key in FRAME_METRICS if is_number(frame.get(key))]
     tags = {"trial_id": row["trial_id"], "attempt_id": row["attempt_id"], "status": row["status"],
             "launch_id": row["launch_id"], "complete": "true"}
     tags = {TAG + k: str(v) for k, v in tags.items()} | {"mlflow.source.git.commit": commit}
@@ -176,8 +180,8 @@ class MlflowLog:
         self.client.log_batch(run.info.run_id, params=[Param("grid", grid_name), Param("n_trials", str(n_trials))])
         return run.info.run_id
 
-    def log_trial(self, parent_id: str, row: dict, iteration_rows: list[dict]) -> None:
-        params, metrics, tags = trial_payload(row, iteration_rows, self.commit)
+    def log_trial(self, parent_id: str, row: dict, iteration_rows: list[dict], frame_rows: list[dict] = ()) -> None:
+        params, metrics, tags = trial_payload(row, iteration_rows, self.commit, frame_rows)
         start, end = trial_times(row)
         run = self.client.create_run(self.experiment_id, start_time=start, run_name=run_name(trial_params(row)), tags={
             "mlflow.parentRunId": parent_id, TAG + "role": "trial", **self.location_tags()})
@@ -238,9 +242,9 @@ class BackgroundTracker:
         self._thread = threading.Thread(target=self._work, daemon=True, name="mlflow-tracker")
         self._thread.start()
 
-    def log(self, row: dict, iteration_rows: list[dict]) -> None:
+    def log(self, row: dict, iteration_rows: list[dict], frame_rows: list[dict] = ()) -> None:
         if self.error is None:
-            self._queue.put((row, iteration_rows))
+            self._queue.put((row, iteration_rows, frame_rows))
 
     def close(self, timeout: float, status: str = "FINISHED") -> None:
         """Let queued trials be logged for up to ``timeout`` seconds, then close the parent run."""
@@ -322,7 +326,7 @@ def sync(store: ResultStore, log: MlflowLog, skip_launch: str | None = None) -> 
     trials = store.trials()
     if skip_launch is not None and len(trials):
         trials = trials[trials["launch_id"] != skip_launch]
-    iterations = store.iterations()
+    iterations, frames = store.iterations(), store.frames()
     kept = dict(zip(trials["attempt_id"], trials.to_dict("records")))
     recorded = set(trials["trial_id"])
     logged = set()
@@ -342,6 +346,7 @@ def sync(store: ResultStore, log: MlflowLog, skip_launch: str | None = None) -> 
               f"({', '.join(sorted(store.unreadable))}); the {kept_unread} MLflow run(s) of trials not in the "
               "readable parts are kept", file=sys.stderr)
     by_attempt = {a: g.to_dict("records") for a, g in iterations.groupby("attempt_id")}
+    frames_of = {a: g.sort_values("frame").to_dict("records") for a, g in frames.groupby("attempt_id")}
     parents: dict[str, str] = {}
     missing = [a for a in kept if a not in logged]
     said = time.monotonic()
@@ -352,7 +357,7 @@ def sync(store: ResultStore, log: MlflowLog, skip_launch: str | None = None) -> 
         row = kept[attempt]
         if row["launch_id"] not in parents:
             parents[row["launch_id"]] = log.parent_run(row["launch_id"], "sync", len(trials))
-        log.log_trial(parents[row["launch_id"]], row, by_attempt.get(attempt, []))
+        log.log_trial(parents[row["launch_id"]], row, by_attempt.get(attempt, []), frames_of.get(attempt, []))
     for parent in parents.values():  # stale ones were closed above: a running one is new
         if log.client.get_run(parent).info.status == "RUNNING":
             log.finish_parent(parent)
