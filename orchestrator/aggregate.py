@@ -24,7 +24,7 @@ from dashboards.page import render_page
 from nerfloc_core.files import replace_path
 from nerfloc_core.logs import add_flags, log as logger, setup
 from orchestrator.grid import Grid, GridError, expand, parse_yaml
-from orchestrator.report import compare, figures, paper_tables, replicates
+from orchestrator.report import compare, figures, paper_tables, replicates, sequences
 from orchestrator.report.order import PAPER_ORDER, by_resampler, ordered
 from orchestrator.report.results import NotResults, Results, read_results
 from orchestrator.report.table import Table
@@ -69,7 +69,13 @@ class Report:
 def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Report:
     planned = planned_trials(results)
     results = of_the_grid(results, planned)
-    report = Report(run_metadata(results, planned), coverage_notes(results, n_pixels, n_poses), results.grid_text)
+    metadata = run_metadata(results, planned)
+    progress = [] if planned is None else [progress_table(results, planned)]
+    tracking = sequences.tracking_tables(by_resampler(results.trials), results.frames)
+    results = replace(results, trials=results.trials[~sequences.tracked(results.trials)].reset_index(drop=True))
+    notes = coverage_notes(results, n_pixels, n_poses) if not results.trials.empty or not tracking else \
+        base_notes(results) + failed_note(results)
+    report = Report(metadata, notes, results.grid_text)
     results = replace(results, trials=by_resampler(results.trials))  # rows per resampler where there are several
     trials = results.trials
     ours = {} if trials.empty else {
@@ -79,8 +85,9 @@ def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Re
     }  # fmt: skip
     plots = (trial_figures(results) if ours else []) + likelihood_figures(results)
     sections = [
-        ("Progress", [] if planned is None else [progress_table(results, planned)]),
+        ("Progress", progress),
         ("The paper's tables", [t for t in ours.values() if not t.data.empty]),  # the notes say why not
+        ("Tracking", tracking),
         ("Figures", plots),
         ("Comparison with the paper", comparison_tables(ours, trials, n_pixels, n_poses) if ours else []),
         ("Statistics over replicates", replicate_tables(results) if ours else []),
@@ -242,7 +249,8 @@ def of_the_grid(results: Results, planned: pd.DataFrame | None) -> Results:
         return results
     wanted = set(planned["trial_id"])
     kept = {name: frame[frame["trial_id"].isin(wanted)].reset_index(drop=True)
-            for name, frame in (("trials", results.trials), ("failed", results.failed), ("iterations", results.iterations))}
+            for name, frame in (("trials", results.trials), ("failed", results.failed), ("iterations", results.iterations),
+                                ("frames", results.frames)) if "trial_id" in frame}
     dropped = len(results.trials) - len(kept["trials"]) + len(results.failed) - len(kept["failed"])
     if not dropped:
         return results
@@ -267,11 +275,20 @@ def progress_table(results: Results, planned: pd.DataFrame) -> Table:
     )
 
 
+def base_notes(results: Results) -> list[str]:
+    """The part files skipped and what else was left out."""
+    return [f"Unreadable part file skipped (the next launch sets it aside in quarantine/ and reruns its trials): "
+            f"{path}: {why}" for path, why in sorted(results.unreadable.items())] + results.warnings
+
+
+def failed_note(results: Results) -> list[str]:
+    return [f"Failed trials, not counted: {len(results.failed)} (see 'Failed trials')."] if len(results.failed) else []
+
+
 def coverage_notes(results: Results, n_pixels: int, n_poses: int) -> list[str]:
     """What the results lack against the paper's datasets, samplers and modes, and what failed."""
     trials = results.trials
-    notes = [f"Unreadable part file skipped (the next launch sets it aside in quarantine/ and reruns its trials): "
-             f"{path}: {why}" for path, why in sorted(results.unreadable.items())] + results.warnings
+    notes = base_notes(results)
     if trials.empty:
         return notes + ["No trial has finished yet: no tables or figures."]
     for column, known in PAPER_ORDER.items():
@@ -283,8 +300,7 @@ def coverage_notes(results: Results, n_pixels: int, n_poses: int) -> list[str]:
         present = sorted(set(zip(trials["n_pixels"], trials["n_poses"])))
         notes.append(f"No trials with N_pixels = {n_pixels} and N_poses = {n_poses} for the TE/RE table; "
                      f"(N_pixels, N_poses) present: {', '.join(map(str, present))}.")  # fmt: skip
-    if not results.failed.empty:
-        notes.append(f"Failed trials, not counted: {len(results.failed)} (see 'Failed trials').")
+    notes += failed_note(results)
     if results.likelihood.empty:
         notes.append("No likelihood-study results (likelihood/*.csv).")
     return notes

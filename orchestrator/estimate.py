@@ -15,7 +15,9 @@ fitted per dataset by least squares on, in order of preference,
    for a launch on this machine with more than one worker, beside as many other processes running
    the same trials (:func:`busy_cores`), since a launch's workers share the CPU's caches and memory;
 
-and summed over the trials not yet done, divided by the worker slots. Datasets with neither
+and summed over the trials not yet done, divided by the worker slots. A tracking trial is a
+localisation per frame (``TrialSpec.frame_passes``): the line is per frame, its seconds summed over
+the frames (a path's rendering is not counted). Datasets with neither
 (missing data, a field not trained yet) are timed from a synthetic render (the launch's older
 estimate, ``points_per_second``), and the line says so.
 """
@@ -75,7 +77,8 @@ def cost_from_finished(finished: pd.DataFrame, dataset: str) -> TrialCost | None
     rows = finished[finished["dataset"] == dataset]
     if len(rows) < MIN_FINISHED or rows["forward_passes"].nunique() < 2:
         return None
-    return fit_cost(rows["forward_passes"], rows["wall_seconds"], f"{len(rows):,} finished trials")
+    frames = rows["sequence_length"].fillna(1) if "sequence_length" in rows else 1  # per frame of a tracking trial
+    return fit_cost(rows["forward_passes"] / frames, rows["wall_seconds"] / frames, f"{len(rows):,} finished trials")
 
 
 def calibration_trials(trials: list[TrialSpec]) -> list[TrialSpec]:
@@ -122,7 +125,7 @@ def cost_from_calibration(trials: list[TrialSpec], field, dataset) -> TrialCost:
                 seconds.append(time.perf_counter() - start)
     finally:
         torch.set_num_threads(threads)
-    sizes = [t.forward_passes for t in chosen]
+    sizes = [t.frame_passes[-1] for t in chosen]  # the trial's config: one localisation (a tracking trial's later frame)
     if len(set(sizes)) == 1:
         return TrialCost(0.0, sum(seconds) / sum(sizes), f"{len(chosen)} calibration trial(s) now")
     return fit_cost(sizes, seconds, f"{len(chosen)} calibration trials now")
@@ -241,10 +244,11 @@ def estimate_lines(grid: Grid, remaining: list[TrialSpec], finished: pd.DataFram
             if rate is None:
                 return [f"  estimate: none ({spec.name} cannot be timed without a trained {grid.field.type} field)"]
             cost = TrialCost(0.0, 1.0 / rate, "a synthetic render now: no per-trial cost or empty space counted")
-        seconds = float(cost.seconds([t.forward_passes for t in trials]).sum())
+        seconds = float(sum(cost.seconds(t.frame_passes).sum() for t in trials))
         total += seconds
         parts.append(f"    {spec.name}: {len(trials):,} trials, {cost.intercept:.2f} s + {cost.slope * 1e6:.3f} s per "
                      f"million forward passes ({cost.source}) -> {seconds / 3600:.2f} h ({seconds:,.0f} s) of one worker")
     hours = total / slots / 3600
+    unit = "trial" if grid.sequence is None else "frame of a tracked sequence"
     return [f"  estimate: {hours:.2f} h on {slots} worker{'s' * (slots > 1)} for the {len(remaining):,} trials "
-            "left (seconds per trial = a + b x forward passes, per dataset):", *parts]
+            f"left (seconds per {unit} = a + b x forward passes, per dataset):", *parts]

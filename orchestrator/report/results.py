@@ -31,6 +31,7 @@ class Results:
     grid_text: str | None  # the launched grid (grid.yaml), if present
     unreadable: dict[str, str] = field(default_factory=dict)  # part files skipped -> why
     warnings: list[str] = field(default_factory=list)  # what else was left out, one line each
+    frames: pd.DataFrame = field(default_factory=pd.DataFrame)  # one row per (tracking trial, frame) of those attempts
 
 
 def read_results(location: str | Path) -> Results:
@@ -42,6 +43,8 @@ def read_results(location: str | Path) -> Results:
     trials = latest[ok].reset_index(drop=True)
     iterations = store.iterations()
     iterations = iterations[iterations["trial_id"].isin(trials["trial_id"])]
+    frames = store.frames()
+    frames = frames[frames["trial_id"].isin(trials["trial_id"])]
     directory = local_path(location)
     return Results(
         location=str(location),
@@ -52,6 +55,7 @@ def read_results(location: str | Path) -> Results:
         grid_text=read_text(store, "grid.yaml", warnings),
         unreadable=store.unreadable,
         warnings=warnings + snapshot_left_out(store, warnings),
+        frames=frames.sort_values(["trial_id", "frame"]).reset_index(drop=True),
     )
 
 
