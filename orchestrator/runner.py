@@ -191,20 +191,45 @@ class LocaliseRunner:
 
 class TrackRunner(LocaliseRunner):
     """Runs tracking trials (nerfloc_core.track) in a loaded scene: each trial's params are
-    TrialConfig kwargs with its sequence settings under ``sequence`` (``TrialSpec.work``)."""
+    TrialConfig kwargs with its sequence settings under ``sequence`` (``TrialSpec.work``). The
+    sequences last made are kept (every sampler and budget of a replicate tracks the same one,
+    and a path's frames are rendered once)."""
+
+    KEPT_SEQUENCES = 8
+
+    def __init__(self):
+        super().__init__(batch_trials=1)
+        self.sequences = {}  # (id of the loaded scene, sequence settings, replicate) -> (Sequence, start view)
 
     def run(self, loaded, trials: list[tuple[str, dict]], device: str) -> list[dict]:
         outcomes = []
         for trial_id, work in trials:
             try:
-                outcomes.append(tracked(trial_id, track(loaded, work, device)))
+                outcomes.append(tracked(trial_id, track(loaded, work, device, self.sequence)))
             except Exception as error:  # noqa: BLE001 - a failed trial is a value
                 outcomes.append(failure(trial_id, error))
         return outcomes
 
+    def sequence(self, loaded, settings: dict, replicate: int):
+        """:func:`trial_sequence`, made once while it is among the last KEPT_SEQUENCES asked for."""
+        key = (id(loaded), tuple(sorted((k, settings[k]) for k in SEQUENCE_MAKING)), replicate)
+        if key not in self.sequences:
+            while len(self.sequences) >= self.KEPT_SEQUENCES:
+                del self.sequences[next(iter(self.sequences))]
+            self.sequences[key] = trial_sequence(*loaded, settings, replicate)
+        return self.sequences[key]
 
-def track(loaded, work: dict, device: str):
-    """The TrackResult of one tracking trial (``TrialSpec.work``) and its query view (a path's first test view, or None)."""
+
+SEQUENCE_MAKING = ("kind", "length", "start_view", "split", "path_rotation_deg", "path_translation")  # what a sequence's frames depend on
+
+
+def fresh_sequence(loaded, settings: dict, replicate: int):
+    return trial_sequence(*loaded, settings, replicate)
+
+
+def track(loaded, work: dict, device: str, sequence_of=fresh_sequence):
+    """The TrackResult of one tracking trial (``TrialSpec.work``) and its query view (a path's
+    first test view, or None); ``sequence_of(loaded, settings, replicate)`` makes its sequence."""
     from nerfloc_core.localise import TrialConfig
     from nerfloc_core.track import MotionModel, track_sequence
 
@@ -216,7 +241,7 @@ def track(loaded, work: dict, device: str):
     config = TrialConfig(**params)
     check_pixel_count(config, dataset)
     replicate = config.replicate or 0
-    sequence, start = trial_sequence(field, dataset, settings, replicate)
+    sequence, start = sequence_of(loaded, settings, replicate)
     motion = MotionModel(settings["motion_rotation_deg"], settings["motion_translation"], settings["constant_velocity"])
     result = track_sequence(config.model_copy(update={"replicate": None}), field, dataset, sequence, motion,
                             settings["first_iterations"], device, first_replicate=replicate * REPLICATE_STRIDE)

@@ -53,6 +53,7 @@ def test_mlflow_gets_the_params_and_metrics_the_definition_names():
     assert logged == {k: str(v) for k, v in json.loads(row["params_json"]).items()} | {
         "field": "grid:key", "query_view": "2", "resampler": "paper"}  # an axis: stated where the params leave it out
     final = {m.key for m in metrics if not m.key.endswith("_by_iteration")}
-    assert final == set(records.names(records.TRIAL_COLUMNS, mlflow="metric")) and "query_view" not in final
+    tracking_only = set(records.names(records.TRIAL_COLUMNS, source="track"))  # null in a localisation trial's row
+    assert final == set(records.names(records.TRIAL_COLUMNS, mlflow="metric")) - tracking_only and "query_view" not in final
     steps = {m.key for m in metrics if m.key.endswith("_by_iteration")}
     assert steps == {f"{n}_by_iteration" for n in records.names(records.ITERATION_COLUMNS, mlflow="metric")}
