@@ -100,11 +100,13 @@ def git_commit() -> str:
 
 def run_name(params: dict) -> str:
     """A name that reads in the runs table: ``lego MSERrand pixel 45p 100px 16pts s0`` (then the
-    resampler where it is not the paper's, and the replicate where the trial has one)."""
+    resampler where it is not the paper's, the replicate where the trial has one, and a tracking
+    trial's sequence: ``path x8``)."""
     name = "{dataset} {sampler} {mode} {n_poses}p {n_pixels}px {n_pts}pts s{seed}".format(**params)
     if params.get("resampler", "paper") != "paper":
         name += f" {params['resampler']}"
-    return name + (f" r{params['replicate']}" if "replicate" in params else "")
+    name += f" r{params['replicate']}" if "replicate" in params else ""
+    return name + (f" {params['sequence']} x{params['sequence_length']}" if "sequence_length" in params else "")
 
 
 def trial_params(row: dict) -> dict:
@@ -280,8 +282,9 @@ REPORT_FILES = ("index.html", "report.md", "tables/*.csv", "tables/*.md", "figur
 def log_report(log: MlflowLog, report: Path, grid_text: str) -> str | None:
     """Attach an aggregated report to the latest launch run of this results location: its page,
     tables (CSV, Markdown), figures (PNG) and the launched grid as artifacts, and the mean error
-    of every cell of ``tables/mean_error.csv`` (with the interval columns the table has) as
-    metrics ``<dataset>/<mode>/<sampler>/<column>``. Returns the run id (None: no launch run)."""
+    of every cell of ``tables/mean_error.csv`` (with the interval columns the table has; a
+    tracking grid's: every number of ``tables/tracking.csv``) as metrics
+    ``<dataset>/<mode>/<sampler>[/<budget>...]/<column>``. Returns the run id (None: no launch run)."""
     parents = log.search(f"tags.`{TAG}role` = 'launch'")
     if not parents:
         return None
@@ -291,7 +294,7 @@ def log_report(log: MlflowLog, report: Path, grid_text: str) -> str | None:
             folder = path.parent.relative_to(report).as_posix()
             log.client.log_artifact(parent, str(path), "report" if folder == "." else f"report/{folder}")
     log.client.log_text(parent, grid_text, "grid.yaml")
-    metrics = summary_metrics(report / "tables" / "mean_error.csv")
+    metrics = summary_metrics(report / "tables" / "mean_error.csv") + summary_metrics(report / "tables" / "tracking.csv")
     for i in range(0, len(metrics), 1000):
         log.client.log_batch(parent, metrics=metrics[i:i + 1000])
     log.client.set_tag(parent, TAG + "report", "true")

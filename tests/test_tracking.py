@@ -177,11 +177,11 @@ def test_mlflow_gets_a_trial_only_once_its_parquet_part_is_written(tmp_path):
     events = []
 
     class Store:
-        def write(self, trials, iterations):
+        def write(self, trials, iterations, frames=()):
             events.append(("parquet", [t["trial_id"] for t in trials]))
 
     class Tracker:
-        def log(self, row, iterations):
+        def log(self, row, iterations, frames=()):
             events.append(("mlflow", row["trial_id"]))
 
     specs = expand(load_grid(small_grid(tmp_path, str(tmp_path / "results"))))[:2]

@@ -62,8 +62,12 @@ def test_a_datasets_sequence_needs_a_tracking_grid_and_iterations_must_be_positi
         load_grid(written(tmp_path, iterations=[3, 0]))
 
 
-@pytest.mark.parametrize("path", [p for p in GRIDS if "sequence" not in yaml.safe_load(p.read_text())
-                                  and "variants" not in yaml.safe_load(p.read_text())], ids=lambda p: p.stem)
+PLAIN = [p for p in GRIDS if not {"sequence", "variants"} & set(yaml.safe_load(p.read_text()))]
+LARGE = {"full_grid", "reproduction", "replicates"}  # thousands of trials: seconds to load each
+
+
+@pytest.mark.parametrize("path", [pytest.param(p, id=p.stem, marks=[pytest.mark.slow] if p.stem in LARGE else [])
+                                  for p in PLAIN])
 def test_a_grid_without_sequence_keeps_its_trial_ids_and_its_record(path):
     grid = load_grid(path)
     for trial in expand(grid):
