@@ -205,7 +205,7 @@ class TrackRunner(LocaliseRunner):
         outcomes = []
         for trial_id, work in trials:
             try:
-                outcomes.append(tracked(trial_id, track(loaded, work, device, self.sequence)))
+                outcomes.append(tracked(trial_id, *track(loaded, work, device, self.sequence)))
             except Exception as error:  # noqa: BLE001 - a failed trial is a value
                 outcomes.append(failure(trial_id, error))
         return outcomes
@@ -268,17 +268,17 @@ def trial_sequence(field, dataset, settings: dict, replicate: int):
     return sequence, None
 
 
-def tracked(trial_id: str, outcome) -> dict:
-    """The outcome of a tracked sequence: the trials row's summary (errors: means over the frames
-    after the first; forward passes, points and seconds: sums over every frame; frames lost, forward
-    passes per frame) and a frames row per frame; failed if an error is not finite."""
+def tracked(trial_id: str, result, start: int | None) -> dict:
+    """The outcome of a tracked sequence (a TrackResult from test view ``start``): the trials row's
+    summary (errors: means over the frames after the first; forward passes and seconds: sums over
+    every frame; frames lost, forward passes per frame) and a frames row per frame; failed if an
+    error is not finite."""
     import json
 
     import numpy as np
 
     from nerfloc_core.track import LOST_PCT
 
-    result, start = outcome
     later = result.later()
     means = {k: float(np.mean([getattr(f, k) for f in later])) if all(getattr(f, k) is not None for f in later)
              else None for k in ERRORS}
