@@ -16,7 +16,6 @@ import pytest
 import yaml
 
 from orchestrator import records
-from orchestrator.fields_cache import scene_for
 from orchestrator.grid import GridError, canonical_hash, expand, field_key, load_grid
 from orchestrator.recorder import frame_rows, trial_rows
 from orchestrator.runner import TrackRunner
@@ -104,8 +103,15 @@ def test_the_study_grids_reuse_the_replicates_grids_fields_and_hold_both_budgets
 
 @pytest.fixture(scope="module")
 def loaded():
-    grid = load_grid(QUICK)
-    return TrackRunner().load(scene_for(grid, grid.datasets[0], ".", MODELS), "cpu")
+    """The exact field and a small procedural scene in memory (24 px, 4 test views), as a worker holds them."""
+    from nerfloc_core.datasets import procedural
+    from nerfloc_core.scene import SceneDataset
+
+    field, camera, poses = procedural.ProceduralField(), procedural.procedural_camera(24), procedural.camera_poses(100, 4)
+    images = {"test": procedural.render_views(field, camera, poses["test"], n_pts=32)}
+    names = {"test": [f"r_{i}" for i in range(4)], "train": [f"r_{i}" for i in range(100)]}
+    return field, SceneDataset(name="procedural", kind="object", camera=camera, images=images, poses=poses,
+                               names=names, source="procedural")
 
 
 def test_a_tracking_trial_gives_its_summary_and_a_row_per_frame(loaded):
@@ -166,15 +172,24 @@ def test_frames_are_read_for_the_kept_attempt_only_and_a_cut_short_write_is_set_
     assert store.finished_ids(retry_failed=True) == {"t1", "t2"}
 
 
-def test_mlflow_logs_each_frame_as_a_step_and_sync_rebuilds_them_from_parquet(tmp_path):
-    from orchestrator.tracking import MlflowLog, sync, trial_payload
+def test_a_tracking_trials_run_has_each_frame_as_a_step():
+    from orchestrator.tracking import run_name, trial_params, trial_payload
 
     row, frames = attempt("t1")
-    _, metrics, _ = trial_payload(row, [], "commit", frames)
+    params, metrics, _ = trial_payload(row, [], "commit", frames)
     by_frame = [(m.key, m.step, m.value) for m in metrics if m.key.endswith("_by_frame")]
     assert {key for key, _, _ in by_frame} == {f"{n}_by_frame" for n in records.names(records.FRAME_COLUMNS, mlflow="metric")}
     assert [(step, value) for key, step, value in by_frame if key == "error_pct_by_frame"] == [(0, 1.0), (1, 2.0), (2, 3.0)]
     assert {m.key for m in metrics} >= {"frames_lost", "forward_passes_per_frame", "error_pct"}
+    assert {p.key: p.value for p in params}["motion_rotation_deg"] == "2.0"
+    assert run_name(trial_params(row)).endswith(" r0 path x3")
+
+
+@pytest.mark.slow
+def test_sync_rebuilds_a_tracking_trials_steps_from_parquet(tmp_path):
+    from orchestrator.tracking import MlflowLog, sync
+
+    row, frames = attempt("t1")
     store = ResultStore(tmp_path / "results")
     store.makedirs()
     store.write([row], [], frames)
