@@ -98,7 +98,7 @@ def write_tables(stores: list[ResultStore], folder: Path, trial_ids: set[str] | 
     frames table where there are no frames: a grid that tracks nothing)."""
     written = {}
     for table in TABLES:
-        rows = pa.concat_tables([store.read(table) for store in stores])
+        rows = pa.concat_tables(attempts_once([store.read(table) for store in stores]))
         if trial_ids is not None:
             rows = rows.filter(pc.is_in(rows["trial_id"], pa.array(sorted(trial_ids))))
         if table == "frames" and not rows.num_rows:
@@ -109,6 +109,18 @@ def write_tables(stores: list[ResultStore], folder: Path, trial_ids: set[str] | 
         pq.write_table(rows, folder / table / PART, compression="zstd")
         written[table] = rows.num_rows
     return written
+
+
+def attempts_once(tables: list[pa.Table]) -> list[pa.Table]:
+    """Each source's rows of one table less the attempts an earlier source holds already (a
+    location copied from another, or a snapshot given with its sources): every attempt once."""
+    seen, kept = pa.array([], pa.string()), []
+    for rows in tables:
+        if len(seen):
+            rows = rows.filter(pc.invert(pc.is_in(rows["attempt_id"], seen)))
+        kept.append(rows)
+        seen = pa.concat_arrays([seen, pc.unique(rows["attempt_id"]).cast(pa.string())])
+    return kept
 
 
 def complete_cells(trials: list[TrialSpec], ok: set[str]) -> list[TrialSpec]:

@@ -39,6 +39,21 @@ def test_a_snapshot_of_several_locations_holds_them_all(tmp_path):
     assert main([str(tmp_path / "a"), str(tmp_path / "snap2"), "--grid", str(tmp_path / "none.yaml")]) == 2
 
 
+def test_locations_holding_the_same_attempts_give_each_attempt_once(tmp_path):
+    import shutil
+
+    rows = trial_rows(datasets=("lego", "fern"))
+    lego, fern = [r for r in rows if r["dataset"] == "lego"], [r for r in rows if r["dataset"] == "fern"]
+    write_results(tmp_path / "a", lego + fern[:10], grid_yaml="name: a\n")
+    shutil.copytree(tmp_path / "a", tmp_path / "b")  # a location copied from another, then grown
+    write_results(tmp_path / "b", fern[10:])
+    assert main([str(tmp_path / "a"), str(tmp_path / "b"), str(tmp_path / "snap")]) == 0
+    copy = ResultStore(tmp_path / "snap")
+    assert copy.read("trials").num_rows == len(rows)  # every attempt once, not the copied ones twice
+    assert copy.read("iterations").num_rows == ResultStore(tmp_path / "b").read("iterations").num_rows
+    assert sorted(copy.trials()["trial_id"]) == sorted(r["trial_id"] for r in rows)
+
+
 def test_a_snapshot_of_a_grid_holds_only_that_grids_trials(tmp_path):
     from pathlib import Path
 
