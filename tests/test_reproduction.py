@@ -48,7 +48,7 @@ def test_the_committed_replicates_cover_every_view_of_each_scene_before_repeatin
             assert sorted(views[start:start + n_views]) == list(range(n_views)), dataset
 
 
-@pytest.mark.parametrize("plan", ["sensitivity", "start_sensitivity"])
+@pytest.mark.parametrize("plan", ["sensitivity", "start_sensitivity", "ssim"])
 def test_the_committed_sensitivity_report_is_made_from_the_committed_variants(tmp_path, plan):
     import shutil
 
