@@ -15,9 +15,12 @@ from orchestrator.storage import ResultStore
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS, REPORT = REPO / "reproduction" / "results", REPO / "reproduction" / "report"
-# every committed results location with its committed report: the three-seed grid, the replicates
+# every committed results location with its committed report: the three-seed grid, the replicates,
+# the tracking study
 COMMITTED = [(RESULTS, REPORT),
-             (REPO / "reproduction" / "replicates" / "results", REPO / "reproduction" / "replicates" / "report")]
+             (REPO / "reproduction" / "replicates" / "results", REPO / "reproduction" / "replicates" / "report"),
+             *[(REPO / "reproduction" / name / "results", REPO / "reproduction" / name / "report")
+               for name in ("tracking", "tracking_procedural")]]
 VOLATILE = ("- generated:", "- git commit")
 
 
@@ -26,7 +29,8 @@ def text_lines(path: Path) -> list[str]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("results", "report"), COMMITTED, ids=["three_seeds", "replicates"])
+@pytest.mark.parametrize(("results", "report"), COMMITTED,
+                         ids=["three_seeds", "replicates", "tracking", "tracking_procedural"])
 def test_the_aggregate_of_the_committed_results_is_the_committed_report(tmp_path, monkeypatch, results, report):
     assert (results / "trials").is_dir() and (report / "report.md").is_file()
     monkeypatch.chdir(REPO)  # the report names its results location as given: the same relative path

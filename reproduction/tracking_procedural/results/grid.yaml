@@ -1,0 +1,76 @@
+name: tracking_procedural
+description: Tracking rendered orbits on the procedural scene, two per-frame budgets
+  and the two between
+data_root: null
+datasets:
+- name: procedural
+  format: procedural
+  path: null
+  resamplers: null
+  options:
+    splits:
+    - test
+  train: {}
+  trial: {}
+  image_size: null
+samplers:
+- rand
+- randfix
+- ORB
+- ORBrand
+- MSER
+- MSERrand
+modes:
+- pixel
+- patch
+n_poses:
+- 10
+- 45
+n_pixels:
+- 100
+n_pts:
+- 16
+seeds:
+- 0
+resamplers: null
+replicates: 3
+iterations:
+- 5
+- 20
+sigma_e: 2.0
+trial:
+  orb_detector: opencv
+field:
+  type: exact
+  train: {}
+  checkpoint: null
+resources:
+  num_cpus: 1.0
+  num_gpus: 0.25
+  workers: null
+  batch_trials: 4
+  trials_per_call: 2
+  max_retries: 2
+  train_num_gpus: 1.0
+  stall_seconds: 600.0
+results:
+  dir: results/tracking_procedural
+  models: models
+mlflow:
+  enabled: true
+  tracking_uri: null
+  experiment: null
+sequence:
+  kind: path
+  length:
+  - 8
+  motion_rotation_deg:
+  - 2.0
+  motion_translation:
+  - 0.05
+  constant_velocity: true
+  first_iterations: 20
+  start_view: 0
+  split: test
+  path_rotation_deg: 2.0
+  path_translation: 0.02
