@@ -216,20 +216,17 @@ class TrackRunner(LocaliseRunner):
         if key not in self.sequences:
             while len(self.sequences) >= self.KEPT_SEQUENCES:
                 del self.sequences[next(iter(self.sequences))]
-            self.sequences[key] = trial_sequence(*loaded, settings, replicate)
+            self.sequences[key] = trial_sequence(loaded, settings, replicate)
         return self.sequences[key]
 
 
 SEQUENCE_MAKING = ("kind", "length", "start_view", "split", "path_rotation_deg", "path_translation")  # what a sequence's frames depend on
 
 
-def fresh_sequence(loaded, settings: dict, replicate: int):
-    return trial_sequence(*loaded, settings, replicate)
-
-
-def track(loaded, work: dict, device: str, sequence_of=fresh_sequence):
+def track(loaded, work: dict, device: str, sequence_of=None):
     """The TrackResult of one tracking trial (``TrialSpec.work``) and its query view (a path's
-    first test view, or None); ``sequence_of(loaded, settings, replicate)`` makes its sequence."""
+    first test view, or None); ``sequence_of(loaded, settings, replicate)`` makes its sequence
+    (default :func:`trial_sequence`)."""
     from nerfloc_core.localise import TrialConfig
     from nerfloc_core.track import MotionModel, track_sequence
 
@@ -241,20 +238,22 @@ def track(loaded, work: dict, device: str, sequence_of=fresh_sequence):
     config = TrialConfig(**params)
     check_pixel_count(config, dataset)
     replicate = config.replicate or 0
-    sequence, start = sequence_of(loaded, settings, replicate)
+    sequence, start = (sequence_of or trial_sequence)(loaded, settings, replicate)
     motion = MotionModel(settings["motion_rotation_deg"], settings["motion_translation"], settings["constant_velocity"])
     result = track_sequence(config.model_copy(update={"replicate": None}), field, dataset, sequence, motion,
                             settings["first_iterations"], device, first_replicate=replicate * REPLICATE_STRIDE)
     return result, start
 
 
-def trial_sequence(field, dataset, settings: dict, replicate: int):
-    """(the Sequence replicate ``replicate`` tracks, its first test view or None): a path from test
+def trial_sequence(loaded, settings: dict, replicate: int):
+    """(the Sequence replicate ``replicate`` tracks in ``loaded`` = (field, dataset), its first test
+    view or None): a path from test
     view ``start_view + replicate`` (mod the test views), or ``length`` views from the
     ``start_view + replicate``-th (a ValueError naming the dataset where there are fewer)."""
     from nerfloc_core.localise import QUERY_SPLIT
     from nerfloc_core.track import path_sequence, view_sequence
 
+    field, dataset = loaded
     length = settings["length"]
     if settings["kind"] == "path":
         view = (settings["start_view"] + replicate) % len(dataset.poses[QUERY_SPLIT])

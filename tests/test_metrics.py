@@ -1,6 +1,7 @@
 import math
 
 import numpy as np
+import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
@@ -93,9 +94,5 @@ def test_the_ssim_error_is_zero_for_identical_patches_grows_with_noise_and_needs
     rendered = torch.stack([observed + torch.as_tensor(rng.normal(0, s, observed.shape)) for s in (0.0, 0.02, 0.2)])
     errors = average_error(rendered.clamp(0, 1), observed, metric="ssim")
     assert errors[0] == 0.0 and 0 < errors[1] < errors[2] <= 255.0
-    try:
+    with pytest.raises(ValueError, match="whole patches of 9"):
         average_error(rendered[:, :10], observed[:10], metric="ssim")
-    except ValueError as error:
-        assert "whole patches of 9" in str(error)
-    else:
-        raise AssertionError("10 pixels are not whole 3x3 patches")
