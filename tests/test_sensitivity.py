@@ -90,7 +90,7 @@ def test_a_variant_of_one_mode_is_judged_with_the_baselines_other_mode(tmp_path)
     write_results(tmp_path / "out" / "ssim", [{**r, "error_pct": 1.0} for r in rows if r["mode"] == "patch"])
     table = report(plan, tmp_path / "out").set_index("variant")
     assert table.loc["ssim", "patch ORB"] == 1.0 and table.loc["ssim", "patch MSERrand"] == 1.0  # its own cells
-    assert table.loc["ssim", "pixel ORB"] == table.loc["baseline", "pixel ORB"]  # the baseline's pixel cells
+    assert table.loc["ssim", "pixel ORB"] == pytest.approx(table.loc["baseline", "pixel ORB"], rel=1e-12)  # the baseline's pixel cells (summed in another order)
     assert table.loc["ssim", "cells"] == 12 and table.loc["ssim", "trials"] == len(rows) // 2
 
 
