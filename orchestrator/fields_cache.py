@@ -24,7 +24,7 @@ import ray
 from nerfloc_core.logs import log as logger
 from nerfloc_core.datasets.procedural import rendering_name
 from orchestrator.grid import DatasetSpec, Grid, field_key, train_settings
-from orchestrator.runner import cache_is_lazy, exists, load_scene_dataset, write_bytes
+from orchestrator.runner import cache_is_lazy, exists, load_scene_dataset, read_bytes, write_bytes
 
 REPORT_SECONDS = 2.0  # a training task sends its progress to the driver at most this often
 
@@ -53,6 +53,21 @@ def scene_for(grid: Grid, dataset: DatasetSpec, data_root: str, models: str) -> 
 
 def needs_training(scene: dict) -> bool:
     return "train" in scene["field"] and not exists(scene["field"]["location"])
+
+
+def recorded_psnr(scene: dict) -> str | None:
+    """The test PSNRs (dB) a trained field's training recorded in the ``field.json`` beside it, as
+    JSON (e.g. ``{"marched_1_voxels": 24.1, "n_pts_16": 17.4}``); None for the exact field, a
+    checkpoint without one, or one that cannot be read."""
+    location = scene["field"].get("location")
+    if location is None:
+        return None
+    try:
+        metadata = json.loads(read_bytes(location.rsplit("/", 1)[0] + "/field.json"))
+    except (OSError, ValueError):
+        return None
+    psnr = metadata.get("test_psnr") if isinstance(metadata, dict) else None
+    return json.dumps(psnr, sort_keys=True) if isinstance(psnr, dict) and psnr else None
 
 
 def cached_field_of(models: str, dataset: str, field_type: str) -> Path | None:

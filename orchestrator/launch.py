@@ -422,7 +422,9 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
     try:
         if todo:
             scenes = start_cluster(plan, args)
-            recorder = Recorder(store, tracker, launch_id, plan.grid.field.type, len(todo), not args.no_progress)
+            from orchestrator import fields_cache
+            recorder = Recorder(store, tracker, launch_id, plan.grid.field.type, len(todo), not args.no_progress,
+                                {s["key"]: fields_cache.recorded_psnr(s) for s in scenes})
             run_trials(plan, args, todo, scenes, recorder)
     except KeyboardInterrupt:  # Stopped, or what Ray's calls make of it
         status, signum = "KILLED", STOPPING["signum"] or signal.SIGINT

@@ -28,15 +28,18 @@ LINE_SECONDS = 25.0  # without a progress bar, a line this often
 logger = logging.getLogger(__name__)
 
 
-def trial_rows(spec, outcome: dict, attempts: int, launch_id: str, field: str) -> tuple[dict, list[dict]]:
+def trial_rows(spec, outcome: dict, attempts: int, launch_id: str, field: str,
+               field_psnr: dict | None = None) -> tuple[dict, list[dict]]:
     """The trials row and iterations rows of one finished trial attempt (a grid TrialSpec and a
-    worker outcome, see orchestrator.runner)."""
+    worker outcome, see orchestrator.runner). ``field_psnr``: field key -> the field's recorded
+    test PSNRs as JSON (``fields_cache.recorded_psnr``)."""
     attempt_id = uuid.uuid4().hex
     row = {**records.from_params(spec.params, spec.sequence), **dict.fromkeys(TRACK), **outcome["metrics"],
            "trial_id": spec.trial_id, "field": f"{field}:{spec.field_key}", "status": outcome["status"],
            "error_message": outcome["error_message"], "attempts": attempts,
            "params_json": json.dumps(spec.params, sort_keys=True), "launch_id": launch_id,
-           "attempt_id": attempt_id, "worker": outcome.get("worker"), "finished_at": utc_now()}
+           "attempt_id": attempt_id, "worker": outcome.get("worker"), "finished_at": utc_now(),
+           "field_test_psnr": (field_psnr or {}).get(spec.field_key)}
     iterations = [{**it, "trial_id": spec.trial_id, "attempt_id": attempt_id} for it in outcome["iterations"]]
     return row, iterations
 
@@ -51,8 +54,10 @@ class Recorder:
     MLflow (queued once its Parquet part is written: MLflow holds only what Parquet holds), and
     the progress bar."""
 
-    def __init__(self, store, tracker, launch_id: str, field_name: str, total: int, progress: bool):
+    def __init__(self, store, tracker, launch_id: str, field_name: str, total: int, progress: bool,
+                 field_psnr: dict | None = None):
         self.store, self.tracker, self.launch_id, self.field_name = store, tracker, launch_id, field_name
+        self.field_psnr = field_psnr or {}  # field key -> its recorded test PSNRs (JSON)
         self.trials, self.unlogged = [], []
         self.fallback = None  # where results went when the results location could not be written
         self.last_flush = time.monotonic()
@@ -62,7 +67,8 @@ class Recorder:
         self.bar = tqdm(total=total, unit="trial", disable=not progress, dynamic_ncols=True, mininterval=0.5)
 
     def add(self, spec: TrialSpec, pending, outcome: dict) -> None:
-        row, iterations = trial_rows(spec, outcome, pending.attempts, self.launch_id, self.field_name)
+        row, iterations = trial_rows(spec, outcome, pending.attempts, self.launch_id, self.field_name,
+                                     self.field_psnr)
         self.trials.append(row)
         self.unlogged.append((row, iterations, frame_rows(row, outcome)))
         if row["status"] == "ok":

@@ -86,6 +86,7 @@ TRIAL_COLUMNS = (
     Column("first_iterations", INT, "sequence", "param"),  # null: the grid's iterations
     Column("frames_lost", INT, "track", "metric"),  # frames after the first with error above LOST_PCT
     Column("forward_passes_per_frame", FLOAT, "track", "metric"),  # over every frame
+    Column("field_test_psnr", STRING, "launch", "param"),  # JSON: the trained field's test PSNRs (dB) as its training recorded them; null: none recorded
 )
 
 ITERATION_COLUMNS = (

@@ -4,7 +4,8 @@
 
 The file names a base grid and its variants; each variant is the base grid with TrialConfig
 settings added to some of its datasets (``datasets[i].trial``), and optionally its own samplers,
-modes or iteration count::
+modes, iteration count or field training settings (``train``, added to the base grid's ``field.train``,
+so the variant trains and runs on fields of its own)::
 
     base: sensitivity_base.yaml          # relative to this file
     results: results/sensitivity
@@ -13,6 +14,7 @@ modes or iteration count::
       - {name: weighted, note: "...", trial: {resampling: weighted}}
       - {name: spread_15deg, datasets: [fern], trial: {init_rotation_deg: 15.0, init_translation: 0.3}}
       - {name: ssim, modes: [patch], trial: {error_metric: ssim}}
+      - {name: minutes_2.5, train: {minutes: 2.5}}
 
 Every variant is launched (``orchestrator.launch``, so it resumes and reuses trained fields) into
 ``<results>/<name>/``; then ``<results>/report.md`` (and ``sensitivity.csv``) gives, per dataset
@@ -54,7 +56,7 @@ def load_plan(path: Path) -> dict:
     if any(not isinstance(n, str) or not n for n in names) or len(set(names)) != len(names):
         raise GridError(f"{path}: every variant needs a distinct 'name', got {names}")
     for variant in plan["variants"]:
-        unknown = set(variant) - {"name", "note", "datasets", "samplers", "modes", "trial", "iterations"}
+        unknown = set(variant) - {"name", "note", "datasets", "samplers", "modes", "trial", "iterations", "train"}
         if unknown:
             raise GridError(f"{path}: variant {variant['name']!r}: unknown keys {sorted(unknown)}")
     plan["base"] = str((path.parent / plan["base"]).resolve())
@@ -62,7 +64,8 @@ def load_plan(path: Path) -> dict:
 
 
 def variant_grid(base: dict, variant: dict) -> dict:
-    """The base grid (raw YAML mapping) with the variant's datasets, samplers, modes, iterations and trial settings."""
+    """The base grid (raw YAML mapping) with the variant's datasets, samplers, modes, iterations, trial
+    settings and field training settings."""
     grid = {**base, "name": f"{base['name']}-{variant['name']}"}
     chosen = variant.get("datasets")
     datasets = [d for d in base["datasets"] if chosen is None or d["name"] in chosen]
@@ -70,6 +73,9 @@ def variant_grid(base: dict, variant: dict) -> dict:
     for key in ("samplers", "modes", "iterations"):
         if key in variant:
             grid[key] = variant[key]
+    if "train" in variant:
+        field = base.get("field", {})
+        grid["field"] = {**field, "train": {**field.get("train", {}), **variant["train"]}}
     return grid
 
 

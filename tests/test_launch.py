@@ -280,6 +280,9 @@ def test_real_data_grid_trains_each_field_once_and_later_launches_find_them(tmp_
     assert sorted(p.parent.name.split("-")[0] for p in (tmp_path / "models").glob("*/field.pt")) == ["fern", "lego"]
     trials = ResultStore(tmp_path / "first").trials()
     assert sorted(trials["dataset"]) == ["fern", "lego"] and (trials["status"] == "ok").all()
+    for row in trials.itertuples():  # each trial records its field's test PSNRs, as its field.json has them
+        recorded = json.loads(next((tmp_path / "models").glob(f"{row.dataset}-*/field.json")).read_text())["test_psnr"]
+        assert json.loads(row.field_test_psnr) == recorded and "n_pts_16" in recorded
 
     plan = run(*args, "--results", str(tmp_path / "first"), "--dry-run")
     assert "field: grid, to train: none" in plan.stdout and "(2 trials already done)" in plan.stdout, plan.stdout

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from orchestrator.grid import GridError, expand, load_grid
+from orchestrator.grid import GridError, expand, field_key, load_grid
 from orchestrator.sensitivity import load_plan, main, report, variant_grid
 
 from synthetic_results import trial_rows, write_results
@@ -92,6 +92,18 @@ def test_a_variant_of_one_mode_is_judged_with_the_baselines_other_mode(tmp_path)
     assert table.loc["ssim", "patch ORB"] == 1.0 and table.loc["ssim", "patch MSERrand"] == 1.0  # its own cells
     assert table.loc["ssim", "pixel ORB"] == pytest.approx(table.loc["baseline", "pixel ORB"], rel=1e-12)  # the baseline's pixel cells (summed in another order)
     assert table.loc["ssim", "cells"] == 12 and table.loc["ssim", "trials"] == len(rows) // 2
+
+
+def test_a_variant_may_train_its_own_fields(tmp_path):
+    base = {**BASE, "field": {"type": "grid", "train": {"minutes": 10, "test_views": 10}}}
+    grid = variant_grid(base, {"name": "minutes_2.5", "train": {"minutes": 2.5}})
+    assert grid["field"] == {"type": "grid", "train": {"minutes": 2.5, "test_views": 10}}
+    keys = []
+    for name, raw in (("base", base), ("variant", grid)):
+        (tmp_path / f"{name}.yaml").write_text(yaml.safe_dump(raw))
+        loaded = load_grid(tmp_path / f"{name}.yaml")
+        keys.append(field_key(loaded, loaded.datasets[0]))
+    assert keys[0] != keys[1]  # fields of its own
 
 
 def test_a_variant_may_change_the_iteration_count():
