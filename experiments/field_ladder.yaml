@@ -8,6 +8,8 @@
 base: field_ladder_base.yaml
 results: results/field_ladder
 variants:
-  - {name: baseline, note: "grid fields trained for 10 CPU-minutes (the replicates grid's)"}
+  - {name: baseline, note: "grid fields trained for 10 CPU-minutes (the replicates grid's)",
+     # their trials predate field_test_psnr: the PSNRs the launch's fields stage printed for them
+     recorded_psnr: {lego: {marched: 24.1, n_pts_16: 17.4}, fern: {marched: 20.3, n_pts_16: 20.2}}}
   - {name: minutes_2.5, train: {minutes: 2.5}, note: "grid fields trained for 2.5 CPU-minutes"}
   - {name: minutes_40, train: {minutes: 40}, note: "grid fields trained for 40 CPU-minutes"}

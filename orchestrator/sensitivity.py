@@ -4,8 +4,9 @@
 
 The file names a base grid and its variants; each variant is the base grid with TrialConfig
 settings added to some of its datasets (``datasets[i].trial``), and optionally its own samplers,
-modes, iteration count or field training settings (``train``, added to the base grid's ``field.train``,
-so the variant trains and runs on fields of its own)::
+modes, iteration count or field training settings (``train``, added to each of its datasets' own
+``train`` settings, which come after the grid's ``field.train``: so the variant trains and runs on
+fields of its own)::
 
     base: sensitivity_base.yaml          # relative to this file
     results: results/sensitivity
@@ -15,17 +16,21 @@ so the variant trains and runs on fields of its own)::
       - {name: spread_15deg, datasets: [fern], trial: {init_rotation_deg: 15.0, init_translation: 0.3}}
       - {name: ssim, modes: [patch], trial: {error_metric: ssim}}
       - {name: minutes_2.5, train: {minutes: 2.5}}
+      - {name: old, recorded_psnr: {lego: {marched: 24.1, n_pts_16: 17.4}}}  # trials from before field_test_psnr
 
 Every variant is launched (``orchestrator.launch``, so it resumes and reuses trained fields) into
 ``<results>/<name>/``; then ``<results>/report.md`` (and ``sensitivity.csv``) gives, per dataset
 and variant: the mean final error of every sampler x mode, the mean over them, the Spearman rank
 agreement of those cells with the paper's mean-error table, and the one-sided paired Wilcoxon
-p-value of MSERrand erring less than ORB on matched cells.
+p-value of MSERrand erring less than ORB on matched cells (and the same against rand), and the test
+PSNRs of the variant's fields; where a dataset has two or more fields, ``field_quality.png`` plots
+the rank agreement and the mean errors against those PSNRs.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -56,7 +61,8 @@ def load_plan(path: Path) -> dict:
     if any(not isinstance(n, str) or not n for n in names) or len(set(names)) != len(names):
         raise GridError(f"{path}: every variant needs a distinct 'name', got {names}")
     for variant in plan["variants"]:
-        unknown = set(variant) - {"name", "note", "datasets", "samplers", "modes", "trial", "iterations", "train"}
+        unknown = set(variant) - {"name", "note", "datasets", "samplers", "modes", "trial", "iterations", "train",
+                              "recorded_psnr"}
         if unknown:
             raise GridError(f"{path}: variant {variant['name']!r}: unknown keys {sorted(unknown)}")
     plan["base"] = str((path.parent / plan["base"]).resolve())
@@ -69,13 +75,12 @@ def variant_grid(base: dict, variant: dict) -> dict:
     grid = {**base, "name": f"{base['name']}-{variant['name']}"}
     chosen = variant.get("datasets")
     datasets = [d for d in base["datasets"] if chosen is None or d["name"] in chosen]
-    grid["datasets"] = [{**d, "trial": {**d.get("trial", {}), **variant.get("trial", {})}} for d in datasets]
+    grid["datasets"] = [{**d, "trial": {**d.get("trial", {}), **variant.get("trial", {})},
+                         **({"train": {**d.get("train", {}), **variant["train"]}} if "train" in variant else {})}
+                        for d in datasets]
     for key in ("samplers", "modes", "iterations"):
         if key in variant:
             grid[key] = variant[key]
-    if "train" in variant:
-        field = base.get("field", {})
-        grid["field"] = {**field, "train": {**field.get("train", {}), **variant["train"]}}
     return grid
 
 
@@ -91,8 +96,10 @@ def launch(grid: dict, folder: Path, extra: list[str]) -> int:
     return subprocess.call(command)
 
 
-def variant_rows(name: str, trials: pd.DataFrame) -> list[dict]:
-    """One row per dataset: the variant's cell means, their mean, rank agreement and MSERrand vs ORB."""
+def variant_rows(name: str, trials: pd.DataFrame, recorded_psnr: dict | None = None) -> list[dict]:
+    """One row per dataset: the variant's cell means, their mean, rank agreement, MSERrand vs ORB and
+    vs rand, and its field's test PSNRs (``field_psnr``; ``recorded_psnr``: dataset -> PSNRs, for
+    trials written before trials recorded them)."""
     rows = []
     cells = mean_error_data(trials)
     quantity = next(q for q in QUANTITIES if q.name == "mean_error")
@@ -106,6 +113,8 @@ def variant_rows(name: str, trials: pd.DataFrame) -> list[dict]:
         row |= {f"{mode} {sampler}": value for mode, sampler, value in
                 cells[cells["dataset"] == dataset][["mode", "sampler", "mean_error_pct"]].itertuples(index=False)}
         row |= mser_rand_beats_orb(group)
+        row |= mser_rand_against(group, "rand")
+        row |= field_psnr(group, (recorded_psnr or {}).get(str(dataset)))
         rows.append(row)
     return rows
 
@@ -120,6 +129,64 @@ def mser_rand_beats_orb(trials: pd.DataFrame) -> dict:
     test = replicates.paired_test(diff, "less")
     return {"replicates": test["n_replicates"], "MSERrand_lower_in": test["a_lower"],
             "p_MSERrand_below_ORB": test["p_wilcoxon"]}
+
+
+def mser_rand_against(trials: pd.DataFrame, other: str) -> dict:
+    """MSERrand against ``other`` over replicates: the mean difference of their errors over matched
+    cells (percentage points, negative: MSERrand errs less) and the one-sided Wilcoxon p of MSERrand
+    erring less."""
+    diff = replicates.differences(replicates.by_sampler(trials), "MSERrand", other)["difference"].to_numpy()
+    test = replicates.paired_test(diff, "less") if len(diff) else {"mean_difference_pct": np.nan, "p_wilcoxon": np.nan}
+    return {f"MSERrand_minus_{other}": test["mean_difference_pct"], f"p_MSERrand_below_{other}": test["p_wilcoxon"]}
+
+
+def field_psnr(trials: pd.DataFrame, recorded: dict | None) -> dict:
+    """The test PSNRs (dB) of the field the trials ran in, marched and at 16 points: as the trials
+    recorded them (``field_test_psnr``), else ``recorded`` (``{"marched": .., "n_pts_16": ..}``),
+    else none (an exact field, or trials that recorded nothing)."""
+    values = trials["field_test_psnr"].dropna().unique() if "field_test_psnr" in trials else []
+    if len(values) > 1:
+        raise ValueError(f"the trials of one variant and dataset ran in {len(values)} fields: {sorted(values)}")
+    psnr = json.loads(values[0]) if len(values) else dict(recorded or {})
+    marched = next((v for k, v in psnr.items() if k.startswith("marched")), None)
+    if marched is None and not psnr.get("n_pts_16"):
+        return {}
+    return {"field_psnr_marched": marched, "field_psnr_16pts": psnr.get("n_pts_16")}
+
+
+def field_quality_figure(table: pd.DataFrame, path: Path) -> bool:
+    """Rank agreement with the paper, and MSERrand's and ORB's mean errors, against the field's
+    test PSNR at 16 points and marched, one line per dataset; written to ``path`` where some
+    dataset has two or more fields with a PSNR. Returns whether it was written."""
+    if "field_psnr_16pts" not in table:
+        return False
+    known = table.dropna(subset=["field_psnr_16pts"])
+    datasets = [d for d, rows in known.groupby("dataset") if len(rows) >= 2]
+    if not datasets:
+        return False
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(11, 3.4), layout="constrained")
+    axes = figure.subplots(1, 3)
+    for dataset in datasets:
+        rows = known[known["dataset"] == dataset].sort_values("field_psnr_16pts")
+        for ax, x in zip(axes[:2], ("field_psnr_16pts", "field_psnr_marched")):
+            line, = ax.plot(rows[x], rows["spearman_vs_paper"], "o-", label=dataset)
+            for _, row in rows.iterrows():
+                ax.annotate(row["variant"], (row[x], row["spearman_vs_paper"]), fontsize=6,
+                            textcoords="offset points", xytext=(3, 3))
+        for sampler, style in (("MSERrand", "o-"), ("ORB", "s--")):
+            cells = [c for c in rows if c.endswith(f" {sampler}")]
+            axes[2].plot(rows["field_psnr_16pts"], rows[cells].mean(axis=1), style, color=line.get_color(),
+                         label=f"{dataset} {sampler}")
+    axes[0].set(xlabel="field PSNR at 16 points (dB)", ylabel="Spearman with the paper (mean error)")
+    axes[1].set(xlabel="field PSNR marched (dB)", ylabel="Spearman with the paper (mean error)")
+    axes[2].set(xlabel="field PSNR at 16 points (dB)", ylabel="mean final error (%), both modes")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    figure.savefig(path, dpi=120)
+    return True
 
 
 def with_baseline_cells(trials: pd.DataFrame, baseline: pd.DataFrame | None) -> pd.DataFrame:
@@ -149,7 +216,8 @@ def report(plan: dict, results: Path) -> pd.DataFrame:
             own = trials.groupby("dataset", observed=True).size()  # the variant's own trials per dataset
             if "samplers" in variant or "modes" in variant:
                 trials = with_baseline_cells(trials, baseline)
-            rows += [row | {"trials": int(own[row["dataset"]])} for row in variant_rows(variant["name"], trials)]
+            rows += [row | {"trials": int(own[row["dataset"]])}
+                     for row in variant_rows(variant["name"], trials, variant.get("recorded_psnr"))]
             notes.append(f"- **{variant['name']}**: {variant.get('note', '')} "
                          f"(settings {variant.get('trial', {})}, datasets {variant.get('datasets', 'all')})")
     table = pd.DataFrame(rows)
@@ -164,9 +232,15 @@ def report(plan: dict, results: Path) -> pd.DataFrame:
             "at <= 10% error; `replicates`: independent "
             "starts (seeds) of the variant, `MSERrand_lower_in`: in how many of them MSERrand erred less than ORB "
             "over its matched cells, `p_MSERrand_below_ORB`: one-sided Wilcoxon signed-rank test over those "
-            "replicates (with 5 of them, p cannot go below 0.031). A variant of some samplers or modes only is "
+            "replicates (with 5 of them, p cannot go below 0.031); `MSERrand_minus_rand`, `p_MSERrand_below_rand`: "
+            "MSERrand's error less rand's over matched cells, averaged over replicates (points), and the same test. "
+            "A variant of some samplers or modes only is "
             "shown with the baseline's cells for the others.", "", shown.to_markdown(index=False), "",
             "Variants:", *notes, ""]
+    if field_quality_figure(table, results / "field_quality.png"):
+        text[2:2] = ["`field_psnr_marched`, `field_psnr_16pts`: the test PSNR (dB) of the variant's field, marched "
+                     "and rendered with 16 uniform samples; `field_quality.png` plots the rank agreement and the mean "
+                     "errors against them.", ""]
     (results / "report.md").write_text("\n".join(text))
     return table
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -96,8 +97,10 @@ def test_a_variant_of_one_mode_is_judged_with_the_baselines_other_mode(tmp_path)
 
 def test_a_variant_may_train_its_own_fields(tmp_path):
     base = {**BASE, "field": {"type": "grid", "train": {"minutes": 10, "test_views": 10}}}
+    base["datasets"] = [{**base["datasets"][0], "train": {"batch_rays": 1024}}, base["datasets"][1]]
     grid = variant_grid(base, {"name": "minutes_2.5", "train": {"minutes": 2.5}})
-    assert grid["field"] == {"type": "grid", "train": {"minutes": 2.5, "test_views": 10}}
+    assert [d["train"] for d in grid["datasets"]] == [{"batch_rays": 1024, "minutes": 2.5}, {"minutes": 2.5}]
+    # (a dataset's own train settings come after the grid's field.train: the variant's come after both)
     keys = []
     for name, raw in (("base", base), ("variant", grid)):
         (tmp_path / f"{name}.yaml").write_text(yaml.safe_dump(raw))
@@ -109,3 +112,29 @@ def test_a_variant_may_train_its_own_fields(tmp_path):
 def test_a_variant_may_change_the_iteration_count():
     grid = variant_grid(BASE, {"name": "long", "iterations": 60})
     assert grid["iterations"] == 60 and BASE.get("iterations") != 60
+
+
+def test_a_ladder_of_fields_reports_each_fields_psnr_and_plots_the_rank_agreement_against_it(tmp_path):
+    plan = load_plan(write_plan(tmp_path, [
+        {"name": "baseline", "recorded_psnr": {"lego": {"marched": 24.1, "n_pts_16": 17.4}}},
+        {"name": "minutes_2.5", "train": {"minutes": 2.5}}]))
+    rows = trial_rows(datasets=("lego",))
+    write_results(tmp_path / "out" / "baseline", rows)
+    psnr = json.dumps({"marched_0.5_voxels": 23.5, "n_pts_16": 17.6, "n_pts_32": 21.1})
+    write_results(tmp_path / "out" / "minutes_2.5", [{**r, "field_test_psnr": psnr, "error_pct": r["error_pct"] + 1}
+                                                      for r in rows])
+    table = report(plan, tmp_path / "out").set_index("variant")
+    assert table.loc["baseline", ["field_psnr_marched", "field_psnr_16pts"]].tolist() == [24.1, 17.4]  # as recorded
+    assert table.loc["minutes_2.5", ["field_psnr_marched", "field_psnr_16pts"]].tolist() == [23.5, 17.6]  # its trials'
+    assert table.loc["minutes_2.5", "MSERrand_minus_rand"] == pytest.approx(table.loc["baseline", "MSERrand_minus_rand"])
+    assert (tmp_path / "out" / "field_quality.png").stat().st_size > 10_000
+    assert "field_quality.png" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_the_trials_of_one_variant_and_dataset_in_two_fields_are_refused(tmp_path):
+    rows = trial_rows(datasets=("lego",))
+    write_results(tmp_path / "out" / "v", [{**r, "field_test_psnr": json.dumps({"n_pts_16": 17.0 + i % 2})}
+                                           for i, r in enumerate(rows)])
+    plan = load_plan(write_plan(tmp_path, [{"name": "v"}]))
+    with pytest.raises(ValueError, match="ran in 2 fields"):
+        report(plan, tmp_path / "out")
