@@ -253,6 +253,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", help="folder of the variants' results (default: the plan's results)")
     parser.add_argument("--data-root", help="passed to orchestrator.launch")
     parser.add_argument("--workers", help="passed to orchestrator.launch")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="passed to orchestrator.launch for every variant (e.g. n_poses=[45] to run one "
+                             "setting of the grid first: trial ids do not depend on the grid's other settings)")
     add_flags(parser)
     args = parser.parse_args(argv)
     setup(args)
@@ -264,6 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     results = Path(args.results or plan.get("results", "results/sensitivity"))
     base = yaml.safe_load(Path(plan["base"]).read_text())
     extra = [f"--{k.replace('_', '-')}={v}" for k, v in vars(args).items() if k in ("data_root", "workers") and v]
+    extra += [f"--set={override}" for override in args.set]
     failed = []
     for variant in plan["variants"] if not args.report_only else []:
         if args.only and variant["name"] not in args.only:

@@ -12,6 +12,7 @@ import yaml
 from orchestrator.grid import GridError, expand, field_key, load_grid
 from orchestrator.sensitivity import load_plan, main, report, variant_grid
 
+from orchestrator.report.results import read_results
 from synthetic_results import trial_rows, write_results
 
 SMALL = {"splits": ["test"], "resolution": 32}
@@ -75,8 +76,9 @@ def test_a_variant_of_some_samplers_is_judged_with_the_baselines_other_cells(tmp
 def test_two_variants_launch_and_report(tmp_path):
     plan = write_plan(tmp_path, [{"name": "baseline"},
                                  {"name": "mse", "datasets": ["procedural"], "trial": {"error_metric": "mse"}}])
-    assert main([str(plan), "--workers", "1"]) == 0
+    assert main([str(plan), "--workers", "1", "--set", "iterations=2"]) == 0
     table = pd.read_csv(tmp_path / "out" / "sensitivity.csv")
+    assert set(read_results(tmp_path / "out" / "mse").trials["iterations"]) == {2}  # --set reached every launch
     assert sorted(zip(table["variant"], table["dataset"])) == [
         ("baseline", "procedural"), ("baseline", "procedural_forward"), ("mse", "procedural")]
     assert (table["trials"] == 4).all() and (table["replicates"] == 2).all()
