@@ -1,7 +1,8 @@
 """The native grid-field renderer (nerfloc_core/native): renders and trial outcomes equal to the
 torch path's at every vector width it has (AVX-512, AVX2, SSE builds), the choice of path from a
-measurement (faked here), NERFLOC_NATIVE's spellings, its private and verified build cache, and the
-torch path wherever it does not run (no compiler, sizes beyond its own, off, gradients)."""
+measurement (faked here), NERFLOC_NATIVE's spellings, its private and verified build cache, the
+binding's struct checked against the kernel's, and the torch path wherever it does not run (no
+compiler, sizes beyond its own, off, gradients, a drifted struct)."""
 
 from __future__ import annotations
 
@@ -368,6 +369,42 @@ def test_a_library_that_never_has_the_symbol_warns_and_the_torch_path_runs(priva
     monkeypatch.setattr(native, "SOURCE_DIR", tmp_path)
     with pytest.warns(RuntimeWarning, match="native kernel k: the library built from k.c has no symbol render_rays"):
         assert native.library("k", "render_rays") is None
+
+
+def test_the_bindings_layout_is_the_kernels():
+    lib = native.library("grid_render", "render_rays")
+    assert grid_render.layout_problem(lib, grid_render.GridFieldArgs) is None
+    size, members = grid_render.c_layout(lib)
+    assert len(members) == 16 and size == grid_render.ctypes.sizeof(grid_render.GridFieldArgs)
+
+
+def drifted(change: dict) -> type:
+    """GridFieldArgs with the members named in ``change`` given other types (None: left out)."""
+    fields = [(name, change.get(name, kind)) for name, kind in grid_render.GridFieldArgs._fields_]
+    return type("DriftedArgs", (grid_render.ctypes.Structure,), {"_fields_": [f for f in fields if f[1] is not None]})
+
+
+@pytest.mark.parametrize("change, named", [
+    ({"hidden": grid_render.ctypes.c_int32}, r"member 3 is 'hidden' at offset 24 \(8 bytes\) in grid_render.c but "
+                                             r"'hidden' at offset 24 \(4 bytes\) in DriftedArgs"),
+    ({"low": grid_render._f32 * 2}, r"member 5 is 'low' .* but 'low' at offset 56 \(8 bytes\)"),
+    ({"occupied": None}, r"member 10 is 'occupied' at offset 96 \(8 bytes\) in grid_render.c but 'w1'"),
+], ids=["a narrower int", "a shorter array", "a member left out"])
+def test_a_drifted_binding_is_refused_naming_the_member_and_the_torch_path_renders(change, named, monkeypatch):
+    monkeypatch.setattr(grid_render, "GridFieldArgs", drifted(change))
+    field = random_field()
+    with torch.no_grad(), pytest.warns(RuntimeWarning, match=f"native kernel grid_render: GridField's {named}.*; "
+                                                             "using the torch path"):
+        assert grid_render.loaded() is None and grid_render.kernel() is None
+        assert field.rendered(*random_rays(20, 16), True) is None  # never handed to the kernel
+
+
+def test_a_binding_with_a_member_added_is_refused_by_size(monkeypatch):
+    extra = grid_render.GridFieldArgs._fields_ + [("spare", grid_render._i64)]
+    monkeypatch.setattr(grid_render, "GridFieldArgs", type("LongerArgs", (grid_render.ctypes.Structure,),
+                                                           {"_fields_": extra}))
+    with pytest.warns(RuntimeWarning, match="GridField's member 16 is missing in grid_render.c but 'spare'"):
+        assert grid_render.loaded() is None
 
 
 def test_a_launch_refuses_a_bad_setting_before_any_trial(monkeypatch, tmp_path, capsys):

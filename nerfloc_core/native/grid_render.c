@@ -16,6 +16,7 @@
  * (BENCHMARKS.md, "A paper-setting trial per scene").
  */
 #include <math.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -52,6 +53,29 @@ typedef struct {
     const float *w2, *b2;    /* (H, H), (H,) */
     const float *w3, *b3;    /* (3, H), (3,) */
 } GridField;
+
+/* GridField's layout as this build lays it out, for the binding to check against its ctypes
+ * Structure when it loads the library (grid_render.py: layout_problem): every member, in order. */
+#define MEMBER(name) {#name, offsetof(GridField, name), sizeof(((GridField *)0)->name)}
+static const struct { const char *name; size_t offset, size; } MEMBERS[] = {
+    MEMBER(table), MEMBER(width), MEMBER(n_features), MEMBER(hidden), MEMBER(shape), MEMBER(low), MEMBER(scale),
+    MEMBER(density_scale), MEMBER(density_shift), MEMBER(min_sigma), MEMBER(occupied), MEMBER(w1), MEMBER(w2),
+    MEMBER(b2), MEMBER(w3), MEMBER(b3),
+};
+#undef MEMBER
+
+/* sizeof(GridField) */
+int64_t grid_field_size(void) { return sizeof(GridField); }
+
+/* The number of GridField's members */
+int64_t grid_field_members(void) { return sizeof(MEMBERS) / sizeof(MEMBERS[0]); }
+
+/* Member i's name, with its offset and size in *offset and *size; NULL where i is out of range */
+const char *grid_field_member(int64_t i, int64_t *offset, int64_t *size) {
+    if (i < 0 || i >= grid_field_members()) return NULL;
+    *offset = (int64_t)MEMBERS[i].offset, *size = (int64_t)MEMBERS[i].size;
+    return MEMBERS[i].name;
+}
 
 typedef struct {
     int64_t row;    /* table row of the cell's lowest corner */

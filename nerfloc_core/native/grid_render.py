@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import ctypes
+import functools
+import warnings
 
 import torch
 
@@ -12,7 +14,8 @@ _pointer, _i64, _f32 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_float
 
 
 class GridFieldArgs(ctypes.Structure):
-    """The C kernel's ``GridField``: pointers into the tensors of :func:`render_rays`."""
+    """The C kernel's ``GridField``: pointers into the tensors of :func:`render_rays`. Its layout is
+    checked against the library's own (:func:`layout_problem`) before the kernel is used."""
 
     _fields_ = [("table", _pointer), ("width", _i64), ("n_features", _i64), ("hidden", _i64),
                 ("shape", _i64 * 3), ("low", _f32 * 3), ("scale", _f32 * 3), ("density_scale", _f32),
@@ -20,10 +23,68 @@ class GridFieldArgs(ctypes.Structure):
                 ("w2", _pointer), ("b2", _pointer), ("w3", _pointer), ("b3", _pointer)]
 
 
+def c_layout(lib: ctypes.CDLL) -> tuple[int, list[tuple[str, int, int]]]:
+    """``GridField``'s size and its members' (name, offset, size), in order, as the library was built."""
+    lib.grid_field_size.restype = lib.grid_field_members.restype = _i64
+    lib.grid_field_member.restype = ctypes.c_char_p
+    lib.grid_field_member.argtypes = [_i64, ctypes.POINTER(_i64), ctypes.POINTER(_i64)]
+    members = []
+    for i in range(lib.grid_field_members()):
+        offset, size = _i64(), _i64()
+        name = lib.grid_field_member(i, ctypes.byref(offset), ctypes.byref(size))
+        members.append((name.decode(), offset.value, size.value))
+    return lib.grid_field_size(), members
+
+
+def binding_layout(structure: type[ctypes.Structure]) -> tuple[int, list[tuple[str, int, int]]]:
+    """The same of a ctypes ``structure``."""
+    members = [(name, getattr(structure, name).offset, getattr(structure, name).size)
+               for name, *_ in structure._fields_]
+    return ctypes.sizeof(structure), members
+
+
+def layout_problem(lib: ctypes.CDLL, structure: type[ctypes.Structure]) -> str | None:
+    """How ``structure`` differs from the library's ``GridField`` (its first differing member, else
+    the struct's size), or None where they agree: the same members, in order, at the same offsets,
+    of the same sizes."""
+    if not hasattr(lib, "grid_field_size"):
+        return "the library does not report GridField's layout"
+    (c_size, c_members), (py_size, py_members) = c_layout(lib), binding_layout(structure)
+    for i in range(max(len(c_members), len(py_members))):
+        c_member = c_members[i] if i < len(c_members) else None
+        py_member = py_members[i] if i < len(py_members) else None
+        if c_member != py_member:
+            return (f"GridField's member {i} is {describe(c_member)} in grid_render.c but "
+                    f"{describe(py_member)} in {structure.__name__}")
+    if c_size != py_size:
+        return f"GridField is {c_size} bytes in grid_render.c but {py_size} in {structure.__name__}"
+    return None
+
+
+def describe(member: tuple[str, int, int] | None) -> str:
+    """A member (name, offset, size) in words."""
+    if member is None:
+        return "missing"
+    name, offset, size = member
+    return f"'{name}' at offset {offset} ({size} bytes)"
+
+
+@functools.cache
+def layout_agrees(lib: ctypes.CDLL, structure: type[ctypes.Structure]) -> bool:
+    """Whether ``structure`` is the library's ``GridField`` (:func:`layout_problem`); where it is
+    not, one warning naming the member, and the torch path runs: a drifted layout is never passed
+    to the kernel."""
+    problem = layout_problem(lib, structure)
+    if problem is not None:
+        warnings.warn(f"native kernel grid_render: {problem}; using the torch path", RuntimeWarning, stacklevel=2)
+    return problem is None
+
+
 def loaded():
-    """The loaded ``render_rays`` function, or None where the kernel cannot be built here."""
+    """The loaded ``render_rays`` function, or None where the kernel cannot be built here or its
+    ``GridField`` is not laid out as :class:`GridFieldArgs` (:func:`layout_agrees`)."""
     lib = native.library("grid_render", "render_rays")
-    if lib is None:
+    if lib is None or not layout_agrees(lib, GridFieldArgs):
         return None
     function = lib.render_rays
     function.restype = ctypes.c_int
