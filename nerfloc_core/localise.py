@@ -59,19 +59,14 @@ from nerfloc_core.metrics import pose_errors, top_indices
 from nerfloc_core.poses import perturb_poses, pose_spherical, spherical_range
 from nerfloc_core.rays import pixel_rays
 from nerfloc_core.renderer import Rendered, render_pixels, render_rays
-from nerfloc_core.resamplers import (annealed, cem, cem_smoothed, mcl, perturb_spherical, pick_and_perturb,
-                                     population_gaussian)
+from nerfloc_core.resamplers import (PAPER_RESAMPLER, RESAMPLERS, Resample, make_resampler, resamplers_for,
+                                     setting_default)
 from nerfloc_core.samplers import (DEFAULT_ORB_DETECTOR, ORB_SETTINGS, SAMPLERS, expand_patches, make_sampler,
                                    patch_centres, sampler_settings)
 from nerfloc_core.scene import SceneDataset
 
 MODES = ("pixel", "patch")
 RESAMPLING = ("elite", "weighted")
-# Resamplers and the TrialConfig settings each one takes beyond the paper's (a grid states those of
-# its trials' resampler only, so adding a setting renames no trial of another resampler).
-RESAMPLER_SETTINGS = {"paper": (), "mcl": ("mcl_rotation_deg", "mcl_translation", "mcl_anneal"),
-                      "cem_smoothed": ("cem_smoothing",)}
-OBJECT_ONLY_RESAMPLERS = ("cem_smoothed",)  # CEM's Gaussian is over spherical particles
 QUERY_SPLIT = "test"
 TEN_PERCENT = 10.0
 REPLICATE_STREAM = zlib.crc32(b"replicate")  # tags the entropy of a replicate's streams
@@ -120,17 +115,17 @@ class TrialConfig(BaseModel):
     keep_fraction: Fraction = 1.0 / 3.0
     perturb_rotation_deg: float = 2.0
     perturb_translation: float = 0.02
-    # Beyond the paper: the resampler ("paper", "mcl" or "cem_smoothed"; RESAMPLER_SETTINGS) ...
-    resampler: Literal[tuple(RESAMPLER_SETTINGS)] = "paper"
+    # Beyond the paper: the resampler ("paper", "mcl" or "cem_smoothed"; resamplers.RESAMPLERS) ...
+    resampler: Literal[tuple(RESAMPLERS)] = PAPER_RESAMPLER
     # ... MCL's motion noise at the first resampling (object scenes: degrees on theta and phi and
     # units on r; forward-facing: degrees of camera rotation and world translation), multiplied by
     # mcl_anneal at every later one ...
-    mcl_rotation_deg: NonNegativeFloat = 5.0
-    mcl_translation: NonNegativeFloat = 0.1
-    mcl_anneal: Fraction = 0.85
+    mcl_rotation_deg: NonNegativeFloat = setting_default("mcl_rotation_deg")
+    mcl_translation: NonNegativeFloat = setting_default("mcl_translation")
+    mcl_anneal: Fraction = setting_default("mcl_anneal")
     # ... and the smoothed CEM's alpha: the new mean and variance are alpha x the elite's plus
     # (1 - alpha) x the previous ones.
-    cem_smoothing: Fraction = 0.7
+    cem_smoothing: Fraction = setting_default("cem_smoothing")
 
     @field_validator("sampler")
     @classmethod
@@ -155,9 +150,11 @@ class TrialConfig(BaseModel):
         """Raise ``ValueError`` where the config does not fit ``dataset`` (its train poses, its kind, the query view)."""
         if "train" not in dataset.poses:
             raise ValueError(f"dataset {dataset.name!r} has no train poses: the particles' range comes from them")
-        if self.resampler in OBJECT_ONLY_RESAMPLERS and dataset.kind != "object":
-            raise ValueError(f"resampler {self.resampler!r} works on object scenes only; {dataset.name!r} is "
-                             f"{dataset.kind}-facing (use 'paper' or 'mcl')")
+        kinds = RESAMPLERS[self.resampler].kinds
+        if dataset.kind not in kinds:
+            fitting = " or ".join(repr(name) for name in resamplers_for(dataset.kind))
+            raise ValueError(f"resampler {self.resampler!r} works on {' and '.join(kinds)} scenes only; "
+                             f"{dataset.name!r} is {dataset.kind}-facing (use {fitting})")
         n_views = dataset.split(QUERY_SPLIT)[0].shape[0]
         if self.query_view is not None and not 0 <= self.query_view < n_views:
             raise ValueError(f"query_view {self.query_view} is outside the {QUERY_SPLIT} split of "
@@ -253,9 +250,6 @@ def resolve_query_view(config: TrialConfig, dataset: SceneDataset) -> int:
 
 # ---- the pieces Algorithm 1 calls -------------------------------------------------------------
 
-Resample = Callable[[np.ndarray, np.ndarray, int, np.random.Generator], np.ndarray]
-
-
 @dataclass(frozen=True)
 class ParticleSearch:
     """How a scene kind's particles start, are resampled and become (P, 4, 4) poses.
@@ -270,66 +264,20 @@ class ParticleSearch:
 
 def particle_search(config: TrialConfig, dataset: SceneDataset) -> ParticleSearch:
     """Object scenes: spherical particles in the training poses' range. Forward-facing scenes:
-    perturbed training poses. Resampled by the configured resampler (:func:`resampler`)."""
+    perturbed training poses. Resampled by the configured resampler
+    (:func:`~nerfloc_core.resamplers.make_resampler`)."""
     train = dataset.poses["train"].double().numpy()
     if dataset.kind == "object":
         region = spherical_range(train)
         return ParticleSearch(initial=lambda rng: region.sample(config.n_poses, rng),
-                              resample=resampler(config, "object"),
+                              resample=make_resampler(config, "object"),
                               to_poses=lambda p: pose_spherical(p[:, 0], p[:, 1], p[:, 2]))
 
     def initial(rng):
         starts = train[rng.integers(len(train), size=config.n_poses)]
         return perturb_poses(starts, config.init_rotation_deg, config.init_translation, rng)
 
-    return ParticleSearch(initial=initial, resample=resampler(config, "forward"), to_poses=lambda p: p)
-
-
-def resampler(config: TrialConfig, kind: str) -> Resample:
-    """``(particles, weights, iteration, rng) -> particles`` of the configured resampler on a
-    scene ``kind``'s particles (object: spherical (n, 3); forward: poses (n, 4, 4))."""
-    return {"paper": paper_resampler, "mcl": mcl_resampler, "cem_smoothed": smoothed_cem_resampler}[
-        config.resampler](config, kind)
-
-
-def cem_min_std(config: TrialConfig) -> tuple[float, float, float]:
-    return config.cem_min_std_deg, config.cem_min_std_deg, config.cem_min_std_radius
-
-
-def paper_resampler(config: TrialConfig, kind: str) -> Resample:
-    """CEM on object scenes, pick-and-perturb on forward-facing ones."""
-    weighted = config.resampling == "weighted"
-    if kind == "object":
-        return lambda p, w, iteration, rng: cem(p, w, config.cem_elite_fraction, rng, weighted, cem_min_std(config))
-    return lambda p, w, iteration, rng: pick_and_perturb(p, w, config.keep_fraction, config.perturb_rotation_deg,
-                                                         config.perturb_translation, rng, weighted)
-
-
-def mcl_resampler(config: TrialConfig, kind: str) -> Resample:
-    """Systematic resampling, then motion noise annealed by ``mcl_anneal`` per iteration:
-    spherical on object scenes, about each camera's axes and in world translation on forward-facing ones."""
-    move = perturb_spherical if kind == "object" else perturb_poses
-
-    def step(particles, weights, iteration, rng):
-        angle, shift = (annealed(start, config.mcl_anneal, iteration)
-                        for start in (config.mcl_rotation_deg, config.mcl_translation))
-        return mcl(particles, weights, lambda chosen, g: move(chosen, angle, shift, g), rng)
-
-    return step
-
-
-def smoothed_cem_resampler(config: TrialConfig, kind: str) -> Resample:
-    """CEM with the smoothed update, remembering the Gaussian of the last draw (the first update
-    blends with the initial particles' own mean and deviation)."""
-    weighted, last = config.resampling == "weighted", {}
-
-    def step(particles, weights, iteration, rng):
-        previous = last.get("gaussian") or population_gaussian(particles)
-        new, last["gaussian"] = cem_smoothed(particles, weights, previous, config.cem_smoothing,
-                                             config.cem_elite_fraction, rng, weighted, cem_min_std(config))
-        return new
-
-    return step
+    return ParticleSearch(initial=initial, resample=make_resampler(config, "forward"), to_poses=lambda p: p)
 
 
 def pixel_plan(config: TrialConfig, image: torch.Tensor, rng: np.random.Generator) -> Callable[[], np.ndarray]:

@@ -21,8 +21,9 @@ from pydantic import ValidationError
 
 from nerfloc_core.fields.base import Field
 from nerfloc_core.logs import add_flags, log as logger, setup
-from nerfloc_core.localise import (MODES, QUERY_SPLIT, RESAMPLER_SETTINGS, TEN_PERCENT, TrialConfig, TrialResult, describe,
+from nerfloc_core.localise import (MODES, QUERY_SPLIT, TEN_PERCENT, TrialConfig, TrialResult, describe,
                                    field_device, load_trial_dataset, run_trial)
+from nerfloc_core.resamplers import RESAMPLERS
 from nerfloc_core.samplers import SAMPLERS
 from nerfloc_core.scene import SceneDataset
 
@@ -114,7 +115,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=defaults.seed)
     parser.add_argument("--replicate", type=int, default=None,
                         help="an independent start: test view REPLICATE mod n_views and its own particles and pixels")
-    parser.add_argument("--resampler", default=defaults.resampler, choices=sorted(RESAMPLER_SETTINGS))
+    parser.add_argument("--resampler", default=defaults.resampler, choices=sorted(RESAMPLERS))
     parser.add_argument("--query-view", type=int, default=None)
     parser.add_argument("--image", default=None, help="localise this photo instead of a test view (no ground truth)")
     parser.add_argument("--focal", type=float, default=None,

@@ -19,11 +19,21 @@ Beyond the paper:
   (:func:`annealed`). It always uses the weights' values.
 - :func:`cem_smoothed`: CEM with de Boer et al.'s smoothed update: the new mean and variance are
   ``alpha`` times the elite's plus ``1 - alpha`` times the previous ones.
+
+A trial names its resampler (``TrialConfig.resampler``) from the registry :data:`RESAMPLERS`, the
+one list of names. Each is registered beside the function that makes its step from a trial's
+config, with the settings it alone reads and their defaults, and the scene kinds it works on::
+
+    @register("mcl", settings={"mcl_rotation_deg": 5.0, ...})
+    def mcl_resampler(config, kind) -> Resample
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -178,3 +188,92 @@ def pick_and_perturb(poses: np.ndarray, weights: np.ndarray, keep_fraction: floa
     else:
         parents = kept[np.arange(n - len(kept)) % len(kept)]
     return np.concatenate([kept, perturb_poses(parents, rotation_deg, translation, rng)])
+
+
+# ---- the registry ------------------------------------------------------------------------------
+
+Resample = Callable[[np.ndarray, np.ndarray, int, np.random.Generator], np.ndarray]
+# (particles, weights, iteration, rng) -> the particles of iteration (2, 3, ...)
+KINDS = ("object", "forward")  # scene kinds: spherical particles (n, 3), poses (n, 4, 4)
+PAPER_RESAMPLER = "paper"  # the default, and what rows written before trials named a resampler ran
+
+
+@dataclass(frozen=True)
+class Resampler:
+    """A registered resampler: ``make(config, kind) -> Resample``, its step on a scene kind's
+    particles from a trial's config (a TrialConfig); ``settings``, the TrialConfig settings it alone
+    reads with their defaults (a grid states them for this resampler's trials only, so adding one
+    renames no trial of another resampler); ``kinds``, the scene kinds it works on."""
+
+    make: Callable[[Any, str], Resample]
+    settings: dict[str, Any]
+    kinds: tuple[str, ...]
+
+
+RESAMPLERS: dict[str, Resampler] = {}
+
+
+def register(name: str, settings: dict[str, Any] | None = None, kinds: tuple[str, ...] = KINDS):
+    """Decorator adding a step maker to :data:`RESAMPLERS` under ``name``."""
+    def add(make: Callable[[Any, str], Resample]) -> Callable[[Any, str], Resample]:
+        RESAMPLERS[name] = Resampler(make, dict(settings or {}), kinds)
+        return make
+    return add
+
+
+def make_resampler(config, kind: str) -> Resample:
+    """The step of the resampler ``config`` names on a scene ``kind``'s particles."""
+    return RESAMPLERS[config.resampler].make(config, kind)
+
+
+def setting_default(setting: str) -> Any:
+    """The default of a resampler's own setting (TrialConfig's default for it)."""
+    return next(r.settings[setting] for r in RESAMPLERS.values() if setting in r.settings)
+
+
+def resamplers_for(kind: str) -> list[str]:
+    """The resamplers that work on scenes of ``kind``, in registry order."""
+    return [name for name, r in RESAMPLERS.items() if kind in r.kinds]
+
+
+def cem_min_std(config) -> tuple[float, float, float]:
+    return config.cem_min_std_deg, config.cem_min_std_deg, config.cem_min_std_radius
+
+
+@register(PAPER_RESAMPLER)
+def paper_resampler(config, kind: str) -> Resample:
+    """CEM on object scenes, pick-and-perturb on forward-facing ones."""
+    weighted = config.resampling == "weighted"
+    if kind == "object":
+        return lambda p, w, iteration, rng: cem(p, w, config.cem_elite_fraction, rng, weighted, cem_min_std(config))
+    return lambda p, w, iteration, rng: pick_and_perturb(p, w, config.keep_fraction, config.perturb_rotation_deg,
+                                                         config.perturb_translation, rng, weighted)
+
+
+@register("mcl", settings={"mcl_rotation_deg": 5.0, "mcl_translation": 0.1, "mcl_anneal": 0.85})
+def mcl_resampler(config, kind: str) -> Resample:
+    """Systematic resampling, then motion noise annealed by ``mcl_anneal`` per iteration:
+    spherical on object scenes, about each camera's axes and in world translation on forward-facing ones."""
+    move = perturb_spherical if kind == "object" else perturb_poses
+
+    def step(particles, weights, iteration, rng):
+        angle, shift = (annealed(start, config.mcl_anneal, iteration)
+                        for start in (config.mcl_rotation_deg, config.mcl_translation))
+        return mcl(particles, weights, lambda chosen, g: move(chosen, angle, shift, g), rng)
+
+    return step
+
+
+@register("cem_smoothed", settings={"cem_smoothing": 0.7}, kinds=("object",))  # a Gaussian over spherical particles
+def smoothed_cem_resampler(config, kind: str) -> Resample:
+    """CEM with the smoothed update, remembering the Gaussian of the last draw (the first update
+    blends with the initial particles' own mean and deviation)."""
+    weighted, last = config.resampling == "weighted", {}
+
+    def step(particles, weights, iteration, rng):
+        previous = last.get("gaussian") or population_gaussian(particles)
+        new, last["gaussian"] = cem_smoothed(particles, weights, previous, config.cem_smoothing,
+                                             config.cem_elite_fraction, rng, weighted, cem_min_std(config))
+        return new
+
+    return step

@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from nerfloc_core.localise import MODES, RESAMPLER_SETTINGS, TrialConfig, describe, load_trial_dataset
+from nerfloc_core.localise import MODES, TrialConfig, describe, load_trial_dataset
 from nerfloc_core.localise_cli import load_trial_field
+from nerfloc_core.resamplers import RESAMPLERS
 from nerfloc_core.samplers import SAMPLERS
 from nerfloc_core.track import (LOST_PCT, MotionModel, TrackResult, folder_sequence, path_sequence, track_sequence,
                                 view_sequence)
@@ -61,7 +62,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--first-iterations", type=int, default=None, help="iterations of the first frame (default: --iterations)")
     parser.add_argument("--sigma-e", type=float, default=defaults.sigma_e)
     parser.add_argument("--seed", type=int, default=defaults.seed)
-    parser.add_argument("--resampler", default=defaults.resampler, choices=sorted(RESAMPLER_SETTINGS))
+    parser.add_argument("--resampler", default=defaults.resampler, choices=sorted(RESAMPLERS))
     parser.add_argument("--motion-rotation-deg", type=float, default=motion.rotation_deg,
                         help="start spread about the prediction (object: on theta and phi; forward: about the camera axes)")
     parser.add_argument("--motion-translation", type=float, default=motion.translation,

@@ -42,13 +42,14 @@ import yaml
 from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator,
                       model_serializer, model_validator)
 
-from nerfloc_core.localise import MODES, OBJECT_ONLY_RESAMPLERS, RESAMPLER_SETTINGS, TrialConfig, describe
+from nerfloc_core.localise import MODES, TrialConfig, describe
+from nerfloc_core.resamplers import PAPER_RESAMPLER, RESAMPLERS as RESAMPLER_REGISTRY
 from nerfloc_core.samplers import SAMPLERS as SAMPLER_REGISTRY
 from nerfloc_core.samplers import sampler_settings
 from nerfloc_core.train import TrainConfig
 
 SAMPLERS = tuple(SAMPLER_REGISTRY)
-RESAMPLERS = tuple(RESAMPLER_SETTINGS)
+RESAMPLERS = tuple(RESAMPLER_REGISTRY)
 DEFAULT_FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data", "nerfstudio": "nerfstudio"}
 AXES = ("samplers", "modes", "n_poses", "n_pixels", "n_pts", "seeds")
 # TrialConfig keys that come from the grid's own axes and settings (never from `trial:`).
@@ -307,7 +308,8 @@ class Grid(WithoutUnsetSequence):
             stated = set(dataset_resamplers(self, dataset)) - {None}
             if stated and "resampler" in {**self.trial, **dataset.trial}:
                 raise ValueError(f"dataset {dataset.name!r}: the resampler is set by 'resamplers', not under 'trial'")
-            wrong = sorted(stated & set(OBJECT_ONLY_RESAMPLERS)) if dataset.forward_facing else []
+            kind = "forward" if dataset.forward_facing else "object"
+            wrong = sorted(name for name in stated if kind not in RESAMPLER_REGISTRY[name].kinds)
             if wrong:
                 raise ValueError(f"dataset {dataset.name!r} is forward-facing: resamplers {wrong} work on object "
                                  "scenes only (give it 'resamplers' of its own)")
@@ -577,17 +579,16 @@ def with_sampler_settings(params: dict) -> dict:
     return {**takes, **kept}
 
 
-RESAMPLER_SETTING_NAMES = sorted({name for names in RESAMPLER_SETTINGS.values() for name in names})
-TRIAL_DEFAULTS = {name: f.default for name, f in TrialConfig.model_fields.items()}
+RESAMPLER_SETTING_NAMES = sorted({name for r in RESAMPLER_REGISTRY.values() for name in r.settings})
 
 
 def with_resampler_settings(params: dict) -> dict:
-    """``params`` stating every setting its resampler takes (TrialConfig's default where unset)
+    """``params`` stating every setting its resampler takes (the resampler's default where unset)
     and no other resampler's; the paper's resampler is left unstated."""
-    name = params.get("resampler", TRIAL_DEFAULTS["resampler"])
-    takes = {k: TRIAL_DEFAULTS[k] for k in RESAMPLER_SETTINGS[name]}
+    name = params.get("resampler", PAPER_RESAMPLER)
+    takes = RESAMPLER_REGISTRY[name].settings
     kept = {k: v for k, v in params.items() if k not in RESAMPLER_SETTING_NAMES or k in takes}
-    if name == TRIAL_DEFAULTS["resampler"]:
+    if name == PAPER_RESAMPLER:
         kept.pop("resampler", None)
     return {**takes, **kept}
 

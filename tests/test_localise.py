@@ -7,6 +7,7 @@ import torch
 
 from nerfloc_core.datasets import procedural
 from nerfloc_core.localise import TrialConfig, run_trial, run_trials_batched
+from nerfloc_core.resamplers import PAPER_RESAMPLER, RESAMPLERS
 from nerfloc_core.scene import SceneDataset
 
 
@@ -218,7 +219,7 @@ def test_the_paper_resampler_is_the_default_and_changes_nothing(scene, field):
         comparable(run_trial(base, field, scene))["top_poses"]
 
 
-@pytest.mark.parametrize("resampler", ["mcl", "cem_smoothed"])
+@pytest.mark.parametrize("resampler", [name for name in RESAMPLERS if name != PAPER_RESAMPLER])
 def test_the_resamplers_beyond_the_paper_localise_an_object_scene(scene, field, resampler):
     results = [run_trial(TrialConfig(dataset="procedural", sampler="MSERrand", n_poses=40, n_pixels=200, n_pts=16,
                                      iterations=10, seed=seed, resampler=resampler), field, scene) for seed in range(3)]
@@ -234,7 +235,7 @@ def test_mcl_localises_a_forward_facing_scene_and_smoothed_cem_is_refused_there(
     result = run_trial(config, field, scene)
     assert result.error_pct < 0.5 * result.iterations[0].error_pct
     assert all(np.allclose(np.array(p)[:3, :3] @ np.array(p)[:3, :3].T, np.eye(3), atol=1e-5) for p in result.top_poses)
-    with pytest.raises(ValueError, match="'cem_smoothed' works on object scenes only"):
+    with pytest.raises(ValueError, match=r"'cem_smoothed' works on object scenes only; .* \(use 'paper' or 'mcl'\)"):
         run_trial(config.model_copy(update={"resampler": "cem_smoothed"}), field, scene)
 
 

@@ -1,7 +1,34 @@
 import numpy as np
 
-from nerfloc_core.resamplers import (annealed, cem, cem_smoothed, circular_mean_std, elite_count, elite_gaussian, mcl,
-                                     perturb_spherical, pick_and_perturb, population_gaussian, systematic_indices)
+from nerfloc_core.localise import TrialConfig
+from nerfloc_core.resamplers import (PAPER_RESAMPLER, RESAMPLERS, annealed, cem, cem_smoothed, circular_mean_std,
+                                     elite_count, elite_gaussian, make_resampler, mcl, perturb_spherical,
+                                     pick_and_perturb, population_gaussian, resamplers_for, systematic_indices)
+
+
+def test_the_registry_names_each_resampler_with_its_own_settings_and_kinds():
+    assert list(RESAMPLERS) == [PAPER_RESAMPLER, "mcl", "cem_smoothed"]  # the reports' order
+    assert {name: list(r.settings) for name, r in RESAMPLERS.items()} == {
+        "paper": [], "mcl": ["mcl_rotation_deg", "mcl_translation", "mcl_anneal"], "cem_smoothed": ["cem_smoothing"]}
+    assert resamplers_for("object") == ["paper", "mcl", "cem_smoothed"] and resamplers_for("forward") == ["paper", "mcl"]
+    config = TrialConfig(dataset="procedural")
+    assert config.resampler == PAPER_RESAMPLER
+    for resampler in RESAMPLERS.values():  # TrialConfig's defaults are the registry's
+        assert {k: getattr(config, k) for k in resampler.settings} == resampler.settings
+
+
+def test_a_config_gets_the_step_of_the_resampler_it_names():
+    rng = np.random.default_rng(0)
+    particles = np.stack([rng.uniform(-180, 180, 20), rng.uniform(-80, -10, 20), np.full(20, 4.0)], -1)
+    weights = rng.random(20)
+    expected = {  # iteration 3: MCL's noise annealed once
+        "paper": lambda g: cem(particles, weights, 0.2, g),
+        "mcl": lambda g: mcl(particles, weights, lambda chosen, h: perturb_spherical(chosen, 5.0 * 0.85, 0.1 * 0.85, h), g),
+        "cem_smoothed": lambda g: cem_smoothed(particles, weights, population_gaussian(particles), 0.7, 0.2, g)[0],
+    }
+    for name in resamplers_for("object"):
+        step = make_resampler(TrialConfig(dataset="procedural", resampler=name), "object")
+        assert np.array_equal(step(particles, weights, 3, np.random.default_rng(1)), expected[name](np.random.default_rng(1)))
 
 
 def test_circular_mean_across_the_wrap():

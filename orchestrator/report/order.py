@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from nerfloc_core.localise import RESAMPLER_SETTINGS
+from nerfloc_core.resamplers import PAPER_RESAMPLER, RESAMPLERS
 from nerfloc_core.samplers import SAMPLERS
 
 PAPER_ORDER = {
@@ -19,10 +19,9 @@ PAPER_ORDER = {
     "dataset": ["lego", "drums", "chair", "fern", "flower"],
 }
 KEYS = ["mode", "sampler", "dataset"]
-PAPER_RESAMPLER = "paper"  # what rows written before the resampler column ran
 RESAMPLER_SEPARATOR = " / "
 SAMPLER_ORDER = PAPER_ORDER["sampler"] + [name for name in SAMPLERS if name not in PAPER_ORDER["sampler"]]
-RESAMPLER_ORDER = list(RESAMPLER_SETTINGS)
+RESAMPLER_ORDER = list(RESAMPLERS)
 
 
 def rank(value: str, known: list[str]) -> tuple[int, str]:
