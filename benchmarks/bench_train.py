@@ -20,7 +20,7 @@ from nerfloc_core.fields import load_field
 from nerfloc_core.rays import camera_rays
 from nerfloc_core.renderer import render_image, sample_depths
 from nerfloc_core.train import train_field
-from nerfloc_core.train_cli import parse_args
+from nerfloc_core.cli.train import parse_args
 
 
 def load_average() -> str:

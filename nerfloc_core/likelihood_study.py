@@ -5,17 +5,16 @@ default) is rendered from the ground-truth pose turned by each angle about the c
 (optionally y and z too), and the likelihood ``w = exp(-e_ave / sigma_e)`` (Eq. 2, 3) is recorded.
 Corner samplers (ORB) should cut off more sharply than stable-region ones (MSER).
 
-CLI::
+Command line (:mod:`nerfloc_core.cli.likelihood_study`)::
 
-    python -m nerfloc_core.likelihood_study --dataset procedural --field exact --out out/likelihood
-    python -m nerfloc_core.likelihood_study --data-root DATA --dataset lego --checkpoint field.pt --out ...
+    nerfloc likelihood-study --dataset procedural --field exact --out out/likelihood
+    nerfloc likelihood-study --data-root DATA --dataset lego --checkpoint field.pt --out ...
 
 writes ``likelihood.csv`` (sampler, axis, angle_deg, error, likelihood, n_pixels) and ``likelihood.png``.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 from dataclasses import replace
 from pathlib import Path
@@ -27,14 +26,12 @@ from scipy.spatial.transform import Rotation
 
 from nerfloc_core.fields.base import Field
 from nerfloc_core.likelihood import average_error, weights
-from nerfloc_core.localise import QUERY_SPLIT, field_device, load_trial_dataset
-from nerfloc_core.localise_cli import load_trial_field
+from nerfloc_core.localise import QUERY_SPLIT, field_device
 from nerfloc_core.renderer import render_pixels
-from nerfloc_core.samplers import SAMPLERS, make_sampler
+from nerfloc_core.samplers import make_sampler
 from nerfloc_core.scene import SceneDataset
 
 AXES = {"x": 0, "y": 1, "z": 2}
-REPORT_ANGLES = (0, 2, 5, 10, 20, 40)
 COLUMNS = ("sampler", "axis", "angle_deg", "error", "likelihood", "n_pixels")
 
 
@@ -122,63 +119,12 @@ def plot(rows: list[dict], image: np.ndarray, pixels: dict[str, np.ndarray], pat
     plt.close(figure)
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m nerfloc_core.likelihood_study", description=__doc__.split("\n")[0])
-    parser.add_argument("--data-root", default=None)
-    parser.add_argument("--dataset", default="procedural")
-    parser.add_argument("--format", default=None)
-    parser.add_argument("--checkpoint", default=None, help="trained field checkpoint")
-    parser.add_argument("--field", choices=["exact"], default=None, help="the procedural scene's exact field")
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--view", type=int, default=0, help="index into the test split")
-    parser.add_argument("--width", type=int, default=100, help="test images resized to this width")
-    parser.add_argument("--pixels", type=int, default=1000)
-    parser.add_argument("--pts", type=int, default=32)
-    parser.add_argument("--samplers", nargs="+", default=sorted(SAMPLERS, key=str.lower))
-    parser.add_argument("--axes", nargs="+", default=["x"], choices=list(AXES))
-    parser.add_argument("--max-angle", type=float, default=40.0)
-    parser.add_argument("--step", type=float, default=1.0)
-    parser.add_argument("--sigma-e", type=float, default=2.0)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="out/likelihood", help="folder for likelihood.csv and likelihood.png")
-    return parser.parse_args(argv)
-
-
-def main(argv=None) -> Path:
-    from nerfloc_core.datasets import dataset_format
-
-    args = parse_args(argv)
-    unknown = [s for s in args.samplers if s not in SAMPLERS]
-    if unknown:
-        raise SystemExit(f"unknown samplers {unknown}; known: {sorted(SAMPLERS)}")
-    if args.field is None and args.checkpoint is None and args.dataset.startswith("procedural"):
-        args.field = "exact"
-    options = dict(resolution=args.width) if dataset_format(args.dataset, args.format) == "procedural" else {}
-    dataset = at_width(load_trial_dataset(args.dataset, args.format, args.data_root, **options), args.width)
-    if not 0 <= args.view < dataset.split(QUERY_SPLIT)[0].shape[0]:
-        raise SystemExit(f"--view {args.view} is outside the {QUERY_SPLIT} split")
-    field = load_trial_field(args, dataset, args.device)[0]
-    angles = np.arange(-args.max_angle, args.max_angle + 0.5 * args.step, args.step)
-    rows, pixels = likelihood_curves(field, dataset, args.view, args.samplers, args.pixels, args.pts, angles, args.axes,
-                                     args.sigma_e, seed=args.seed)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_csv(rows, out / "likelihood.csv")
-    plot(rows, dataset.split(QUERY_SPLIT)[0][args.view].numpy(), pixels, out / "likelihood.png")
-    print(f"error e_ave about the {args.axes[0]} axis, at 0 deg and averaged over +-angle:")
-    for sampler in args.samplers:
-        curve = [r for r in rows if r["sampler"] == sampler and r["axis"] == args.axes[0]]
-        angles = {abs(r["angle_deg"]) for r in curve}
-        errors = "  ".join(f"{angle:g}: {error_at(curve, angle):6.2f}" for angle in REPORT_ANGLES if angle in angles)
-        print(f"{sampler:>9} ({curve[0]['n_pixels']} px)  {errors}")
-    print(f"wrote {out / 'likelihood.csv'} and {out / 'likelihood.png'}")
-    return out
-
-
 def error_at(curve: list[dict], angle: float) -> float:
     """Mean error of a curve's rows at +-angle (degrees)."""
     return float(np.mean([r["error"] for r in curve if abs(abs(r["angle_deg"]) - angle) < 1e-9]))
 
 
-if __name__ == "__main__":
+if __name__ == "__main__":  # the command line lives in nerfloc_core.cli.likelihood_study
+    from nerfloc_core.cli.likelihood_study import main
+
     main()

@@ -86,51 +86,75 @@ class TrialConfig(BaseModel):
     ``ValueError``, names the bad setting; :meth:`check_dataset` checks it against a scene). Only
     ``dataset`` has no default."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", use_attribute_docstrings=True)  # a field's docstring: its help
 
     dataset: str
-    sampler: str = "MSERrand"  # a name in samplers.SAMPLERS
-    mode: Literal[MODES] = "pixel"  # "pixel" | "patch" (3x3 patches around round(n_pixels / 9) centres)
-    n_poses: int = 45  # at least n_top
-    n_pixels: PositiveInt = 100  # patch mode: at least 9
+    """scene name: lego, fern, procedural, ..."""
+    sampler: str = "MSERrand"
+    """pixel sampler, a name in nerfloc_core.samplers.SAMPLERS"""
+    mode: Literal[MODES] = "pixel"
+    """'pixel': single pixels; 'patch': 3x3 patches around round(n_pixels / 9) centres"""
+    n_poses: int = 45
+    """particles (pose hypotheses); at least n_top"""
+    n_pixels: PositiveInt = 100
+    """pixels rendered per particle and iteration (patch mode: at least 9)"""
     n_pts: Annotated[int, pydantic.Field(ge=2)] = 16
+    """samples per ray (N_pts)"""
     iterations: PositiveInt = 20
+    """iterations of Algorithm 1"""
     sigma_e: PositiveFloat = 2.0
-    colour_scale: PositiveFloat = 255.0  # errors computed on colours * colour_scale
+    """the likelihood's scale: w = exp(-e_ave / sigma_e) (Eq. 3)"""
+    colour_scale: PositiveFloat = 255.0
+    """errors are computed on colours x colour_scale"""
     seed: Annotated[int, pydantic.Field(ge=0, lt=2**32)] = 0
-    # an independent start: test view replicate mod n_views and its own pixel and particle stream
-    # (None: the seed draws the view and the start, as before replicates existed)
+    """seed of the trial's query view, pixels and particles"""
     replicate: Annotated[int, pydantic.Field(ge=0, lt=2**32)] | None = None
-    query_view: int | None = None  # index into the test split; else from the replicate, else from the seed
-    n_top: PositiveInt = 5  # particles averaged by the metrics
+    """an independent start: test view replicate mod n_views and its own pixel and particle stream (unset: the
+    seed draws the view and the start, as before replicates existed)"""
+    query_view: int | None = None
+    """index into the test split (unset: from the replicate, else from the seed)"""
+    n_top: PositiveInt = 5
+    """best particles averaged by the metrics"""
     # The paper's ambiguities, as switches (REPRODUCTION.md measures each):
-    error_metric: Literal[ERROR_METRICS] = "mae"  # Eq. 2 as written ("mae"), the text's "mse", or "ssim" (patch mode)
-    resampling: Literal[RESAMPLING] = "elite"  # "elite": the resamplers use the weights' ranking only; "weighted": their values too
-    orb_detector: Literal[tuple(ORB_SETTINGS)] = DEFAULT_ORB_DETECTOR  # "strongest" of a large low-threshold detection, or "opencv" defaults
-    # CEM (object-centric scenes): the elite is the best ceil(fraction * n_poses), at least 2; its
-    # deviations are floored at cem_min_std_deg (theta, phi) and cem_min_std_radius (r).
+    error_metric: Literal[ERROR_METRICS] = "mae"
+    """Eq. 2 as written ('mae'), the text's 'mse', or 'ssim' (patch mode)"""
+    resampling: Literal[RESAMPLING] = "elite"
+    """'elite': the resamplers use the weights' ranking only; 'weighted': their values too"""
+    orb_detector: Literal[tuple(ORB_SETTINGS)] = DEFAULT_ORB_DETECTOR
+    """ORB: 'strongest' of a large low-threshold detection, or 'opencv' defaults"""
+    # CEM (object-centric scenes):
     cem_elite_fraction: Fraction = 0.2
+    """CEM: the elite is the best ceil(fraction x n_poses) particles, at least 2"""
     cem_min_std_deg: NonNegativeFloat = 0.0
+    """CEM: floor of the elite's theta and phi deviations, degrees"""
     cem_min_std_radius: NonNegativeFloat = 0.0
-    # Forward-facing scenes: initial particles are training poses perturbed by these (degrees of
-    # rotation about the camera's axes, world translation; standard deviations per component) ...
+    """CEM: floor of the elite's radius deviation"""
+    # Forward-facing scenes: the start, and pick-and-perturb:
     init_rotation_deg: float = 5.0
+    """forward-facing: the initial particles are train poses rotated about the camera's axes by this standard
+    deviation, degrees"""
     init_translation: float = 0.1
-    # ... and pick-and-perturb keeps the best fraction and perturbs kept poses by these.
+    """forward-facing: standard deviation of the initial particles' world translation, per component"""
     keep_fraction: Fraction = 1.0 / 3.0
+    """pick-and-perturb: the best fraction of the particles kept"""
     perturb_rotation_deg: float = 2.0
+    """pick-and-perturb: rotation standard deviation of the kept poses' perturbations, degrees"""
     perturb_translation: float = 0.02
-    # Beyond the paper: the resampler ("paper", "mcl" or "cem_smoothed"; RESAMPLER_SETTINGS) ...
+    """pick-and-perturb: translation standard deviation of the kept poses' perturbations"""
+    # Beyond the paper:
     resampler: Literal[tuple(RESAMPLER_SETTINGS)] = "paper"
-    # ... MCL's motion noise at the first resampling (object scenes: degrees on theta and phi and
-    # units on r; forward-facing: degrees of camera rotation and world translation), multiplied by
-    # mcl_anneal at every later one ...
+    """'paper' (CEM on object scenes, pick-and-perturb on forward-facing ones), 'mcl' (Monte Carlo localisation)
+    or 'cem_smoothed' (object scenes)"""
     mcl_rotation_deg: NonNegativeFloat = 5.0
+    """MCL: rotation noise at the first resampling (object scenes: degrees on theta and phi; forward-facing:
+    degrees of camera rotation)"""
     mcl_translation: NonNegativeFloat = 0.1
+    """MCL: translation noise at the first resampling (object scenes: units on r; forward-facing: world
+    translation)"""
     mcl_anneal: Fraction = 0.85
-    # ... and the smoothed CEM's alpha: the new mean and variance are alpha x the elite's plus
-    # (1 - alpha) x the previous ones.
+    """MCL: the noise is multiplied by this at every later resampling"""
     cem_smoothing: Fraction = 0.7
+    """smoothed CEM: the new mean and variance are alpha x the elite's plus (1 - alpha) x the previous ones"""
 
     @field_validator("sampler")
     @classmethod
@@ -522,7 +546,7 @@ def load_trial_dataset(name: str, format: str | None = None, data_root=None, que
     return load_dataset(name, format, data_root, **options)
 
 
-if __name__ == "__main__":  # the command line lives in nerfloc_core.localise_cli
-    from nerfloc_core.localise_cli import main
+if __name__ == "__main__":  # the command line lives in nerfloc_core.cli.localise
+    from nerfloc_core.cli.localise import main
 
     main()

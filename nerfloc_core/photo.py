@@ -1,6 +1,6 @@
 """Localise your own photo: Algorithm 1 on an image of a scene whose pose nobody knows.
 
-    python -m nerfloc_core.localise --checkpoint field.pt --dataset lego --image photo.png [--focal F]
+    nerfloc localise --checkpoint field.pt --dataset lego --image photo.png [--focal F]
 
 The photo (any size) is centre-cropped to the field camera's aspect ratio and resized to its
 width and height; its focal length is the dataset camera's (the photo is taken to have the same
@@ -19,8 +19,6 @@ render at the estimate, their absolute difference).
 
 from __future__ import annotations
 
-import json
-import logging
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -37,7 +35,6 @@ from nerfloc_core.scene import Camera, SceneDataset
 OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])  # camera axes: flip y and z
 FOCAL_TOLERANCE = 0.01  # NDC scenes: relative difference from the dataset's focal accepted
 FIGURE_PTS = 64  # samples per ray of the figure's render (the trial's few leave it blurred)
-logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -178,22 +175,3 @@ def save_photo_figure(found: PhotoEstimate, field: Field, scene: SceneDataset, n
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=110)
     plt.close(figure)
-
-
-def photo_main(args, config: TrialConfig, field: Field, dataset: SceneDataset, metadata: dict | None = None
-               ) -> PhotoEstimate:
-    """The ``--image`` branch of ``python -m nerfloc_core.localise``: print the estimate, write
-    it as JSON (``--json``, default ``<photo>.pose.json``) and the figure (``--figure``, default
-    ``<photo>.pose.png``)."""
-    found, scene = localise_photo(config, field, dataset, args.image, args.focal, args.device)
-    logger.info(summary(found))
-    warning = psnr_warning(metadata or {}, config.n_pts)
-    if warning:
-        logger.warning(warning)
-    json_path = Path(args.json or Path(args.image).with_suffix(".pose.json"))
-    json_path.parent.mkdir(parents=True, exist_ok=True)
-    json_path.write_text(json.dumps(found.to_dict(), indent=1))
-    figure_path = Path(args.figure or Path(args.image).with_suffix(".pose.png"))
-    save_photo_figure(found, field, scene, config.n_pts, figure_path)
-    logger.info(f"wrote {json_path} and {figure_path}")
-    return found

@@ -25,7 +25,7 @@ unless independent sequences of one seed are wanted).
 
 Sequences (:class:`Sequence`): a smooth path rendered from a field (:func:`path_sequence`), a
 dataset's views in name order (:func:`view_sequence`), or a folder of photos with no ground truth
-(:func:`folder_sequence`). The command line is :mod:`nerfloc_core.track_cli`::
+(:func:`folder_sequence`). The command line is :mod:`nerfloc_core.cli.track`::
 
     python -m nerfloc_core.track --dataset procedural --field exact --sampler MSERrand --frames 10 --json out.json
 """
@@ -318,7 +318,7 @@ def folder_sequence(folder: str | Path, camera: Camera, focal: float | None = No
                     names=[path.name for path in files], camera=fitted[0][1], source=f"folder:{folder}")
 
 
-if __name__ == "__main__":  # the command line lives in nerfloc_core.track_cli
-    from nerfloc_core.track_cli import main
+if __name__ == "__main__":  # the command line lives in nerfloc_core.cli.track
+    from nerfloc_core.cli.track import main
 
     main()

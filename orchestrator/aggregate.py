@@ -9,7 +9,6 @@ trials have finished, so it can be rerun while a grid is still running.
 
 from __future__ import annotations
 
-import argparse
 import io
 import tempfile
 from dataclasses import dataclass, field, replace
@@ -22,7 +21,8 @@ from matplotlib.figure import Figure
 
 from dashboards.page import render_page
 from nerfloc_core.files import replace_path
-from nerfloc_core.logs import add_flags, log as logger, setup
+from nerfloc_core.logs import log as logger, setup
+from orchestrator.cli import aggregate_parser
 from orchestrator.grid import Grid, GridError, expand, parse_yaml
 from orchestrator.report import compare, figures, paper_tables, replicates, sequences
 from orchestrator.report.order import PAPER_ORDER, by_resampler, ordered
@@ -343,13 +343,7 @@ def render_markdown(report: Report) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("results", help="results location (a directory or a URI)")
-    parser.add_argument("--out", type=Path, required=True, help="output directory")
-    parser.add_argument("--te-re-pixels", type=int, default=100, help="N_pixels of the TE/RE table")
-    parser.add_argument("--te-re-poses", type=int, default=45, help="N_poses of the TE/RE table")
-    add_flags(parser)
-    args = parser.parse_args(argv)
+    args = aggregate_parser().parse_args(argv)
     setup(args)
     try:
         results = read_results(args.results)

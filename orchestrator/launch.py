@@ -24,7 +24,8 @@ from pathlib import Path
 import yaml
 
 from nerfloc_core import native
-from nerfloc_core.logs import add_flags, level_flags, log as logger, setup
+from nerfloc_core.logs import level_flags, log as logger, setup
+from orchestrator.cli import launch_parser
 from orchestrator.estimate import (MAX_BUSY, busy_cores, calibration_device, calibration_trials, cost_from_calibration,
                                    estimate_lines)
 from orchestrator.grid import DatasetSpec, Grid, GridError, TrialSpec, canonical_hash, expand, load_grid, train_settings
@@ -89,33 +90,8 @@ def exit_now(signum: int) -> None:
     os._exit(128 + signum)
 
 
-def positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
 def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m orchestrator.launch", description=__doc__.split("\n")[0])
-    parser.add_argument("grid", help="grid YAML file (experiments/*.yaml)")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a grid setting, e.g. --set field.train.minutes=0.5 (repeatable)")
-    parser.add_argument("--dry-run", action="store_true", help="report trials, forward passes, missing data, time; start nothing")
-    parser.add_argument("--address", help="join the Ray cluster at this address (default: a local Ray on 127.0.0.1)")
-    parser.add_argument("--retry-failed", action="store_true", help="rerun trials recorded as failed")
-    parser.add_argument("--skip-missing", action="store_true", help="leave out datasets that are not found")
-    parser.add_argument("--data-root", help="folder of the datasets (default: $NERFLOC_DATA_ROOT, the grid's data_root, ./data)")
-    parser.add_argument("--results", help="results location, a path or URI (default: the grid's results.dir)")
-    parser.add_argument("--models", help="trained-field cache location (default: the grid's results.models)")
-    parser.add_argument("--allow-no-auth", action="store_true",
-                        help="join an --address cluster even with RAY_AUTH_MODE=disabled (anyone who reaches it can run code)")
-    parser.add_argument("--workers", type=positive_int, help="worker slots (default: as many as the cluster fits)")
-    parser.add_argument("--no-mlflow", action="store_true", help="do not log to MLflow (Parquet only)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--no-aggregate", action="store_true", help="do not run orchestrator.aggregate at the end")
-    add_flags(parser)
-    args = parser.parse_args(argv)
+    args = launch_parser().parse_args(argv)
     args.no_progress |= args.quiet  # -q: warnings and errors only, no progress bars either
     return args
 

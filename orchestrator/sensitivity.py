@@ -25,7 +25,6 @@ p-value of MSERrand erring less than ORB on matched cells.
 
 from __future__ import annotations
 
-import argparse
 import subprocess
 import sys
 from pathlib import Path
@@ -35,7 +34,8 @@ import pandas as pd
 import yaml
 
 from nerfloc_core.localise import TEN_PERCENT
-from nerfloc_core.logs import add_flags, level_flags, log as logger, setup
+from nerfloc_core.logs import level_flags, log as logger, setup
+from orchestrator.cli import sensitivity_parser
 from orchestrator.grid import GridError
 from orchestrator.report.compare import QUANTITIES, paired
 from orchestrator.report.order import ordered
@@ -172,15 +172,7 @@ def report(plan: dict, results: Path) -> pd.DataFrame:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m orchestrator.sensitivity", description=__doc__.split("\n")[0])
-    parser.add_argument("plan", help="sensitivity YAML file (experiments/sensitivity.yaml)")
-    parser.add_argument("--only", nargs="+", help="run only these variants (the report covers every one with results)")
-    parser.add_argument("--report-only", action="store_true", help="launch nothing; rebuild the report")
-    parser.add_argument("--results", help="folder of the variants' results (default: the plan's results)")
-    parser.add_argument("--data-root", help="passed to orchestrator.launch")
-    parser.add_argument("--workers", help="passed to orchestrator.launch")
-    add_flags(parser)
-    args = parser.parse_args(argv)
+    args = sensitivity_parser().parse_args(argv)
     setup(args)
     try:
         plan = load_plan(Path(args.plan))

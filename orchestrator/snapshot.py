@@ -24,7 +24,6 @@ the snapshot names it.
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import sys
@@ -36,7 +35,8 @@ import pyarrow.parquet as pq
 import yaml
 
 from nerfloc_core.files import atomic_path
-from nerfloc_core.logs import add_flags, log as logger, setup
+from nerfloc_core.logs import log as logger, setup
+from orchestrator.cli import snapshot_parser
 from orchestrator.grid import SAMPLER_SETTING_NAMES, GridError, TrialSpec, expand, load_grid
 from orchestrator.storage import TABLES, LaunchLocked, ResultStore, read_file
 
@@ -139,16 +139,7 @@ def complete_cells(trials: list[TrialSpec], ok: set[str]) -> list[TrialSpec]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m orchestrator.snapshot", description=__doc__.split("\n")[0])
-    parser.add_argument("sources", nargs="+", help="results locations (local paths or URIs)")
-    parser.add_argument("target", help="local folder for the snapshot")
-    parser.add_argument("--grid", help="keep only this grid's trials and store it as grid.yaml (default: every "
-                        "row, the first source's grid.yaml)")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override of --grid's settings")
-    parser.add_argument("--complete-cells", action="store_true", help="with --grid: keep only the cells (a dataset, "
-                        "N_poses, N_pixels, N_pts, seed) in which every sampler and mode of the grid has finished ok")
-    add_flags(parser)
-    args = parser.parse_args(argv)
+    args = snapshot_parser().parse_args(argv)
     setup(args)
     if args.complete_cells and not args.grid:
         logger.error("error: --complete-cells needs --grid (the grid says which samplers and modes a cell has)")

@@ -12,7 +12,8 @@ import argparse
 import signal
 import sys
 
-from nerfloc_core.logs import add_flags, log as logger, setup
+from nerfloc_core.logs import log as logger, setup
+from orchestrator.cli import sync_mlflow_parser
 from orchestrator.grid import GridError, parse_yaml
 from orchestrator.storage import LaunchLocked, ResultStore, read_file
 from orchestrator.launch import report_dir
@@ -34,14 +35,7 @@ def grid_settings(store: ResultStore) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m orchestrator.sync_mlflow", description=__doc__.split("\n")[0])
-    parser.add_argument("results", help="results location (path or URI) of a launched grid")
-    parser.add_argument("--tracking-uri", help="default: $MLFLOW_TRACKING_URI, the grid's, else sqlite in the results")
-    parser.add_argument("--experiment", help="default: the grid's mlflow.experiment, else its name")
-    parser.add_argument("--timeout", type=float, default=3600.0,
-                        help="give up after this many seconds in all (default 3600; a server that trickles never times out a request)")
-    add_flags(parser)
-    args = parser.parse_args(argv)
+    args = sync_mlflow_parser().parse_args(argv)
     setup(args)
     previous = signal.signal(signal.SIGALRM, out_of_time)
     signal.setitimer(signal.ITIMER_REAL, args.timeout)

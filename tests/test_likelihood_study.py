@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from nerfloc_core import likelihood_study
+from nerfloc_core.cli import likelihood_study as likelihood_cli
 from nerfloc_core.datasets import procedural
 from nerfloc_core.scene import SceneDataset
 
@@ -55,8 +56,8 @@ def test_likelihood_peaks_at_the_true_pose(scene):
 
 def test_command_line_writes_csv_and_plot(scene, tmp_path, monkeypatch, capsys):
     monkeypatch.setattr("nerfloc_core.datasets.load_dataset", lambda *args, **kwargs: scene)
-    out = likelihood_study.main(["--width", "48", "--pixels", "200", "--pts", "16", "--max-angle", "10",
-                                 "--step", "5", "--samplers", "rand", "MSERrand", "--out", str(tmp_path)])
+    out = likelihood_cli.main(["--width", "48", "--pixels", "200", "--pts", "16", "--max-angle", "10",
+                               "--step", "5", "--samplers", "rand", "MSERrand", "--out", str(tmp_path)])
     with open(out / "likelihood.csv") as handle:
         rows = list(csv.DictReader(handle))
     assert len(rows) == 2 * 5 and set(rows[0]) == set(likelihood_study.COLUMNS)

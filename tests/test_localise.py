@@ -157,7 +157,7 @@ def test_forward_facing_scenes_use_pick_and_perturb(field):
 
 
 def test_command_line_writes_json_and_figure(scene, tmp_path, monkeypatch, capsys):
-    from nerfloc_core import localise_cli
+    from nerfloc_core.cli import localise as localise_cli
 
     monkeypatch.setattr("nerfloc_core.datasets.load_dataset", lambda *args, **kwargs: scene)
     out = tmp_path / "trial.json"
@@ -282,7 +282,7 @@ def test_seeds_and_replicates_out_of_range_are_refused(setting, value):
 
 
 def test_the_command_line_refuses_a_checkpoint_with_nan_weights(scene, tmp_path, monkeypatch):
-    from nerfloc_core import localise_cli
+    from nerfloc_core.cli import localise as localise_cli
     from nerfloc_core.fields import GridField, save_field
 
     field = GridField([-1.0] * 3, [1.0] * 3, [8] * 3, n_features=4, hidden=8)

@@ -42,10 +42,10 @@ def test_lines_reach_the_stream_in_place_when_written(capsys, monkeypatch):
 
 
 def test_the_commands_take_v_and_q():
-    from nerfloc_core.localise_cli import parse_args
+    from nerfloc_core.cli.parsers import localise
     from orchestrator.launch import parse_args as launch_args
 
-    assert parse_args(["--dataset", "procedural", "-q"]).quiet
+    assert localise().parse_args(["--dataset", "procedural", "-q"]).quiet
     assert launch_args(["experiments/quickstart.yaml", "-v"]).verbose
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from nerfloc_core import localise_cli
+from nerfloc_core.cli import localise as localise_cli
 from nerfloc_core.datasets import procedural
 from nerfloc_core.datasets.images import write_image
 from nerfloc_core.metrics import pose_errors

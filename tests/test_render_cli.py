@@ -9,7 +9,7 @@ import cv2
 import pytest
 import torch
 
-from nerfloc_core import render
+from nerfloc_core.cli import render
 from nerfloc_core.datasets import load_dataset
 from nerfloc_core.fields import GridField, save_field
 from nerfloc_core.renderer import render_image

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from nerfloc_core import track_cli
+from nerfloc_core.cli import track as track_cli
 from nerfloc_core.datasets import procedural
 from nerfloc_core.datasets.images import write_image
 from nerfloc_core.localise import TrialConfig, run_trial

@@ -258,7 +258,7 @@ def test_a_tracking_launch_logs_each_frame_to_mlflow(tmp_path):
 
 
 def test_the_nerfloc_command_lists_its_commands_and_runs_track(capsys, tmp_path):
-    from nerfloc_core.cli import COMMANDS, main
+    from orchestrator.cli import COMMANDS, main
 
     with pytest.raises(SystemExit) as done:
         main(["--help"])
@@ -279,7 +279,7 @@ def test_the_nerfloc_command_lists_its_commands_and_runs_track(capsys, tmp_path)
     assert "at least 2 frames" in str(refused.value.code)
 
 
-def test_python_m_nerfloc_core_cli_is_the_same_command():
-    out = subprocess.run([sys.executable, "-m", "nerfloc_core.cli", "--help"], cwd=REPO, capture_output=True,
+def test_python_m_orchestrator_cli_is_the_same_command():
+    out = subprocess.run([sys.executable, "-m", "orchestrator.cli", "--help"], cwd=REPO, capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0 and "track" in out.stdout and "localise" in out.stdout

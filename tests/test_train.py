@@ -108,7 +108,7 @@ def test_bad_settings_are_refused_naming_them(settings, fault):
 
 
 def test_the_cli_takes_every_knob_as_a_flag_and_switches_booleans_off():
-    from nerfloc_core.train_cli import parse_args
+    from nerfloc_core.cli.train import parse_args
 
     base = ["--dataset", "lego", "--out", "out"]
     _, config = parse_args(base + ["--no-carve-background", "--resolutions", "32", "48", "--stage-starts", "0", "0.5",

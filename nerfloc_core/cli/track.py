@@ -1,8 +1,8 @@
-"""The command line of tracking a sequence: ``python -m nerfloc_core.track``.
+"""``nerfloc track`` (``python -m nerfloc_core.track``): tracking a sequence of frames.
 
-    python -m nerfloc_core.track --dataset procedural --field exact --sampler MSERrand --frames 10 --json out.json
-    python -m nerfloc_core.track --dataset fern --checkpoint fern.pt --sequence views --split all --frames 8
-    python -m nerfloc_core.track --dataset lego --checkpoint lego.pt --images my_frames/
+    nerfloc track --dataset procedural --field exact --sampler MSERrand --frames 10 --json out.json
+    nerfloc track --dataset fern --checkpoint fern.pt --sequence views --split all --frames 8
+    nerfloc track --dataset lego --checkpoint lego.pt --images my_frames/
 
 The sequence (``--sequence``): ``path`` (default; a smooth path rendered from the field from test
 view ``--start-view``), ``views`` (the dataset's ``--split`` views in name order) or ``folder``
@@ -23,53 +23,13 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from nerfloc_core.localise import MODES, RESAMPLER_SETTINGS, TrialConfig, describe, load_trial_dataset
-from nerfloc_core.localise_cli import load_trial_field
-from nerfloc_core.samplers import SAMPLERS
+from nerfloc_core.cli import parsers
+from nerfloc_core.cli.flags import settings
+from nerfloc_core.cli.localise import load_trial_field
+from nerfloc_core.localise import TrialConfig, describe, load_trial_dataset
+from nerfloc_core.logs import log as logger, setup
 from nerfloc_core.track import (LOST_PCT, MotionModel, TrackResult, folder_sequence, path_sequence, track_sequence,
                                 view_sequence)
-
-SEQUENCES = ("path", "views", "folder")
-
-
-def parse_args(argv=None) -> argparse.Namespace:
-    defaults, motion = TrialConfig(dataset=""), MotionModel()
-    parser = argparse.ArgumentParser(prog="python -m nerfloc_core.track", description="Track a sequence of frames.")
-    parser.add_argument("--data-root", default=None, help="data root (else $NERFLOC_DATA_ROOT, else ./data)")
-    parser.add_argument("--dataset", required=True, help="scene name: lego, fern, procedural, ...")
-    parser.add_argument("--format", default=None, help="blender, llff, nerfstudio or procedural (default: from the name)")
-    parser.add_argument("--resolution", type=int, default=None, help="procedural scenes: image width (default 100)")
-    parser.add_argument("--checkpoint", default=None, help="trained field checkpoint")
-    parser.add_argument("--field", choices=["exact"], default=None, help="the procedural scene's exact field")
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--sequence", choices=SEQUENCES, default=None, help="default: folder with --images, else path")
-    parser.add_argument("--frames", type=int, default=10, help="frames of a path; at most this many views")
-    parser.add_argument("--start-view", type=int, default=0, help="path: its first test view; views: the first one")
-    parser.add_argument("--split", default="test", help="views: the split, or 'all' (every split, in name order)")
-    parser.add_argument("--path-rotation-deg", type=float, default=2.0,
-                        help="path: degrees per frame (object: azimuth, and a quarter of it in elevation; forward: yaw)")
-    parser.add_argument("--path-translation", type=float, default=0.02,
-                        help="path, forward-facing: shift per frame along the camera's x axis")
-    parser.add_argument("--images", default=None, help="folder: a folder of photos, tracked in name order")
-    parser.add_argument("--focal", type=float, default=None, help="folder: the photos' focal length in their pixels")
-    parser.add_argument("--sampler", default=defaults.sampler, help=f"one of {sorted(SAMPLERS)}")
-    parser.add_argument("--mode", default=defaults.mode, choices=MODES)
-    parser.add_argument("--poses", type=int, default=defaults.n_poses, help="particles per frame")
-    parser.add_argument("--pixels", type=int, default=defaults.n_pixels, help="pixels per frame and iteration")
-    parser.add_argument("--pts", type=int, default=defaults.n_pts)
-    parser.add_argument("--iterations", type=int, default=defaults.iterations, help="iterations per later frame")
-    parser.add_argument("--first-iterations", type=int, default=None, help="iterations of the first frame (default: --iterations)")
-    parser.add_argument("--sigma-e", type=float, default=defaults.sigma_e)
-    parser.add_argument("--seed", type=int, default=defaults.seed)
-    parser.add_argument("--resampler", default=defaults.resampler, choices=sorted(RESAMPLER_SETTINGS))
-    parser.add_argument("--motion-rotation-deg", type=float, default=motion.rotation_deg,
-                        help="start spread about the prediction (object: on theta and phi; forward: about the camera axes)")
-    parser.add_argument("--motion-translation", type=float, default=motion.translation,
-                        help="start spread about the prediction (object: on the radius; forward: world translation)")
-    parser.add_argument("--no-velocity", action="store_true", help="predict the previous estimate (no constant velocity)")
-    parser.add_argument("--json", default=None, help="write the per-frame results here")
-    parser.add_argument("--figure", default=None, help="save a PNG: trajectory (top view) and error per frame")
-    return parser.parse_args(argv)
 
 
 def load_sequence(args, field, dataset):
@@ -96,10 +56,10 @@ def dataset_options(args) -> dict:
 
 
 def run(args) -> tuple[TrackResult, object, object]:
-    config = TrialConfig(dataset=args.dataset, sampler=args.sampler, mode=args.mode, n_poses=args.poses,
-                         n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
-                         seed=args.seed, resampler=args.resampler)
-    motion = MotionModel(args.motion_rotation_deg, args.motion_translation, not args.no_velocity)
+    config = TrialConfig(**settings(args, "TrialConfig"))
+    noise = {name: value for name, value in [("rotation_deg", args.motion_rotation_deg),
+                                             ("translation", args.motion_translation)] if value is not None}
+    motion = MotionModel(**noise, constant_velocity=not args.no_velocity)
     if args.frames < 2:
         raise ValueError(f"a sequence needs at least 2 frames, --frames is {args.frames}")
     dataset = load_trial_dataset(args.dataset, args.format, args.data_root, **dataset_options(args))
@@ -161,21 +121,18 @@ def save_figure(result: TrackResult, path: str | Path) -> None:
 
 
 def main(argv=None) -> TrackResult:
-    args = parse_args(argv)
+    args = parsers.track().parse_args(argv)
+    setup(args)
     try:
         result = run(args)[0]
     except ValidationError as error:  # bad trial settings, named
         raise SystemExit(f"error: invalid settings:\n{describe(error)}") from None
     except ValueError as error:  # DatasetError included: bad files, frames or settings, named
         raise SystemExit(f"error: {error}") from None
-    print(summary(result))
+    logger.info(summary(result))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(result.to_dict(), indent=1))
     if args.figure:
         save_figure(result, args.figure)
     return result
-
-
-if __name__ == "__main__":
-    main()

@@ -1,12 +1,12 @@
-"""The command line of one localisation trial: ``python -m nerfloc_core.localise``.
+"""``nerfloc localise`` (``python -m nerfloc_core.localise``): one localisation trial.
 
-    python -m nerfloc_core.localise --dataset procedural --field exact --sampler MSERrand \\
-        --poses 45 --pixels 100 --pts 16 --seed 0 --json out.json --figure out.png
-    python -m nerfloc_core.localise --data-root DATA --dataset lego --checkpoint field.pt --image photo.png
+    nerfloc localise --dataset procedural --field exact --sampler MSERrand \\
+        --n-poses 45 --n-pixels 100 --n-pts 16 --seed 0 --json out.json --figure out.png
+    nerfloc localise --data-root DATA --dataset lego --checkpoint field.pt --image photo.png
 
-It builds a :class:`~nerfloc_core.localise.TrialConfig` from the flags, loads the dataset and the
-field, runs Algorithm 1 (or, with ``--image``, :mod:`nerfloc_core.photo`), prints a summary and
-writes the result (``--json``) and a figure (``--figure``).
+It builds a :class:`~nerfloc_core.localise.TrialConfig` from the flags (:func:`.parsers.localise`),
+loads the dataset and the field, runs Algorithm 1 (or, with ``--image``, :mod:`nerfloc_core.photo`),
+prints a summary and writes the result (``--json``) and a figure (``--figure``).
 """
 
 from __future__ import annotations
@@ -19,11 +19,13 @@ import numpy as np
 import torch
 from pydantic import ValidationError
 
+from nerfloc_core.cli import parsers
+from nerfloc_core.cli.flags import settings
 from nerfloc_core.fields.base import Field
-from nerfloc_core.logs import add_flags, log as logger, setup
-from nerfloc_core.localise import (MODES, QUERY_SPLIT, RESAMPLER_SETTINGS, TEN_PERCENT, TrialConfig, TrialResult, describe,
-                                   field_device, load_trial_dataset, run_trial)
-from nerfloc_core.samplers import SAMPLERS
+from nerfloc_core.logs import log as logger, setup
+from nerfloc_core.localise import (QUERY_SPLIT, TEN_PERCENT, TrialConfig, TrialResult, describe, field_device,
+                                   load_trial_dataset, run_trial)
+from nerfloc_core.photo import PhotoEstimate, localise_photo, psnr_warning, save_photo_figure, summary as photo_summary
 from nerfloc_core.scene import SceneDataset
 
 
@@ -92,53 +94,33 @@ def save_figure(result: TrialResult, field: Field, dataset: SceneDataset, path: 
     plt.close(figure)
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    defaults = TrialConfig(dataset="")
-    parser = argparse.ArgumentParser(prog="python -m nerfloc_core.localise", description="Run one localisation trial.")
-    parser.add_argument("--data-root", default=None, help="data root (else $NERFLOC_DATA_ROOT, else ./data)")
-    parser.add_argument("--dataset", required=True, help="scene name: lego, fern, procedural, ...")
-    parser.add_argument("--format", default=None, help="blender, llff, nerfstudio or procedural (default: from the name)")
-    parser.add_argument("--checkpoint", default=None, help="trained field checkpoint")
-    parser.add_argument("--models", default="models",
-                        help="the launches' models location: a procedural scene's rendering is read from (or kept in) it, "
-                             "as a launch's (default: models)")
-    parser.add_argument("--field", choices=["exact"], default=None, help="the procedural scene's exact field")
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--sampler", default=defaults.sampler, help=f"one of {sorted(SAMPLERS)}")
-    parser.add_argument("--mode", default=defaults.mode, choices=MODES)
-    parser.add_argument("--poses", type=int, default=defaults.n_poses)
-    parser.add_argument("--pixels", type=int, default=defaults.n_pixels)
-    parser.add_argument("--pts", type=int, default=defaults.n_pts)
-    parser.add_argument("--iterations", type=int, default=defaults.iterations)
-    parser.add_argument("--sigma-e", type=float, default=defaults.sigma_e)
-    parser.add_argument("--seed", type=int, default=defaults.seed)
-    parser.add_argument("--replicate", type=int, default=None,
-                        help="an independent start: test view REPLICATE mod n_views and its own particles and pixels")
-    parser.add_argument("--resampler", default=defaults.resampler, choices=sorted(RESAMPLER_SETTINGS))
-    parser.add_argument("--query-view", type=int, default=None)
-    parser.add_argument("--image", default=None, help="localise this photo instead of a test view (no ground truth)")
-    parser.add_argument("--focal", type=float, default=None,
-                        help="the photo's focal length in its own pixels (default: the dataset camera's field of view)")
-    parser.add_argument("--json", default=None, help="write the full result here")
-    parser.add_argument("--figure", default=None, help="save a PNG: pixels, render at the estimate, error curve")
-    add_flags(parser)
-    return parser.parse_args(argv)
+def photo_main(args, config: TrialConfig, field: Field, dataset: SceneDataset, metadata: dict | None = None
+               ) -> PhotoEstimate:
+    """The ``--image`` branch: print the estimate, write it as JSON (``--json``, default
+    ``<photo>.pose.json``) and the figure (``--figure``, default ``<photo>.pose.png``)."""
+    found, scene = localise_photo(config, field, dataset, args.image, args.focal, args.device)
+    logger.info(photo_summary(found))
+    warning = psnr_warning(metadata or {}, config.n_pts)
+    if warning:
+        logger.warning(warning)
+    json_path = Path(args.json or Path(args.image).with_suffix(".pose.json"))
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    json_path.write_text(json.dumps(found.to_dict(), indent=1))
+    figure_path = Path(args.figure or Path(args.image).with_suffix(".pose.png"))
+    save_photo_figure(found, field, scene, config.n_pts, figure_path)
+    logger.info(f"wrote {json_path} and {figure_path}")
+    return found
 
 
-def main(argv=None) -> TrialResult:
-    args = parse_args(argv)
+def main(argv=None) -> TrialResult | PhotoEstimate:
+    args = parsers.localise().parse_args(argv)
     setup(args)
     try:
-        config = TrialConfig(dataset=args.dataset, sampler=args.sampler, mode=args.mode, n_poses=args.poses,
-                             n_pixels=args.pixels, n_pts=args.pts, iterations=args.iterations, sigma_e=args.sigma_e,
-                             seed=args.seed, replicate=args.replicate, query_view=args.query_view,
-                             resampler=args.resampler)
+        config = TrialConfig(**settings(args, "TrialConfig"))
         dataset = load_trial_dataset(args.dataset, args.format, args.data_root, query_images=args.image is None,
                                      cache=args.models)
         field, metadata = load_trial_field(args, dataset, args.device)
         if args.image is not None:
-            from nerfloc_core.photo import photo_main
-
             return photo_main(args, config, field, dataset, metadata)
         result = run_trial(config, field, dataset, device=args.device)
     except ValidationError as error:  # bad settings, named
