@@ -86,7 +86,7 @@ class TrialConfig(BaseModel):
     ``ValueError``, names the bad setting; :meth:`check_dataset` checks it against a scene). Only
     ``dataset`` has no default."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", use_attribute_docstrings=True)  # a field's docstring: its help
+    model_config = ConfigDict(frozen=True, extra="forbid", use_attribute_docstrings=True)  # docstrings: the --help texts
 
     dataset: str
     """scene name: lego, fern, procedural, ..."""

@@ -44,7 +44,7 @@ CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
 class TrainConfig(BaseModel):
     """Every knob of a training run, checked when made. Set ``steps`` > 0 for a fixed number of steps, else ``minutes``."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", use_attribute_docstrings=True)  # a field's docstring: its help
+    model_config = ConfigDict(frozen=True, extra="forbid", use_attribute_docstrings=True)  # docstrings: the --help texts
 
     steps: int = 0
     """training steps; 0: train for minutes instead"""

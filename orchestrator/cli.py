@@ -44,15 +44,18 @@ def launch_parser() -> argparse.ArgumentParser:
     parser.add_argument("grid", help="grid YAML file (experiments/*.yaml)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a grid setting, e.g. --set field.train.minutes=0.5 (repeatable)")
-    parser.add_argument("--dry-run", action="store_true", help="report trials, forward passes, missing data, time; start nothing")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="report trials, forward passes, missing data, time; start nothing")
     parser.add_argument("--address", help="join the Ray cluster at this address (default: a local Ray on 127.0.0.1)")
     parser.add_argument("--retry-failed", action="store_true", help="rerun trials recorded as failed")
     parser.add_argument("--skip-missing", action="store_true", help="leave out datasets that are not found")
-    parser.add_argument("--data-root", help="folder of the datasets (default: $NERFLOC_DATA_ROOT, the grid's data_root, ./data)")
+    parser.add_argument("--data-root",
+                        help="folder of the datasets (default: $NERFLOC_DATA_ROOT, the grid's data_root, ./data)")
     parser.add_argument("--results", help="results location, a path or URI (default: the grid's results.dir)")
     parser.add_argument("--models", help="trained-field cache location (default: the grid's results.models)")
     parser.add_argument("--allow-no-auth", action="store_true",
-                        help="join an --address cluster even with RAY_AUTH_MODE=disabled (anyone who reaches it can run code)")
+                        help="join an --address cluster even with RAY_AUTH_MODE=disabled (anyone who reaches it "
+                             "can run code)")
     parser.add_argument("--workers", type=positive_int, help="worker slots (default: as many as the cluster fits)")
     parser.add_argument("--no-mlflow", action="store_true", help="do not log to MLflow (Parquet only)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -103,10 +106,12 @@ def sync_mlflow_parser() -> argparse.ArgumentParser:
     parser = command_parser("sync-mlflow", COMMANDS["sync-mlflow"].about)
     parser.add_argument("results", help="results location (path or URI) of a launched grid")
     parser.add_argument("--tracking-uri",
-                        help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI, the grid's, else sqlite in the results)")
+                        help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI, the grid's, else sqlite in the "
+                             "results)")
     parser.add_argument("--experiment", help="MLflow experiment (default: the grid's mlflow.experiment, else its name)")
     parser.add_argument("--timeout", type=float, default=3600.0,
-                        help="give up after this many seconds in all (a server that trickles never times out a request)")
+                        help="give up after this many seconds in all (a server that trickles never times out a "
+                             "request)")
     add_flags(parser)
     return parser
 

@@ -45,7 +45,8 @@ def test_every_flag_has_a_help_text(name):
     actions = [a for a in command_flags(name)._actions if not isinstance(a, argparse._HelpAction)]
     shown = {a.dest for a in actions if a.help != argparse.SUPPRESS}
     assert [a.option_strings or a.dest for a in actions if not a.help] == []
-    assert [a.option_strings for a in actions if a.help == argparse.SUPPRESS and a.dest not in shown] == []  # aliases only
+    hidden = [a.option_strings for a in actions if a.help == argparse.SUPPRESS and a.dest not in shown]
+    assert hidden == []  # only aliases of a shown flag are hidden
 
 
 def test_the_trial_flags_are_the_config_names_and_the_old_spellings_still_work():
@@ -99,5 +100,6 @@ def test_the_top_level_help_and_a_bad_flag_need_no_heavy_import():
     ("nerfloc_core.localise", "localise"), ("nerfloc_core.likelihood_study", "likelihood-study"),
     ("nerfloc_core.track", "track")])
 def test_python_m_runs_the_same_command(module, command):
-    out = subprocess.run([sys.executable, "-m", module, "--help"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-m", module, "--help"], cwd=REPO, capture_output=True, text=True,
+                         timeout=120)
     assert out.returncode == 0 and out.stdout == command_flags(command).format_help()

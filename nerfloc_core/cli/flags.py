@@ -91,7 +91,8 @@ def data_flags(parser: argparse.ArgumentParser) -> None:
 
 def field_flags(parser: argparse.ArgumentParser) -> None:
     """``--checkpoint`` or ``--field exact``, and ``--device``: the field a command renders."""
-    parser.add_argument("--checkpoint", default=None, help="a trained field checkpoint (field.pt, or a nerf-pytorch .tar)")
+    parser.add_argument("--checkpoint", default=None,
+                        help="a trained field checkpoint (field.pt, or a nerf-pytorch .tar)")
     parser.add_argument("--field", choices=["exact"], default=None,
                         help="the procedural scene's exact field, instead of a checkpoint")
     parser.add_argument("--device", default="cpu", help="torch device to render on")

@@ -49,7 +49,8 @@ def track() -> argparse.ArgumentParser:
     parser.add_argument("--start-view", type=int, default=0, help="path: its first test view; views: the first one")
     parser.add_argument("--split", default="test", help="views: the split, or 'all' (every split, in name order)")
     parser.add_argument("--path-rotation-deg", type=float, default=2.0,
-                        help="path: degrees per frame (object: azimuth, and a quarter of it in elevation; forward: yaw)")
+                        help="path: degrees per frame (object: azimuth, and a quarter of it in elevation; "
+                             "forward: yaw)")
     parser.add_argument("--path-translation", type=float, default=0.02,
                         help="path, forward-facing: shift per frame along the camera's x axis")
     parser.add_argument("--images", default=None, help="folder: a folder of photos, tracked in name order")
@@ -62,7 +63,8 @@ def track() -> argparse.ArgumentParser:
     parser.add_argument("--motion-translation", type=float, default=None,
                         help="start spread about the prediction (object: on the radius; forward: world translation; "
                              "default: nerfloc_core.track.MotionModel's)")
-    parser.add_argument("--no-velocity", action="store_true", help="predict the previous estimate (no constant velocity)")
+    parser.add_argument("--no-velocity", action="store_true",
+                        help="predict the previous estimate (no constant velocity)")
     parser.add_argument("--json", default=None, help="write the per-frame results here")
     parser.add_argument("--figure", default=None, help="save a PNG: trajectory (top view) and error per frame")
     add_flags(parser)

@@ -1,4 +1,4 @@
-"""``nerfloc render`` (``python -m nerfloc_core.render``): a dataset view, or a given pose, from a field checkpoint to a PNG.
+"""``nerfloc render`` (``python -m nerfloc_core.render``): a view of a field checkpoint to a PNG.
 
 ``nerfloc render --checkpoint field.pt --data-root DIR --dataset lego --view 0 --split test
 --n-pts 64 --out view.png`` renders test view 0 and prints its PSNR against the

@@ -65,7 +65,8 @@ def run(args) -> tuple[TrackResult, object, object]:
     dataset = load_trial_dataset(args.dataset, args.format, args.data_root, **dataset_options(args))
     field, _ = load_trial_field(args, dataset, args.device)
     sequence = load_sequence(args, field, dataset)
-    return track_sequence(config, field, dataset, sequence, motion, args.first_iterations, args.device), sequence, dataset
+    tracked = track_sequence(config, field, dataset, sequence, motion, args.first_iterations, args.device)
+    return tracked, sequence, dataset
 
 
 def number(value: float | None, digits: int = 2) -> str:
