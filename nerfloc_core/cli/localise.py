@@ -11,7 +11,6 @@ prints a summary and writes the result (``--json``) and a figure (``--figure``).
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 

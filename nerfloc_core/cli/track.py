@@ -15,7 +15,6 @@ a line per frame, writes every frame's pose (OpenGL and OpenCV axes), errors and
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 from pathlib import Path
