@@ -29,7 +29,6 @@ the rank agreement and the mean errors against those PSNRs.
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
@@ -40,7 +39,8 @@ import pandas as pd
 import yaml
 
 from nerfloc_core.localise import TEN_PERCENT
-from nerfloc_core.logs import add_flags, level_flags, log as logger, setup
+from nerfloc_core.logs import level_flags, log as logger, setup
+from orchestrator.cli import sensitivity_parser
 from orchestrator.grid import GridError
 from orchestrator.report.compare import QUANTITIES, paired
 from orchestrator.report.order import ordered
@@ -246,18 +246,7 @@ def report(plan: dict, results: Path) -> pd.DataFrame:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m orchestrator.sensitivity", description=__doc__.split("\n")[0])
-    parser.add_argument("plan", help="sensitivity YAML file (experiments/sensitivity.yaml)")
-    parser.add_argument("--only", nargs="+", help="run only these variants (the report covers every one with results)")
-    parser.add_argument("--report-only", action="store_true", help="launch nothing; rebuild the report")
-    parser.add_argument("--results", help="folder of the variants' results (default: the plan's results)")
-    parser.add_argument("--data-root", help="passed to orchestrator.launch")
-    parser.add_argument("--workers", help="passed to orchestrator.launch")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="passed to orchestrator.launch for every variant (e.g. n_poses=[45] to run one "
-                             "setting of the grid first: trial ids do not depend on the grid's other settings)")
-    add_flags(parser)
-    args = parser.parse_args(argv)
+    args = sensitivity_parser().parse_args(argv)
     setup(args)
     try:
         plan = load_plan(Path(args.plan))
