@@ -66,7 +66,7 @@ def measure_build(args) -> dict:
     """In this process (one build): per dataset, native and torch trials alternating."""
     import torch
 
-    from nerfloc_core import native
+    from nerfloc_core import backend, native
     from nerfloc_core.localise import TrialConfig, load_trial_dataset, run_trial
     from nerfloc_core.native import grid_render
 
@@ -77,7 +77,7 @@ def measure_build(args) -> dict:
     out = {"march": native.march(), "loaded": grid_render.loaded() is not None,
            "torch_isa": torch.backends.cpu.get_cpu_capability()}
     if out["loaded"]:
-        out["calibration"] = native.measured_choice("grid_render", grid_render.measure)
+        out["calibration"] = native.measured_choice("grid_render", backend.measure)
     for name in args.datasets:
         dataset = load_trial_dataset(name, data_root=args.data_root)
         field = random_field(name)

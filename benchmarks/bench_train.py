@@ -15,10 +15,12 @@ import time
 
 import torch
 
+from nerfloc_core.backend import render_backend
+from nerfloc_core.compositing import sample_depths
 from nerfloc_core.datasets import load_dataset
 from nerfloc_core.fields import load_field
 from nerfloc_core.rays import camera_rays
-from nerfloc_core.renderer import render_image, sample_depths
+from nerfloc_core.renderer import render_image
 from nerfloc_core.train import train_field
 from nerfloc_core.train_cli import parse_args
 
@@ -46,7 +48,7 @@ def field_speed(field, dataset, n_pts: int = 64) -> dict:
     depths = sample_depths(origins.new_full((n_rays,), camera.near), origins.new_full((n_rays,), camera.far), n_pts)
     points = (origins[:, None] + directions[:, None] * depths[..., None]).reshape(-1, 3)
     dirs = view_dirs[:, None].expand(-1, n_pts, 3).reshape(-1, 3)
-    chunk = field.chunk_points
+    chunk = render_backend(field, "cpu").chunk_points(field)
 
     def forward_only():
         for i in range(0, points.shape[0], chunk):

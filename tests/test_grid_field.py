@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from nerfloc_core.fields import CheckpointError, GridField, load_field, save_field
+from nerfloc_core.backend import grid_rgb_sigma_fn
 from nerfloc_core.fields.grid import colour_on_rays
 from nerfloc_core.fields.nerf_mlp import NeRFMLP
 
@@ -125,9 +126,10 @@ def test_bad_checkpoint_files_raise_errors_naming_the_file(tmp_path):
 
 
 def test_the_inference_path_matches_the_differentiable_one():
-    """Without grad, GridField reads density and features in one table lookup and the colour MLP's
-    direction term once per ray; with grad, grid_sample and the MLP on every point. They agree to
-    float rounding (1e-5 on colours in [0, 1], 1e-5 relative on densities)."""
+    """Without grad, the torch backend reads a grid's density and features in one table lookup and
+    the colour MLP's direction term once per ray; the field's forward runs grid_sample and the MLP
+    on every point. They agree to float rounding (1e-5 on colours in [0, 1], 1e-5 relative on
+    densities)."""
     field = random_field(resolution=(9, 7, 5))
     with torch.no_grad():
         for parameter in field.colour_mlp.parameters():
@@ -138,7 +140,7 @@ def test_the_inference_path_matches_the_differentiable_one():
     with torch.enable_grad():
         rgb, sigma = field(points, ray_dirs[rays])
     with torch.no_grad():
-        fast_rgb, fast_sigma = field.along_rays(points, rays, ray_dirs)
+        fast_rgb, fast_sigma = grid_rgb_sigma_fn(field)(points, rays, ray_dirs, None)
         plain_rgb, plain_sigma = field(points, ray_dirs[rays])
     assert torch.equal(fast_sigma > 0, sigma > 0) and (sigma > 0).sum() > 150
     assert torch.allclose(fast_sigma, sigma.detach(), rtol=1e-5, atol=1e-6)

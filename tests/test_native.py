@@ -13,12 +13,14 @@ import stat
 import pytest
 import torch
 
-from nerfloc_core import native
+from nerfloc_core import backend, native
+from nerfloc_core.backend import grid_rgb_sigma_fn, native_arrays, render_backend
+from nerfloc_core.compositing import render_samples
 from nerfloc_core.fields.grid import GridField
 from nerfloc_core.localise import TrialConfig, run_trial
 from nerfloc_core.native import grid_render
 from nerfloc_core.rays import image_pixels
-from nerfloc_core.renderer import render_chunk, render_pixels
+from nerfloc_core.renderer import render_pixels
 from tests.test_occupancy import COLOUR_TOLERANCE, scene, without_skipping  # noqa: F401 (scene: the fixture)
 
 pytestmark = pytest.mark.skipif(grid_render.loaded() is None,
@@ -32,6 +34,14 @@ MARCHES = ["native", "x86-64-v3", "x86-64-v2"] if X86 else ["native"]
 def kernel_on(monkeypatch):
     """The kernel runs in these tests wherever it builds (the choice under auto is tested apart)."""
     monkeypatch.setenv(native.NATIVE_ENV, "on")
+
+
+@pytest.fixture(autouse=True)
+def fresh_backends():
+    """Each test chooses its backends afresh (the choice holds the loaded kernel)."""
+    backend.choose_backend.cache_clear()
+    yield
+    backend.choose_backend.cache_clear()
 
 
 @pytest.fixture
@@ -66,7 +76,23 @@ def one_thread():
 
 
 def torch_path(monkeypatch):
-    monkeypatch.setattr(GridField, "rendered", lambda self, *args: None)
+    monkeypatch.setenv(native.NATIVE_ENV, "off")
+
+
+def rendered(field, origins, directions, view_dirs, depths, white_background):
+    """The native kernel's colours and evaluated samples of rays, or None where the field's
+    backend renders them with torch (not chosen, gradients on, sizes beyond the kernel's)."""
+    kernel = render_backend(field, "cpu").kernel
+    if kernel is None or torch.is_grad_enabled():
+        return None
+    return grid_render.render_rays(*native_arrays(field, view_dirs), origins, directions, depths, white_background,
+                                   function=kernel)
+
+
+def torch_rendered(field, origins, directions, view_dirs, depths, white_background):
+    """The torch backend's colours and evaluated samples of the same rays."""
+    return render_samples(grid_rgb_sigma_fn(field), origins, directions, view_dirs, depths, white_background,
+                          field.occupancy_grid())
 
 
 def random_field(n_features=12, hidden=32, resolution=(9, 7, 11), seed=0) -> GridField:
@@ -99,10 +125,8 @@ def test_native_rays_match_the_torch_path(n_pts, white_background, march):
     field = random_field()
     origins, directions, view_dirs, depths = random_rays(300, n_pts)
     with torch.no_grad():
-        colours, evaluated = field.rendered(origins, directions, view_dirs, depths, white_background)
-        field.rendered = lambda *args: None  # this instance only: the torch path
-        expected, expected_evaluated = render_chunk(field, origins, directions, view_dirs, depths, white_background,
-                                                    field.occupancy_grid())
+        colours, evaluated = rendered(field, origins, directions, view_dirs, depths, white_background)
+        expected, expected_evaluated = torch_rendered(field, origins, directions, view_dirs, depths, white_background)
     assert (colours - expected).abs().max() <= COLOUR_TOLERANCE
     assert colours.std() > 0.05  # (a render with structure, not a background)
     assert evaluated.sum() == pytest.approx(int(expected_evaluated.sum()), rel=1e-3)
@@ -134,23 +158,23 @@ def test_native_renders_and_localises_as_the_torch_path(scene, skipping, monkeyp
 def test_fields_beyond_the_kernels_sizes_take_the_torch_path():
     origins, directions, view_dirs, depths = random_rays(50, 16)
     with torch.no_grad():
-        assert random_field(hidden=30).rendered(origins, directions, view_dirs, depths, True) is None  # not a multiple of 4
-        assert random_field(n_features=16).rendered(origins, directions, view_dirs, depths, True) is None  # 17 > 16
-        assert random_field(n_features=5, hidden=8).rendered(origins, directions, view_dirs, depths, True) is not None
+        assert rendered(random_field(hidden=30), origins, directions, view_dirs, depths, True) is None  # not a multiple of 4
+        assert rendered(random_field(n_features=16), origins, directions, view_dirs, depths, True) is None  # 17 > 16
+        assert rendered(random_field(n_features=5, hidden=8), origins, directions, view_dirs, depths, True) is not None
 
 
 def test_gradients_and_the_setting_turn_it_off(monkeypatch):
     field = random_field()
     rays = random_rays(20, 16)
-    assert field.rendered(*rays, True) is None  # gradients on: training renders through autograd
+    assert rendered(field, *rays, True) is None  # gradients on: training renders through autograd
     with torch.no_grad():
         monkeypatch.setenv("NERFLOC_NATIVE", "off")
-        assert field.rendered(*rays, True) is None
+        assert rendered(field, *rays, True) is None
         monkeypatch.setenv("NERFLOC_NATIVE", "on")
-        assert field.rendered(*rays, True) is not None
+        assert rendered(field, *rays, True) is not None
         monkeypatch.setenv("NERFLOC_NATIVE", "maybe")
         with pytest.raises(ValueError, match=r"\$NERFLOC_NATIVE must be on, off or auto .*got 'maybe'"):
-            field.rendered(*rays, True)
+            rendered(field, *rays, True)
 
 
 def test_without_a_compiler_it_warns_once_and_the_torch_path_renders(monkeypatch, tmp_path):
@@ -159,11 +183,11 @@ def test_without_a_compiler_it_warns_once_and_the_torch_path_renders(monkeypatch
     native.library.cache_clear()
     try:
         with pytest.warns(RuntimeWarning, match="native kernel grid_render: no C compiler .*no-such-compiler"):
-            assert grid_render.kernel() is None
+            assert backend.native_kernel("on") is None
         field = random_field()
         origins, directions, view_dirs, depths = random_rays(40, 16)
         with torch.no_grad():
-            assert field.rendered(origins, directions, view_dirs, depths, True) is None  # no second warning
+            assert rendered(field, origins, directions, view_dirs, depths, True) is None  # no second warning
     finally:
         native.library.cache_clear()
 
@@ -196,7 +220,7 @@ def test_a_point_that_is_not_a_number_is_no_hit_and_no_crash():
     origins[1] = float("nan")
     directions[2, 0] = float("inf")
     with torch.no_grad():
-        colours, evaluated = field.rendered(origins, directions, view_dirs, depths, True)
+        colours, evaluated = rendered(field, origins, directions, view_dirs, depths, True)
     assert torch.equal(colours[1], torch.ones(3))  # nothing hit: the white background
     assert torch.isfinite(colours).all()
 
@@ -205,7 +229,7 @@ def test_a_double_precision_field_takes_the_torch_path():
     field = random_field().double()
     origins, directions, view_dirs, depths = (t.double() for t in random_rays(10, 16))
     with torch.no_grad():
-        assert field.rendered(origins, directions, view_dirs, depths, True) is None
+        assert rendered(field, origins, directions, view_dirs, depths, True) is None
 
 
 @pytest.mark.parametrize("raw, value", [("on", "on"), (" ON ", "on"), ("1", "on"), ("True", "on"), ("yes", "on"),
@@ -261,18 +285,19 @@ def test_a_record_from_another_torch_or_unreadable_is_measured_again(private_cac
 
 def test_under_auto_a_kernel_measured_slower_leaves_the_torch_path(private_cache, monkeypatch):
     monkeypatch.setenv(native.NATIVE_ENV, "auto")
-    monkeypatch.setattr(grid_render, "measure", lambda: (2.0, 1.0))
+    monkeypatch.setattr(backend, "measure", lambda: (2.0, 1.0))
     field = random_field()
     with torch.no_grad():
-        assert field.rendered(*random_rays(20, 16), True) is None
-        native.auto_choice.cache_clear()
+        assert rendered(field, *random_rays(20, 16), True) is None
+        native.auto_choice.cache_clear()  # a new process: measured again, the backend chosen again
+        backend.choose_backend.cache_clear()
         next(private_cache.glob("grid_render-*.choice.json")).unlink()
-        monkeypatch.setattr(grid_render, "measure", lambda: (1.0, 2.0))
-        assert field.rendered(*random_rays(20, 16), True) is not None
+        monkeypatch.setattr(backend, "measure", lambda: (1.0, 2.0))
+        assert rendered(field, *random_rays(20, 16), True) is not None
 
 
 def test_the_real_measurement_times_both_paths(private_cache):
-    native_seconds, torch_seconds = grid_render.measure(rounds=1)
+    native_seconds, torch_seconds = backend.measure(rounds=1)
     assert 0 < native_seconds < 5 and 0 < torch_seconds < 5
 
 

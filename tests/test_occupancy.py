@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from nerfloc_core.datasets import procedural
-from nerfloc_core.fields.base import Field
-from nerfloc_core.fields.grid import SKIPPING_CHUNK_POINTS, GridField, inverse_softplus
+from nerfloc_core.backend import CPU_CHUNK_POINTS, SKIPPING_CHUNK_POINTS, render_backend
+from nerfloc_core.fields.grid import GridField, inverse_softplus
 from nerfloc_core.localise import TrialConfig, run_trial, run_trials_batched
 from nerfloc_core.occupancy import OccupancyGrid
 from nerfloc_core.renderer import render_pixels
@@ -62,7 +62,7 @@ def test_skipping_renders_the_same_colours_with_fewer_evaluations(scene, monkeyp
 def test_render_chunks_are_larger_where_empty_space_is_skipped_with_the_same_colours(scene):
     dataset, field = scene
     skipping = field.occupancy_grid() is not None
-    assert field.chunk_points == (SKIPPING_CHUNK_POINTS if skipping else Field.chunk_points)
+    assert render_backend(field, "cpu").chunk_points(field) == (SKIPPING_CHUNK_POINTS if skipping else CPU_CHUNK_POINTS)
     poses, pixels = dataset.poses["test"][:3], image_pixels(dataset.camera)[::3]
     with torch.no_grad():  # as trials render
         default = render_pixels(field, dataset.camera, poses, pixels, n_pts=32)

@@ -20,17 +20,10 @@ from torch.nn import functional as F
 from nerfloc_core.compiling import compiled_when_it_pays
 from nerfloc_core.fields.base import Field
 from nerfloc_core.fields.nerf_mlp import dense
-from nerfloc_core.native import grid_render
 from nerfloc_core.occupancy import OccupancyGrid
 
 
 WORTH_SKIPPING = 0.9  # occupied share of the cells under which the renderer skips empty ones
-COLOUR_EVERYWHERE = 0.8  # share of samples with sigma > 0 above which colour is computed at all (no gather)
-# Samples per render chunk where empty space is skipped: 4x the default, so that each field call
-# still gets tens of thousands of points (lego evaluates 12 % of its samples); trials 1.14-1.36x
-# faster on lego, identical outcomes (BENCHMARKS.md, "The torch path"). Without skipping the default
-# stays best.
-SKIPPING_CHUNK_POINTS = 1 << 18
 
 
 def direction_encoding(dirs: torch.Tensor, n_freqs: int) -> torch.Tensor:
@@ -214,62 +207,11 @@ class GridField(Field):
         return self.colour(self.sample(self.features, coords), view_dirs)
 
     def forward(self, points: torch.Tensor, view_dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        if not torch.is_grad_enabled():
-            return self.along_rays(points, torch.arange(points.shape[0], device=points.device), view_dirs)
         coords = self.normalise(points)
         sigma = self.density_at(coords)
         occupied = (sigma > 0).nonzero()[:, 0]
         rgb = points.new_zeros(points.shape[0], 3)
         return rgb.index_copy(0, occupied, self.colour_at(coords[occupied], view_dirs[occupied])), sigma
-
-    def along_rays(self, points: torch.Tensor, rays: torch.Tensor, ray_dirs: torch.Tensor,
-                   samples_per_ray: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """rgb (m, 3), sigma (m,) at points (m, 3) on rays ``rays`` (m,) with unit view directions
-        ray_dirs (n_rays, 3). Without grad: density and features in one lookup
-        (:func:`density_and_features`, compiled where it pays: :mod:`nerfloc_core.compiling`), colour
-        only where sigma > 0 (or everywhere, when that is at least COLOUR_EVERYWHERE of the
-        samples: the others have weight 0 in any render, and gathering them costs more), the
-        view-direction part of the colour MLP once per ray (:func:`colour_on_rays`)."""
-        if torch.is_grad_enabled():
-            return self(points, ray_dirs[rays])
-        table, corners = self.inference_grids()[1:]
-        sigma, features = density_and_features(points, self.box(), table, corners, self.grid_shape(),
-                                               self.density_constants(), self.n_features)
-        first, second, last = self.colour_mlp[0], self.colour_mlp[2], self.colour_mlp[4]
-        mlp = (first.weight, first.bias, second.weight, second.bias, last.weight, last.bias, self.view_freqs)
-        occupied = sigma > 0
-        if int(occupied.sum()) >= COLOUR_EVERYWHERE * sigma.numel():  # sigma-0 samples carry weight 0 in any render
-            return colour_on_rays(features, rays, ray_dirs, *mlp, samples_per_ray), sigma
-        dense = occupied.nonzero()[:, 0]
-        rgb = points.new_zeros(points.shape[0], 3)
-        return rgb.index_copy_(0, dense, colour_on_rays(features[dense], rays[dense], ray_dirs, *mlp)), sigma
-
-    def rendered(self, origins: torch.Tensor, directions: torch.Tensor, view_dirs: torch.Tensor,
-                 depths: torch.Tensor, white_background: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
-        """Colours (n_rays, 3) and evaluated samples (n_rays,) of rays (n_rays, 3) at depths (n_rays,
-        n_pts), rendered in one native pass (:mod:`nerfloc_core.native.grid_render`: points, lookup,
-        colour MLP and compositing fused, samples outside the occupied cells skipped), or None where
-        it does not run: gradients, a GPU, ``NERFLOC_NATIVE=off`` (or ``auto`` on a CPU where the
-        kernel measured slower than the torch path), no C compiler, sizes beyond the kernel's."""
-        if torch.is_grad_enabled() or origins.device.type != "cpu":
-            return None
-        function = grid_render.kernel()
-        if function is None:
-            return None
-        return grid_render.render_rays(*self.native_inputs(view_dirs), origins, directions, depths, white_background,
-                                       function=function)
-
-    def native_inputs(self, view_dirs: torch.Tensor) -> tuple:
-        """The field's arguments of :func:`grid_render.render_rays` for rays with view directions
-        (n_rays, 3): table, shape, box, density constants, occupancy bits (or None), the colour
-        MLP's (first-layer feature columns, w2, b2, w3, b3) and the direction terms (n_rays, H)."""
-        occupancy, table = self.occupancy_grid(), self.inference_grids()[1]
-        first, second, last = self.colour_mlp[0], self.colour_mlp[2], self.colour_mlp[4]
-        c = self.n_features
-        mlp = (first.weight[:, :c], second.weight, second.bias, last.weight, last.bias)
-        ray_terms = direction_terms(view_dirs, first.weight, first.bias, c, self.view_freqs)
-        return (table, self.resolution, self.box(), self.density_constants(),
-                None if occupancy is None else occupancy.bits, mlp, ray_terms)
 
     def box(self) -> torch.Tensor:
         """(2, 3): bbox_min, bbox_max."""
@@ -283,11 +225,6 @@ class GridField(Field):
         """(3,): density_scale, density_shift, min_sigma, as a tensor, so that one compiled kernel
         serves every field."""
         return self.bbox_min.new_tensor([self.density_scale, self.density_shift, self.min_sigma])
-
-    @property
-    def chunk_points(self) -> int:
-        """Samples per render chunk: SKIPPING_CHUNK_POINTS where empty space is skipped, else the default."""
-        return SKIPPING_CHUNK_POINTS if self.occupancy_grid() is not None else Field.chunk_points
 
     def occupancy_grid(self) -> OccupancyGrid | None:
         """The cells (between grid vertices) where sigma can be non-zero, grown by one cell; None

@@ -30,6 +30,8 @@ FUSED_CPU = (torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, 
 
 
 PRECISIONS = ("auto", "fp32", "bf16")
+PACKED_ROWS = 4096  # rows a call the packed weights are laid out for, and the samples of a CPU render
+# chunk (measured best on CPU with packed weights among 2k-16k, benchmarks/bench_renderer.py)
 
 
 CPU_HIDE_ENV = "NERFLOC_CPU_HIDE"  # e.g. "amx,avx512": CPU features reported absent (to test other CPUs' paths)
@@ -120,7 +122,6 @@ class NeRFMLP(Field):
     """nerf-pytorch's NeRF network: forward(points (n, 3), view_dirs (n, 3)) -> (rgb (n, 3), sigma (n,))."""
 
     field_type = "nerf_mlp"
-    chunk_points = 4096  # measured best on CPU with packed weights among 2k-16k (benchmarks/bench_renderer.py)
     precision = "auto"  # inference precision, one of PRECISIONS; see inference_dtype
     BF16_MIN_PSNR = 40.0  # dB of bf16 against fp32 (colour and alpha on probe points) for "auto" to take bf16
 
@@ -248,7 +249,7 @@ class NeRFMLP(Field):
         if getattr(self, "_packed_key", None) != key:
             weights = self.layer_weights(dtype)
             count = self.depth + 1
-            self._packed = [(pack_weight(w, self.chunk_points), b.detach()) for w, b in weights[:count]]
+            self._packed = [(pack_weight(w, PACKED_ROWS), b.detach()) for w, b in weights[:count]]
             self._packed += [w.detach() if not isinstance(w, tuple) else tuple(t.detach() for t in w)
                              for w in weights[count:]]
             self._packed_key = key

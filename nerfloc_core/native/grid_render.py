@@ -32,65 +32,15 @@ def loaded():
     return function
 
 
-def kernel():
-    """The ``render_rays`` function where it should run here (:func:`nerfloc_core.native.use_native`:
-    ``NERFLOC_NATIVE`` on, or auto and :func:`measure` found it faster on this CPU), else None."""
-    if native.setting() == "off":
-        return None
-    function = loaded()
-    return function if function is not None and native.use_native("grid_render", measure) else None
-
-
-def measure(rounds: int = 5) -> tuple[float, float]:
-    """CPU seconds (native, torch) of the fastest of ``rounds`` alternating renders, on one thread, of
-    2,048 rays x 16 samples through a random grid field of a forward-facing scene's kind: a 38 MB
-    table (96 x 96 x 64 vertices, 12 features, 32 hidden units), no empty space to skip. That is
-    where the kernel gains least (its time is the table's cache misses), so the kernel runs only
-    where it beats torch there. About 1-2 s, most of it making the field."""
-    import time
-
-    from nerfloc_core.fields.grid import GridField
-    from nerfloc_core.renderer import render_chunk
-
-    generator = torch.Generator().manual_seed(0)
-    field = GridField([-1.0, -1.0, -1.0], [1.0, 1.0, 1.0], (96, 96, 64))
-    with torch.no_grad():
-        field.density.copy_(torch.randn(field.density.shape, generator=generator) * 2.0 - 2.0)
-        field.features.copy_(torch.randn(field.features.shape, generator=generator))
-        for layer in (field.colour_mlp[0], field.colour_mlp[2], field.colour_mlp[4]):
-            layer.weight.copy_(torch.randn(layer.weight.shape, generator=generator) * 0.3)
-    origins = torch.rand(2048, 3, generator=generator) * 1.6 - 0.8 - torch.tensor([0.0, 0.0, 1.5])
-    directions = torch.nn.functional.normalize(torch.randn(2048, 3, generator=generator) * 0.3
-                                               + torch.tensor([0.0, 0.0, 1.0]), dim=-1)
-    depths = torch.linspace(0.5, 3.0, 16).expand(2048, 16).contiguous()
-    inputs = field.native_inputs(directions)
-    field.rendered = lambda *args: None  # this instance only: render_chunk takes the torch path
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    native_seconds, torch_seconds = [], []
-    try:
-        with torch.no_grad():
-            for _ in range(rounds + 1):  # the first round warms both up
-                start = time.thread_time()
-                render_rays(*inputs, origins, directions, depths, True, function=loaded())
-                native_seconds.append(time.thread_time() - start)
-                start = time.thread_time()
-                render_chunk(field, origins, directions, directions, depths, True, field.occupancy_grid())
-                torch_seconds.append(time.thread_time() - start)
-    finally:
-        torch.set_num_threads(threads)
-    return min(native_seconds[1:]), min(torch_seconds[1:])
-
-
 def render_rays(table: torch.Tensor, shape: list[int], box: torch.Tensor, density: torch.Tensor,
                 occupied: torch.Tensor | None, mlp: tuple[torch.Tensor, ...], ray_terms: torch.Tensor,
                 origins: torch.Tensor, directions: torch.Tensor, depths: torch.Tensor, white_background: bool,
                 function=None) -> tuple[torch.Tensor, torch.Tensor] | None:
     """Colours (n_rays, 3) and evaluated samples (n_rays,) long of rays origins, directions
-    (n_rays, 3) at depths (n_rays, n_pts), or None where the kernel does not run here (:func:`kernel`;
-    ``function``, the loaded kernel, skips that choice) or where the field's sizes are not the
-    kernel's (a float32 table; at least 3 and at most 15 features; at most 128 hidden units, a
-    multiple of 4).
+    (n_rays, 3) at depths (n_rays, n_pts) through ``function`` (default: :func:`loaded`), or None
+    where the kernel cannot be built here or where the field's sizes are not the kernel's (a
+    float32 table; at least 3 and at most 15 features; at most 128 hidden units, a multiple of 4).
+    Whether it should run is :mod:`nerfloc_core.backend`'s choice.
 
     table: (vertices, width) density then features; shape: vertices along x, y, z; box: (2, 3)
     corners; density: (3,) scale, shift, min_sigma; occupied: the (nz-1, ny-1, nx-1) cells' bits
@@ -98,7 +48,7 @@ def render_rays(table: torch.Tensor, shape: list[int], box: torch.Tensor, densit
     feature columns, w2, b2, w3, b3; ray_terms: (n_rays, H) the first layer's direction term and
     bias per ray.
     """
-    function = function or kernel()
+    function = function or loaded()
     if function is None or table.dtype != torch.float32 or not table.is_contiguous():
         return None
     f32 = [t.detach().to(torch.float32).contiguous() for t in (origins, directions, depths, ray_terms, *mlp)]
