@@ -4,7 +4,8 @@ nerf-pytorch's coarse pass with ``perturb=0``, ``raw_noise_std=0``, ``N_importan
 ``t_i = near + (far - near) * i / (N_pts - 1)``, spacings ``delta_i = (t_{i+1} - t_i) * |d|`` with
 a last spacing of 1e10, ``alpha_i = 1 - exp(-sigma_i delta_i)``, weights
 ``w_i = alpha_i * prod_{j<i} (1 - alpha_j + 1e-10)``, colour ``sum_i w_i c_i`` plus ``1 - sum_i w_i``
-on a white background. :func:`render_samples` renders a chunk of rays through a field's
+on a white background. :mod:`nerfloc_core.marching` composites its packed samples with the same
+:func:`opacity` and :func:`transmittance`. :func:`render_samples` renders a chunk of rays through a field's
 ``rgb_sigma_fn`` (as nerfacc's ``rendering`` does); ``native/grid_render.c`` computes the same sums.
 """
 
@@ -28,13 +29,20 @@ def sample_depths(near: torch.Tensor, far: torch.Tensor, n_pts: int) -> torch.Te
     return near[:, None] * (1.0 - t) + far[:, None] * t
 
 
+def opacity(optical_depth: torch.Tensor) -> torch.Tensor:
+    """``alpha = 1 - exp(-sigma * delta)`` of optical depths ``sigma * delta`` (any shape)."""
+    return 1.0 - torch.exp(-optical_depth)
+
+
+def transmittance(alpha: torch.Tensor) -> torch.Tensor:
+    """(n_rays, n_pts + 1) ``T_i = prod_{j<i} (1 - alpha_j + 1e-10)`` of opacities alpha (n_rays,
+    n_pts); the last column is what is left after every sample."""
+    return torch.cumprod(torch.cat([torch.ones_like(alpha[:, :1]), 1.0 - alpha + 1e-10], dim=-1), dim=-1)
+
+
 def alpha_weights(alpha: torch.Tensor) -> torch.Tensor:
-    """(n_rays, n_pts) weights ``w_i = alpha_i * prod_{j<i} (1 - alpha_j + 1e-10)`` of opacities
-    alpha (n_rays, n_pts): the one compositing formula."""
-    transmittance = torch.cumprod(
-        torch.cat([torch.ones_like(alpha[:, :1]), 1.0 - alpha + 1e-10], dim=-1), dim=-1
-    )[:, :-1]
-    return alpha * transmittance
+    """(n_rays, n_pts) weights ``w_i = alpha_i T_i`` of opacities alpha (n_rays, n_pts)."""
+    return alpha * transmittance(alpha)[:, :-1]
 
 
 def composite(rgb: torch.Tensor, sigma: torch.Tensor, depths: torch.Tensor, ray_norms: torch.Tensor,
@@ -45,7 +53,7 @@ def composite(rgb: torch.Tensor, sigma: torch.Tensor, depths: torch.Tensor, ray_
     lengths of the (unnormalised) ray directions. Returns (n_rays, 3).
     """
     deltas = torch.cat([depths[:, 1:] - depths[:, :-1], depths.new_full((depths.shape[0], 1), 1e10)], dim=-1)
-    weights = alpha_weights(1.0 - torch.exp(-sigma * deltas * ray_norms[:, None]))
+    weights = alpha_weights(opacity(sigma * deltas * ray_norms[:, None]))
     colour = (weights[..., None] * rgb).sum(dim=-2)
     if white_background:
         colour = colour + (1.0 - weights.sum(dim=-1, keepdim=True))

@@ -3,8 +3,8 @@
 The first functions are pure (tensors in, tensors out), in nerfacc's style: samples are a packed
 list of ``m`` (ray, sample) index pairs over ``n`` rays with at most ``n_samples`` samples each.
 :func:`render_marched` composes them with a :class:`~nerfloc_core.fields.grid.GridField`, with the
-same quadrature as :mod:`nerfloc_core.renderer` (``alpha = 1 - exp(-sigma * delta)``, the last
-sample at ``far`` taking the transmittance left).
+same quadrature as the renderer (:mod:`nerfloc_core.compositing`: ``alpha = 1 - exp(-sigma * delta)``,
+``T_i = prod_{j<i} (1 - alpha_j + 1e-10)``, the last sample at ``far`` taking the transmittance left).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import math
 
 import torch
 
+from nerfloc_core.compositing import opacity, transmittance
 from nerfloc_core.fields.grid import GridField
 from nerfloc_core.rays import Rays
 from nerfloc_core.scene import Camera
@@ -60,33 +61,22 @@ def march(origins: torch.Tensor, directions: torch.Tensor, box_min: torch.Tensor
     return ray_idx, sample_idx, points, n_samples
 
 
-def transmittance(optical_depth: torch.Tensor, ray_idx: torch.Tensor, sample_idx: torch.Tensor, n_rays: int,
-                  n_samples: int) -> torch.Tensor:
-    """``T_i = exp(-sum_{j<i} sigma_j delta_j)`` at each sample of its ray.
-
-    optical_depth: (m,) ``sigma * delta`` of the samples ``(ray_idx, sample_idx)`` (m,), indices
-    below (n_rays, n_samples). Returns (m,).
-
-    >>> transmittance(torch.tensor([1., 1., 2.]), torch.tensor([0, 0, 1]), torch.tensor([0, 1, 0]), 2, 2).tolist()
-    [1.0, 0.3678794503211975, 1.0]
-    """
-    padded = torch.zeros(n_rays, n_samples, dtype=optical_depth.dtype)
-    padded = padded.index_put((ray_idx, sample_idx), optical_depth)
-    before = torch.cumsum(padded, dim=1) - padded
-    return torch.exp(-before[ray_idx, sample_idx])
-
-
 def render_weights(sigma: torch.Tensor, step_len: float, ray_idx: torch.Tensor, sample_idx: torch.Tensor,
-                   n_rays: int, n_samples: int) -> torch.Tensor:
-    """``w_i = (1 - exp(-sigma_i delta)) T_i`` of samples spaced ``delta`` = step_len apart.
+                   n_rays: int, n_samples: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Weights ``w_i = alpha_i T_i`` (m,) of samples spaced ``delta`` = step_len apart, and the
+    transmittance left after each ray's samples (n_rays,): the renderer's formula
+    (:func:`nerfloc_core.compositing.transmittance`) on the samples laid out per ray.
 
-    sigma: (m,) densities at the samples ``(ray_idx, sample_idx)`` (m,). Returns (m,).
+    sigma: (m,) densities at the samples ``(ray_idx, sample_idx)`` (m,), indices below (n_rays, n_samples).
 
-    >>> w = render_weights(torch.tensor([1e9, 1.]), 1., torch.tensor([0, 0]), torch.tensor([0, 1]), 1, 2)
-    >>> w.tolist()
-    [1.0, 0.0]
+    >>> w, left = render_weights(torch.tensor([1., 0.5]), 1., torch.tensor([0, 0]), torch.tensor([0, 1]), 1, 2)
+    >>> [round(v, 4) for v in w.tolist()], [round(v, 4) for v in left.tolist()]
+    ([0.6321, 0.1447], [0.2231])
     """
-    return -torch.expm1(-sigma * step_len) * transmittance(sigma * step_len, ray_idx, sample_idx, n_rays, n_samples)
+    alpha = opacity(sigma * step_len)
+    padded = alpha.new_zeros(n_rays, n_samples).index_put((ray_idx, sample_idx), alpha)
+    left = transmittance(padded)
+    return alpha * left[ray_idx, sample_idx], left[:, -1]
 
 
 def accumulate(values: torch.Tensor, ray_idx: torch.Tensor, n_rays: int) -> torch.Tensor:
@@ -113,30 +103,30 @@ def render_marched(field: GridField, camera: Camera, rays: Rays, step_voxels: fl
     coords = field.normalise(points)
     with torch.no_grad():
         sigma = field.density_at(coords)
-        keep = (render_weights(sigma, step_len, ray_idx, sample_idx, len(rays), n_samples)
+        keep = (render_weights(sigma, step_len, ray_idx, sample_idx, len(rays), n_samples)[0]
                 > weight_threshold).nonzero()[:, 0]
     ray_idx, sample_idx, coords = ray_idx[keep], sample_idx[keep], coords[keep]
     sigma = field.density_at(coords) if torch.is_grad_enabled() else sigma[keep]
     rgb = field.colour_at(coords, rays.view_dirs[ray_idx])
-    weight = render_weights(sigma, step_len, ray_idx, sample_idx, len(rays), n_samples)
+    weight, left = render_weights(sigma, step_len, ray_idx, sample_idx, len(rays), n_samples)
     colour = accumulate(weight[:, None] * rgb, ray_idx, len(rays))
     far_coords = field.normalise(rays.origins + camera.far * rays.directions)  # the renderer's last sample
-    far_weight = last_sample_weight(field, far_coords, accumulate(sigma * step_len, ray_idx, len(rays)))
+    far_weight = last_sample_weight(field, far_coords, left)
     colour = colour + far_weight[:, None] * far_colour(field, far_coords, rays.view_dirs, far_weight)
     if camera.white_background:
         colour = colour + (1.0 - (accumulate(weight, ray_idx, len(rays)) + far_weight))[:, None]
     return colour
 
 
-def last_sample_weight(field: GridField, far_coords: torch.Tensor, optical_depth: torch.Tensor) -> torch.Tensor:
+def last_sample_weight(field: GridField, far_coords: torch.Tensor, left: torch.Tensor) -> torch.Tensor:
     """(n,) weight of the renderer's last sample, at ``far`` (box coords (n, 3)): its spacing is 1e10,
-    so it takes all the transmittance left (``exp(-optical_depth)``, optical_depth (n,)) wherever
+    so it takes all the transmittance left (``left``, (n,)) wherever
     the field has density there. Outside the field's box (object scenes) it is 0; in NDC the box
     reaches the far plane, so what a forward-facing ray sees beyond every sample is the colour
     there, in training as in :mod:`nerfloc_core.renderer`."""
     with torch.no_grad():
         opaque = (field.density_at(far_coords) > 0).float()
-    return opaque * torch.exp(-optical_depth)
+    return opaque * left
 
 
 def far_colour(field: GridField, far_coords: torch.Tensor, view_dirs: torch.Tensor, far_weight: torch.Tensor

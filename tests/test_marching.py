@@ -10,6 +10,7 @@ import torch
 
 import nerfloc_core.marching as marching
 import nerfloc_core.metrics as metrics
+from nerfloc_core.compositing import alpha_weights, opacity
 from nerfloc_core.datasets.procedural import camera_poses, procedural_camera
 from nerfloc_core.fields.grid import GridField
 from nerfloc_core.rays import image_pixels, pixel_rays, project_points
@@ -24,9 +25,18 @@ def test_docstring_examples_hold(module):
 def test_weights_sum_to_one_minus_the_transmittance_left():
     sigma = torch.tensor([0.5, 2.0, 1.0, 3.0, 0.25])
     ray_idx, sample_idx = torch.tensor([0, 0, 0, 1, 1]), torch.tensor([0, 1, 2, 0, 1])
-    weights = marching.render_weights(sigma, 0.1, ray_idx, sample_idx, 2, 3)
-    left = torch.exp(-marching.accumulate(sigma * 0.1, ray_idx, 2))
+    weights, left = marching.render_weights(sigma, 0.1, ray_idx, sample_idx, 2, 3)
+    assert torch.allclose(left, torch.exp(-marching.accumulate(sigma * 0.1, ray_idx, 2)))
     assert torch.allclose(marching.accumulate(weights, ray_idx, 2) + left, torch.ones(2))
+
+
+def test_marching_weights_are_the_renderers():
+    """The packed samples of a ray get the weights composite's formula gives them laid out densely."""
+    sigma = torch.tensor([0.5, 2.0, 1.0, 3.0, 0.25])
+    ray_idx, sample_idx = torch.tensor([0, 0, 0, 1, 1]), torch.tensor([0, 2, 3, 1, 3])
+    weights, _ = marching.render_weights(sigma, 0.1, ray_idx, sample_idx, 2, 4)
+    dense = torch.zeros(2, 4).index_put((ray_idx, sample_idx), opacity(sigma * 0.1))
+    assert torch.equal(weights, alpha_weights(dense)[ray_idx, sample_idx])
 
 
 def test_march_keeps_samples_inside_the_box_at_the_step():
