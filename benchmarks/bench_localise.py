@@ -25,7 +25,7 @@ import time
 import torch
 
 from nerfloc_core.localise import TrialConfig, load_trial_dataset, run_trial, run_trials_batched
-from nerfloc_core.samplers import SAMPLERS
+from nerfloc_core.localise.samplers import SAMPLERS
 from orchestrator.report.order import PAPER_ORDER
 
 

@@ -66,9 +66,9 @@ def measure_build(args) -> dict:
     """In this process (one build): per dataset, native and torch trials alternating."""
     import torch
 
-    from nerfloc_core import backend, native
+    from nerfloc_core.render import backend, native
     from nerfloc_core.localise import TrialConfig, load_trial_dataset, run_trial
-    from nerfloc_core.native import grid_render
+    from nerfloc_core.render.native import grid_render
 
     torch.set_num_threads(1)
     if args.source:  # another version of the kernel, built and cached as its own

@@ -19,7 +19,7 @@ import torch
 
 from nerfloc_core.datasets.procedural import camera_poses, procedural_camera
 from nerfloc_core.fields.nerf_mlp import NeRFMLP, cpu_has_amx
-from nerfloc_core.renderer import render_pixels
+from nerfloc_core.render.renderer import render_pixels
 
 MLP_FLOP_PER_POINT = 1.187e6
 

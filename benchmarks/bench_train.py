@@ -15,12 +15,12 @@ import time
 
 import torch
 
-from nerfloc_core.backend import render_backend
-from nerfloc_core.compositing import sample_depths
+from nerfloc_core.render.backend import render_backend
+from nerfloc_core.render.compositing import sample_depths
 from nerfloc_core.datasets import load_dataset
 from nerfloc_core.fields import load_field
-from nerfloc_core.rays import camera_rays
-from nerfloc_core.renderer import render_image
+from nerfloc_core.render.rays import camera_rays
+from nerfloc_core.render.renderer import render_image
 from nerfloc_core.train import train_field
 from nerfloc_core.train_cli import parse_args
 

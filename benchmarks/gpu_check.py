@@ -29,7 +29,7 @@ import torch
 
 from nerfloc_core.datasets.procedural import camera_poses, procedural_camera
 from nerfloc_core.fields.nerf_mlp import NeRFMLP, load_nerf_pytorch
-from nerfloc_core.renderer import render_pixels
+from nerfloc_core.render.renderer import render_pixels
 from orchestrator.grid import expand, load_grid
 
 PRECISIONS = ("fp32", "tf32", "bf16")

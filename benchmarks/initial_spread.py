@@ -20,7 +20,7 @@ import argparse
 import numpy as np
 
 from nerfloc_core.localise import QUERY_SPLIT, TrialConfig, load_trial_dataset, particle_search, trial_generators
-from nerfloc_core.metrics import pose_errors
+from nerfloc_core.localise.metrics import pose_errors
 
 
 def main() -> None:

@@ -29,25 +29,25 @@ from nerfloc_core.localise import TrialConfig, load_trial_dataset, run_trial
 
 # (module, attribute, stage); a method is "module:Class.method".
 STAGES = [
-    ("nerfloc_core.renderer", "pixel_rays", "pixel rays"),
-    ("nerfloc_core.renderer", "render_space", "render space (NDC)"),
-    ("nerfloc_core.compositing", "render_samples", "sample points, scatter"),
-    ("nerfloc_core.compositing", "sample_depths", "sample points, scatter"),
-    ("nerfloc_core.compositing", "composite", "compositing"),
-    ("nerfloc_core.native.grid_render", "render_rays", "field: native render (points, lookup, MLP, compositing)"),
+    ("nerfloc_core.render.renderer", "pixel_rays", "pixel rays"),
+    ("nerfloc_core.render.renderer", "render_space", "render space (NDC)"),
+    ("nerfloc_core.render.compositing", "render_samples", "sample points, scatter"),
+    ("nerfloc_core.render.compositing", "sample_depths", "sample points, scatter"),
+    ("nerfloc_core.render.compositing", "composite", "compositing"),
+    ("nerfloc_core.render.native.grid_render", "render_rays", "field: native render (points, lookup, MLP, compositing)"),
     ("nerfloc_core.fields.grid", "GridField.forward", "field: masks and scatter"),
     ("nerfloc_core.fields.grid", "density_and_features", "field: density + features lookup"),
     ("nerfloc_core.fields.grid", "colour_on_rays", "field: colour MLP"),
     ("nerfloc_core.fields.grid", "GridField.colour", "field: colour MLP"),
     ("nerfloc_core.fields.grid", "GridField.sample", "field: grid_sample lookup"),
-    ("nerfloc_core.occupancy", "OccupancyGrid.samples", "occupancy test"),
+    ("nerfloc_core.render.occupancy", "OccupancyGrid.samples", "occupancy test"),
     ("nerfloc_core.fields.nerf_mlp", "NeRFMLP.forward", "field: NeRF MLP"),
-    ("nerfloc_core.localise", "average_error", "likelihood"),
-    ("nerfloc_core.localise", "likelihood_weights", "likelihood"),
-    ("nerfloc_core.localise", "cem", "resampler"),
-    ("nerfloc_core.localise", "pick_and_perturb", "resampler"),
-    ("nerfloc_core.localise", "make_sampler", "pixel sampler"),
-    ("nerfloc_core.localise", "iteration_record", "metrics"),
+    ("nerfloc_core.localise.algorithm", "average_error", "likelihood"),
+    ("nerfloc_core.localise.algorithm", "likelihood_weights", "likelihood"),
+    ("nerfloc_core.localise.algorithm", "cem", "resampler"),
+    ("nerfloc_core.localise.algorithm", "pick_and_perturb", "resampler"),
+    ("nerfloc_core.localise.algorithm", "make_sampler", "pixel sampler"),
+    ("nerfloc_core.localise.algorithm", "iteration_record", "metrics"),
 ]
 
 

@@ -22,7 +22,7 @@ SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 # torch's compiler stack does not import). The base image's tag fixes the Ubuntu release; apt package
 # versions within a release change only by security updates, so they are not pinned here. g++ (and
 # the gcc it brings) and the Python headers: CPU workers build the grid field's native kernel
-# (nerfloc_core/native) and the torch path's torch.compile kernels (nerfloc_core/compiling.py);
+# (nerfloc_core/render/native) and the torch path's torch.compile kernels (nerfloc_core/render/compiling.py);
 # without a compiler they warn and run the torch path eagerly.
 # hadolint ignore=DL3008
 RUN apt-get update \

@@ -21,7 +21,7 @@ COMMANDS = {
     "track": ("nerfloc_core.track_cli", "track a moving camera: a sequence of frames, each from the last estimate"),
     "localise": ("nerfloc_core.localise_cli", "run one localisation trial (Algorithm 1), or localise a photo"),
     "train": ("nerfloc_core.train_cli", "train a radiance field on a dataset"),
-    "render": ("nerfloc_core.render", "render a test view of a trained field and print its PSNR"),
+    "render": ("nerfloc_core.render_cli", "render a test view of a trained field and print its PSNR"),
 }
 
 

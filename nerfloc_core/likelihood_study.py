@@ -26,11 +26,11 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from nerfloc_core.fields.base import Field
-from nerfloc_core.likelihood import average_error, weights
+from nerfloc_core.localise.likelihood import average_error, weights
 from nerfloc_core.localise import QUERY_SPLIT, field_device, load_trial_dataset
 from nerfloc_core.localise_cli import load_trial_field
-from nerfloc_core.renderer import render_pixels
-from nerfloc_core.samplers import SAMPLERS, make_sampler
+from nerfloc_core.render.renderer import render_pixels
+from nerfloc_core.localise.samplers import SAMPLERS, make_sampler
 from nerfloc_core.scene import SceneDataset
 
 AXES = {"x": 0, "y": 1, "z": 2}

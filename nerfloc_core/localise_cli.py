@@ -23,7 +23,7 @@ from nerfloc_core.fields.base import Field
 from nerfloc_core.logs import add_flags, log as logger, setup
 from nerfloc_core.localise import (MODES, QUERY_SPLIT, RESAMPLER_SETTINGS, TEN_PERCENT, TrialConfig, TrialResult, describe,
                                    field_device, load_trial_dataset, run_trial)
-from nerfloc_core.samplers import SAMPLERS
+from nerfloc_core.localise.samplers import SAMPLERS
 from nerfloc_core.scene import SceneDataset
 
 
@@ -66,7 +66,7 @@ def save_figure(result: TrialResult, field: Field, dataset: SceneDataset, path: 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from nerfloc_core.renderer import render_image
+    from nerfloc_core.render.renderer import render_image
 
     observed = dataset.split(QUERY_SPLIT)[0][result.query_view].numpy()
     best = torch.tensor(result.top_poses[0], dtype=torch.float32, device=field_device(field))

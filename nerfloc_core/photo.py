@@ -31,7 +31,7 @@ import torch
 from nerfloc_core.datasets.images import composite_on_white, read_image
 from nerfloc_core.fields.base import Field
 from nerfloc_core.localise import QUERY_SPLIT, TrialConfig, TrialResult, field_device, run_trial
-from nerfloc_core.metrics import PoseErrors, pose_errors
+from nerfloc_core.localise.metrics import PoseErrors, pose_errors
 from nerfloc_core.scene import Camera, SceneDataset
 
 OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])  # camera axes: flip y and z
@@ -161,7 +161,7 @@ def save_photo_figure(found: PhotoEstimate, field: Field, scene: SceneDataset, n
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from nerfloc_core.renderer import render_image
+    from nerfloc_core.render.renderer import render_image
 
     observed = scene.images[QUERY_SPLIT][0].numpy()
     pose = torch.tensor(found.pose_opengl, dtype=torch.float32, device=field_device(field))

@@ -25,7 +25,7 @@ from pydantic import ValidationError
 
 from nerfloc_core.localise import MODES, RESAMPLER_SETTINGS, TrialConfig, describe, load_trial_dataset
 from nerfloc_core.localise_cli import load_trial_field
-from nerfloc_core.samplers import SAMPLERS
+from nerfloc_core.localise.samplers import SAMPLERS
 from nerfloc_core.track import (LOST_PCT, MotionModel, TrackResult, folder_sequence, path_sequence, track_sequence,
                                 view_sequence)
 

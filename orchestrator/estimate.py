@@ -103,11 +103,11 @@ def calibration_device(num_gpus: float) -> str:
 
 def cost_from_calibration(trials: list[TrialSpec], field, dataset) -> TrialCost:
     """Time the calibration trials now, one thread (after one warm-up trial of the smallest), with
-    the kernels a worker runs after its first trials (:func:`nerfloc_core.compiling.steady_state`:
+    the kernels a worker runs after its first trials (:func:`nerfloc_core.render.compiling.steady_state`:
     compiled, the warm-up pays the compile)."""
     import torch
 
-    from nerfloc_core.compiling import steady_state
+    from nerfloc_core.render.compiling import steady_state
     from nerfloc_core.localise import run_trial
     from orchestrator.runner import query_views
 
@@ -174,7 +174,7 @@ def keep_running(scene: dict, trials: list[dict], ready) -> None:
     a worker's, saying ``ready`` after the first (or when it fails, so that nobody waits for it)."""
     import torch
 
-    from nerfloc_core.compiling import steady_state
+    from nerfloc_core.render.compiling import steady_state
     from nerfloc_core.localise import TrialConfig, run_trial
     from orchestrator.runner import load_scene_dataset, load_scene_field
 

@@ -43,8 +43,8 @@ from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, ValidationEr
                       model_serializer, model_validator)
 
 from nerfloc_core.localise import MODES, OBJECT_ONLY_RESAMPLERS, RESAMPLER_SETTINGS, TrialConfig, describe
-from nerfloc_core.samplers import SAMPLERS as SAMPLER_REGISTRY
-from nerfloc_core.samplers import sampler_settings
+from nerfloc_core.localise.samplers import SAMPLERS as SAMPLER_REGISTRY
+from nerfloc_core.localise.samplers import sampler_settings
 from nerfloc_core.train import TrainConfig
 
 SAMPLERS = tuple(SAMPLER_REGISTRY)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import yaml
 
-from nerfloc_core import native
+from nerfloc_core.render import native
 from nerfloc_core.logs import add_flags, level_flags, log as logger, setup
 from orchestrator.estimate import (MAX_BUSY, busy_cores, calibration_device, calibration_trials, cost_from_calibration,
                                    estimate_lines)
@@ -171,8 +171,8 @@ def points_per_second(grid: Grid, dataset: DatasetSpec) -> float | None:
     now by rendering 4096 rays x 64 points (None when there is no field to time)."""
     import torch
 
-    from nerfloc_core.compiling import steady_state
-    from nerfloc_core.renderer import render_rays
+    from nerfloc_core.render.compiling import steady_state
+    from nerfloc_core.render.renderer import render_rays
     from nerfloc_core.scene import Camera
 
     field = timing_field(grid, dataset)

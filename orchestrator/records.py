@@ -45,7 +45,7 @@ class Column:
 
 STRING, INT, FLOAT = pa.string(), pa.int64(), pa.float64()
 NULL = object()  # a params column's default that reads as null where a trial's params lack the setting
-# Section 5.1's errors (nerfloc_core.metrics.PoseErrors): of the final estimate, and of each iteration's
+# Section 5.1's errors (nerfloc_core.localise.metrics.PoseErrors): of the final estimate, and of each iteration's
 POSE_ERRORS = tuple(Column(name, FLOAT, "result", "metric")
                     for name in ("error_pct", "translation_error_pct", "rotation_error_pct", "rotation_error_deg"))
 

@@ -8,11 +8,11 @@ import warnings
 import pytest
 import torch
 
-from nerfloc_core import compiling
-from nerfloc_core.compiling import compiled_when_it_pays, steady_state
+from nerfloc_core.render import compiling
+from nerfloc_core.render.compiling import compiled_when_it_pays, steady_state
 from nerfloc_core.localise import TrialConfig, run_trial
-from nerfloc_core.renderer import render_pixels
-from nerfloc_core.rays import image_pixels
+from nerfloc_core.render.renderer import render_pixels
+from nerfloc_core.render.rays import image_pixels
 from nerfloc_core.fields.grid import density_and_features
 from tests.test_occupancy import COLOUR_TOLERANCE, scene, without_skipping  # noqa: F401 (scene: the fixture)
 

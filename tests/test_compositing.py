@@ -6,10 +6,10 @@ from __future__ import annotations
 import pytest
 import torch
 
-from nerfloc_core.backend import native_arrays
-from nerfloc_core.compositing import composite, sample_depths
+from nerfloc_core.render.backend import native_arrays
+from nerfloc_core.render.compositing import composite, sample_depths
 from nerfloc_core.fields.grid import GridField
-from nerfloc_core.native import grid_render
+from nerfloc_core.render.native import grid_render
 
 pytestmark = pytest.mark.skipif(grid_render.loaded() is None, reason="the native kernel cannot be built here")
 LOW, HIGH = -2.0, 2.0

@@ -14,7 +14,7 @@ import torch
 from nerfloc_core.datasets import DatasetError, load_dataset, resolve_data_root
 from nerfloc_core.datasets.blender import load_blender
 from nerfloc_core.datasets.llff import load_llff
-from nerfloc_core.rays import pixel_rays
+from nerfloc_core.render.rays import pixel_rays
 
 LEGO_FOCAL_200 = 0.5 * 200 / math.tan(0.5 * 0.6911112070083618)  # 277.7778 px
 FERN_FOCAL_8 = 3260.526 / 8  # full-size focal from poses_bounds.npy, over the factor

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from nerfloc_core.fields import CheckpointError, GridField, load_field, save_field
-from nerfloc_core.backend import grid_rgb_sigma_fn
+from nerfloc_core.render.backend import grid_rgb_sigma_fn
 from nerfloc_core.fields.grid import colour_on_rays
 from nerfloc_core.fields.nerf_mlp import NeRFMLP
 

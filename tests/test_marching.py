@@ -8,12 +8,12 @@ import doctest
 import pytest
 import torch
 
-import nerfloc_core.marching as marching
-import nerfloc_core.metrics as metrics
-from nerfloc_core.compositing import alpha_weights, opacity
+import nerfloc_core.render.marching as marching
+import nerfloc_core.localise.metrics as metrics
+from nerfloc_core.render.compositing import alpha_weights, opacity
 from nerfloc_core.datasets.procedural import camera_poses, procedural_camera
 from nerfloc_core.fields.grid import GridField
-from nerfloc_core.rays import image_pixels, pixel_rays, project_points
+from nerfloc_core.render.rays import image_pixels, pixel_rays, project_points
 
 
 @pytest.mark.parametrize("module", [marching, metrics])

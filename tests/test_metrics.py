@@ -5,8 +5,8 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from nerfloc_core.likelihood import average_error, weights
-from nerfloc_core.metrics import pose_errors, psnr, top_indices
+from nerfloc_core.localise.likelihood import average_error, weights
+from nerfloc_core.localise.metrics import pose_errors, psnr, top_indices
 
 
 def test_pure_translation_and_rotation_errors():
@@ -71,7 +71,7 @@ def test_patch_ssim_is_scikit_images_on_each_3x3_patch():
     centre value of scikit-image's SSIM map with a 3x3 uniform window, per patch and channel."""
     from skimage.metrics import structural_similarity
 
-    from nerfloc_core.likelihood import patch_ssim
+    from nerfloc_core.localise.likelihood import patch_ssim
 
     rng = np.random.default_rng(4)
     observed = rng.random((5 * 9, 3))

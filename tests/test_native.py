@@ -1,4 +1,4 @@
-"""The native grid-field renderer (nerfloc_core/native): renders and trial outcomes equal to the
+"""The native grid-field renderer (nerfloc_core/render/native): renders and trial outcomes equal to the
 torch path's at every vector width it has (AVX-512, AVX2, SSE builds), the choice of path from a
 measurement (faked here), NERFLOC_NATIVE's spellings, its private and verified build cache, and the
 torch path wherever it does not run (no compiler, sizes beyond its own, off, gradients)."""
@@ -13,14 +13,14 @@ import stat
 import pytest
 import torch
 
-from nerfloc_core import backend, native
-from nerfloc_core.backend import grid_rgb_sigma_fn, native_arrays, render_backend
-from nerfloc_core.compositing import render_samples
+from nerfloc_core.render import backend, native
+from nerfloc_core.render.backend import grid_rgb_sigma_fn, native_arrays, render_backend
+from nerfloc_core.render.compositing import render_samples
 from nerfloc_core.fields.grid import GridField
 from nerfloc_core.localise import TrialConfig, run_trial
-from nerfloc_core.native import grid_render
-from nerfloc_core.rays import image_pixels
-from nerfloc_core.renderer import render_pixels
+from nerfloc_core.render.native import grid_render
+from nerfloc_core.render.rays import image_pixels
+from nerfloc_core.render.renderer import render_pixels
 from tests.test_occupancy import COLOUR_TOLERANCE, scene, without_skipping  # noqa: F401 (scene: the fixture)
 
 pytestmark = pytest.mark.skipif(grid_render.loaded() is None,

@@ -16,7 +16,7 @@ from torch.nn import functional as F
 
 from nerfloc_core.fields import nerf_mlp
 from nerfloc_core.fields.nerf_mlp import NeRFMLP, load_nerf_pytorch
-from nerfloc_core.renderer import render_pixels
+from nerfloc_core.render.renderer import render_pixels
 from nerfloc_core.scene import Camera
 
 LEGO_CAMERA = Camera(height=200, width=200, focal=277.7777, near=2.0, far=6.0, white_background=True)

@@ -9,12 +9,12 @@ import pytest
 import torch
 
 from nerfloc_core.datasets import procedural
-from nerfloc_core.backend import CPU_CHUNK_POINTS, SKIPPING_CHUNK_POINTS, render_backend
+from nerfloc_core.render.backend import CPU_CHUNK_POINTS, SKIPPING_CHUNK_POINTS, render_backend
 from nerfloc_core.fields.grid import GridField, inverse_softplus
 from nerfloc_core.localise import TrialConfig, run_trial, run_trials_batched
-from nerfloc_core.occupancy import OccupancyGrid
-from nerfloc_core.renderer import render_pixels
-from nerfloc_core.rays import image_pixels
+from nerfloc_core.render.occupancy import OccupancyGrid
+from nerfloc_core.render.renderer import render_pixels
+from nerfloc_core.render.rays import image_pixels
 
 COLOUR_TOLERANCE = 1e-5  # largest difference in a rendered colour channel (values in [0, 1])
 CHUNK_TOLERANCE = 1e-6  # another chunk size can round the colour MLP's products differently (1 ulp, 6e-8, measured)

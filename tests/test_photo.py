@@ -13,7 +13,7 @@ import torch
 from nerfloc_core import localise_cli
 from nerfloc_core.datasets import procedural
 from nerfloc_core.datasets.images import write_image
-from nerfloc_core.metrics import pose_errors
+from nerfloc_core.localise.metrics import pose_errors
 from nerfloc_core.photo import OPENGL_TO_OPENCV, photo_camera
 from nerfloc_core.scene import Camera, SceneDataset
 

@@ -2,7 +2,7 @@ import math
 
 import numpy as np
 
-from nerfloc_core.poses import (BLENDER_AXES, perturb_poses, pose_spherical, spherical_from_pose,
+from nerfloc_core.localise.poses import (BLENDER_AXES, perturb_poses, pose_spherical, spherical_from_pose,
                                 spherical_range, wrap_degrees)
 
 

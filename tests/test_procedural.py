@@ -15,7 +15,7 @@ from nerfloc_core.datasets.blender import load_blender
 from nerfloc_core.datasets.procedural import camera_poses, exact_field, load_procedural, procedural_camera, write_blender
 from nerfloc_core.fields.procedural import CUBE, DISCS, EDGE, SIGMA_MAX, ProceduralField, forward_frame, solids
 from nerfloc_core.fields.base import Field
-from nerfloc_core.renderer import render_image
+from nerfloc_core.render.renderer import render_image
 
 
 @pytest.fixture(scope="module")

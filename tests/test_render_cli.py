@@ -9,10 +9,10 @@ import cv2
 import pytest
 import torch
 
-from nerfloc_core import render
+from nerfloc_core import render_cli as render
 from nerfloc_core.datasets import load_dataset
 from nerfloc_core.fields import GridField, save_field
-from nerfloc_core.renderer import render_image
+from nerfloc_core.render.renderer import render_image
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ import torch
 
 from nerfloc_core.datasets.procedural import ProceduralField, camera_poses, procedural_camera
 from nerfloc_core.fields.base import Field
-from nerfloc_core.renderer import render_image, render_pixels, render_rays
+from nerfloc_core.render.renderer import render_image, render_pixels, render_rays
 from nerfloc_core.scene import Camera
 
 

@@ -1,6 +1,6 @@
 import numpy as np
 
-from nerfloc_core.resamplers import (annealed, cem, cem_smoothed, circular_mean_std, elite_count, elite_gaussian, mcl,
+from nerfloc_core.localise.resamplers import (annealed, cem, cem_smoothed, circular_mean_std, elite_count, elite_gaussian, mcl,
                                      perturb_spherical, pick_and_perturb, population_gaussian, systematic_indices)
 
 

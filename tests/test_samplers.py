@@ -2,7 +2,7 @@ import cv2
 import numpy as np
 import pytest
 
-from nerfloc_core.samplers import (ORB_POOL_SIZE, SAMPLERS, detector_keypoints, edge_pixels, expand_patches, make_sampler,
+from nerfloc_core.localise.samplers import (ORB_POOL_SIZE, SAMPLERS, detector_keypoints, edge_pixels, expand_patches, make_sampler,
                                    mser_pixels, orb_keypoints, patch_centres, register)
 
 
@@ -127,7 +127,7 @@ def test_adding_a_sampler_is_one_function():
 
 
 def test_a_views_detections_are_made_once_per_process_and_follow_its_content(monkeypatch):
-    from nerfloc_core import samplers
+    from nerfloc_core.localise import samplers
 
     image = np.random.default_rng(3).integers(0, 255, (64, 80, 3), dtype=np.uint8)
     first = samplers.mser_pixels(image, 0)

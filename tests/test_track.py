@@ -13,12 +13,12 @@ from nerfloc_core import track_cli
 from nerfloc_core.datasets import procedural
 from nerfloc_core.datasets.images import write_image
 from nerfloc_core.localise import TrialConfig, run_trial
-from nerfloc_core.metrics import pose_errors
+from nerfloc_core.localise.metrics import pose_errors
 from nerfloc_core.photo import OPENGL_TO_OPENCV
-from nerfloc_core.poses import pose_spherical, spherical_from_pose
+from nerfloc_core.localise.poses import pose_spherical, spherical_from_pose
 from nerfloc_core.scene import SceneDataset
-from nerfloc_core.track import (MotionModel, Sequence, as_particle, path_poses, path_sequence,
-                                prediction, start_particles, track_sequence, view_sequence)
+from nerfloc_core.track.tracking import (MotionModel, Sequence, as_particle, path_poses, path_sequence,
+                                         prediction, start_particles, track_sequence, view_sequence)
 
 RESOLUTION = 32
 SMALL = ["--poses", "12", "--pixels", "40", "--pts", "12", "--iterations", "3"]

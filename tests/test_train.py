@@ -7,7 +7,7 @@ import json
 import pytest
 import torch
 
-import nerfloc_core.train as train
+import nerfloc_core.train.training as train
 from nerfloc_core.datasets import load_dataset
 from nerfloc_core.datasets.procedural import load_procedural
 from nerfloc_core.fields import load_field
@@ -136,8 +136,8 @@ def test_marched_render_converges_to_the_renderers(forward):
     """Training's marcher and the renderer are one quadrature: with fine steps they agree, including
     what a ray sees past every sample (white in object scenes, the field at the far plane in NDC)."""
     from nerfloc_core.fields.grid import GridField
-    from nerfloc_core.rays import image_pixels, pixel_rays
-    from nerfloc_core.renderer import render_rays
+    from nerfloc_core.render.rays import image_pixels, pixel_rays
+    from nerfloc_core.render.renderer import render_rays
 
     dataset = load_procedural(resolution=24, n_train=4, n_test=1, forward=forward)
     rays = train.camera_rays(dataset.camera, dataset.split("test")[1][:1])

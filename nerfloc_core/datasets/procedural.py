@@ -30,7 +30,7 @@ from nerfloc_core.datasets.blender import FAR, NEAR
 from nerfloc_core.datasets.images import write_image
 from nerfloc_core.fields.base import Field
 from nerfloc_core.fields.procedural import FORWARD_VIEW, ProceduralField, forward_frame, look_at
-from nerfloc_core.renderer import render_image
+from nerfloc_core.render.renderer import render_image
 from nerfloc_core.scene import Camera, SceneDataset
 
 IMAGE_PTS = 128  # samples per ray when the dataset's images are rendered

@@ -17,10 +17,10 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from nerfloc_core.compiling import compiled_when_it_pays
+from nerfloc_core.render.compiling import compiled_when_it_pays
 from nerfloc_core.fields.base import Field
 from nerfloc_core.fields.nerf_mlp import dense
-from nerfloc_core.occupancy import OccupancyGrid
+from nerfloc_core.render.occupancy import OccupancyGrid
 
 
 WORTH_SKIPPING = 0.9  # occupied share of the cells under which the renderer skips empty ones

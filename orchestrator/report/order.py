@@ -11,7 +11,7 @@ from __future__ import annotations
 import pandas as pd
 
 from nerfloc_core.localise import RESAMPLER_SETTINGS
-from nerfloc_core.samplers import SAMPLERS
+from nerfloc_core.localise.samplers import SAMPLERS
 
 PAPER_ORDER = {
     "mode": ["patch", "pixel"],

@@ -17,8 +17,8 @@ import torch
 
 from nerfloc_core.datasets.images import write_image
 from nerfloc_core.fields.io import finite_field, load_field
-from nerfloc_core.metrics import psnr
-from nerfloc_core.renderer import render_image
+from nerfloc_core.localise.metrics import psnr
+from nerfloc_core.render.renderer import render_image
 
 
 def parse_pose(values: list[str]) -> torch.Tensor:

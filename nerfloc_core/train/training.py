@@ -2,7 +2,7 @@
 
 Training marches each ray through the field's box at a fixed spacing (``step_voxels`` voxels,
 jittered), evaluates colour only where a sample carries weight, and composites with the same
-quadrature as :mod:`nerfloc_core.renderer` (:func:`nerfloc_core.marching.render_marched`). The
+quadrature as :mod:`nerfloc_core.render.renderer` (:func:`nerfloc_core.render.marching.render_marched`). The
 grids start coarse and are resampled to finer resolutions as training progresses; the first
 resampling also shrinks the box to the occupied region (:meth:`GridField.occupied_box`). Progress
 is the fraction of ``steps`` done, or of ``minutes`` of training time.
@@ -22,73 +22,21 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
 
 import torch
-from pydantic import BaseModel, ConfigDict, model_validator
 from tqdm import tqdm
 
 from nerfloc_core.fields.grid import GridField
 from nerfloc_core.fields.io import save_field
 from nerfloc_core.files import atomic_path
-from nerfloc_core.marching import render_marched
-from nerfloc_core.metrics import psnr
-from nerfloc_core.rays import Rays, camera_rays, project_points
-from nerfloc_core.renderer import render_image
+from nerfloc_core.localise.metrics import psnr
+from nerfloc_core.render.marching import render_marched
+from nerfloc_core.render.rays import Rays, camera_rays, project_points
+from nerfloc_core.render.renderer import render_image
 from nerfloc_core.scene import Camera, SceneDataset
+from nerfloc_core.train.config import CLOCKS, TrainConfig, training_settings
 
 STATE_FILE = "train_state.pt"
-CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
-
-
-class TrainConfig(BaseModel):
-    """Every knob of a training run, checked when made. Set ``steps`` > 0 for a fixed number of steps, else ``minutes``."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    steps: int = 0
-    minutes: float = 10.0
-    clock: Literal[tuple(CLOCKS)] = "wall"  # what ``minutes`` counts: "wall" seconds, or this process's "cpu" seconds
-    seed: int = 0
-    batch_rays: int = 8192
-    resolutions: tuple[int, ...] = (64, 96, 128, 160)  # vertices along the box's longest side, per stage
-    stage_starts: tuple[float, ...] = (0.0, 0.1, 0.25, 0.45)  # progress at which each stage begins
-    n_features: int = 12
-    hidden: int = 32  # colour MLP width: 32 trains further in 10 minutes than 64 (BENCHMARKS.md, "Training")
-    object_bound: float = 1.5  # initial box of object scenes: [-b, b]^3 (NDC scenes: around the train rays)
-    shrink_margin: float = 0.05  # margin added around the occupied box, as a fraction of its size
-    occupied_alpha: float = 1e-3  # a voxel is occupied when its density gives this alpha over one voxel
-    carve_background: bool = True  # white-background scenes: start empty wherever a train view sees background
-    step_voxels: float = 0.5  # spacing of the training samples along a ray, in voxels
-    weight_threshold: float = 1e-4  # samples with less weight than this are skipped
-    lr_grid: float = 0.1
-    lr_mlp: float = 1e-3
-    lr_final_factor: float = 0.1  # learning rates decay exponentially to this factor at the end
-    eval_every_s: float = 60.0  # PSNR-vs-time curve: evaluate every this many training seconds
-    curve_views: int = 5  # on this many test views (the final evaluation uses all)
-    eval_pts: tuple[int, ...] = (16, 32, 64)  # renderer N_pts to report test PSNR at
-    test_views: int = 0  # final evaluation on the first this many test views (0: all)
-    # The final evaluation renders one test view at a time (every sample count) and stops before a
-    # view that, at the mean time of the views so far, would take it past this fraction of the
-    # training wall time; at least one view. 0: no limit.
-    eval_fraction: float = 0.25
-    checkpoint_every_s: float = 60.0
-
-    @model_validator(mode="after")
-    def _consistent(self):
-        if len(self.resolutions) != len(self.stage_starts) or self.stage_starts[:1] != (0.0,):
-            raise ValueError("resolutions and stage_starts need the same length, and stage_starts[0] must be 0")
-        if self.steps <= 0 and self.minutes <= 0:
-            raise ValueError("set steps > 0 or minutes > 0")
-        return self
-
-
-FINAL_EVALUATION_ONLY = ("eval_fraction",)  # settings a run resumes across: they change no training step
-
-
-def training_settings(settings: dict) -> dict:
-    """A TrainConfig's settings (as a dict) less the final evaluation's own (``FINAL_EVALUATION_ONLY``)."""
-    return {k: v for k, v in settings.items() if k not in FINAL_EVALUATION_ONLY}
 
 
 @torch.no_grad()
@@ -107,7 +55,7 @@ def marched_test_psnr(field: GridField, dataset: SceneDataset, config: TrainConf
 
 @torch.no_grad()
 def renderer_test_psnr(field: GridField, dataset: SceneDataset, n_pts: int, views: int | None = None) -> float:
-    """Mean PSNR over test views rendered by :func:`nerfloc_core.renderer.render_image`."""
+    """Mean PSNR over test views rendered by :func:`nerfloc_core.render.renderer.render_image`."""
     images, poses = dataset.split("test")
     pairs = list(zip(images, poses))[:views]
     return sum(psnr(render_image(field, dataset.camera, pose, n_pts), image) for image, pose in pairs) / len(pairs)
@@ -390,9 +338,3 @@ def plot_curve(curve: list, test_psnr: dict, name: str, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
-
-
-if __name__ == "__main__":
-    from nerfloc_core.train_cli import main
-
-    main()

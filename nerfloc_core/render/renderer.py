@@ -1,6 +1,6 @@
-"""Rendering rays, pixels and images of a field (the paper's Eq. 1, :mod:`nerfloc_core.compositing`).
+"""Rendering rays, pixels and images of a field (the paper's Eq. 1, :mod:`nerfloc_core.render.compositing`).
 
-The rays go in fixed chunks to the field's render backend (:mod:`nerfloc_core.backend`: the native
+The rays go in fixed chunks to the field's render backend (:mod:`nerfloc_core.render.backend`: the native
 kernel or torch, chosen once per device and field type).
 """
 
@@ -10,10 +10,10 @@ from dataclasses import dataclass
 
 import torch
 
-from nerfloc_core.backend import render_backend
-from nerfloc_core.compositing import sample_depths
+from nerfloc_core.render.backend import render_backend
+from nerfloc_core.render.compositing import sample_depths
 from nerfloc_core.fields.base import Field
-from nerfloc_core.rays import image_pixels, pixel_rays, render_space
+from nerfloc_core.render.rays import image_pixels, pixel_rays, render_space
 from nerfloc_core.scene import Camera
 
 
@@ -38,7 +38,7 @@ def render_rays(field: Field, camera: Camera, origins: torch.Tensor, directions:
                 far: torch.Tensor | None = None) -> Rendered:
     """Render world-space rays; origins, directions: (n_rays, 3). Returns rgb (n_rays, 3).
 
-    The rays are sampled in render space (:func:`nerfloc_core.rays.render_space`: NDC for
+    The rays are sampled in render space (:func:`nerfloc_core.render.rays.render_space`: NDC for
     forward-facing cameras). Depths run from the camera's near to far
     unless per-ray ``near``, ``far`` (n_rays,) are given (in the space that is sampled). Rays go to
     the field's backend in fixed chunks of ``chunk_points // n_pts`` rays (default: the backend's).

@@ -1,12 +1,12 @@
 """How a field's rays are rendered: one backend per device and field type, chosen here alone.
 
-- ``native``: a :class:`GridField` on the CPU where :func:`nerfloc_core.native.use_native` says so
+- ``native``: a :class:`GridField` on the CPU where :func:`nerfloc_core.render.native.use_native` says so
   (``$NERFLOC_NATIVE`` on / off / auto; auto: :func:`measure`'s calibration, cached for this CPU):
   ``native/grid_render.c`` samples, looks up, colours and composites a chunk in one pass. Where it
   cannot (gradients on, sizes beyond the kernel's) the chunk takes the torch path.
-- ``torch``: :func:`nerfloc_core.compositing.render_samples` samples the field's ``rgb_sigma_fn``
+- ``torch``: :func:`nerfloc_core.render.compositing.render_samples` samples the field's ``rgb_sigma_fn``
   and composites. A grid field's lookup (:func:`density_and_features`) runs compiled once
-  :mod:`nerfloc_core.compiling`'s rule says so (on the CPU), eagerly before and on a GPU; other
+  :mod:`nerfloc_core.render.compiling`'s rule says so (on the CPU), eagerly before and on a GPU; other
   fields run their ``forward`` eagerly.
 
 The field only maps points to colour and density; the backend also says how many samples a
@@ -22,12 +22,12 @@ from dataclasses import dataclass
 
 import torch
 
-from nerfloc_core import native
-from nerfloc_core.compositing import RgbSigmaFn, render_samples
+from nerfloc_core.render import native
+from nerfloc_core.render.compositing import RgbSigmaFn, render_samples
 from nerfloc_core.fields.base import Field
 from nerfloc_core.fields.grid import GridField, colour_on_rays, density_and_features, direction_terms
 from nerfloc_core.fields.nerf_mlp import PACKED_ROWS, NeRFMLP
-from nerfloc_core.native import grid_render
+from nerfloc_core.render.native import grid_render
 
 CPU_CHUNK_POINTS = 65536  # samples a render chunk on the CPU unless a field type's backend says otherwise
 CUDA_CHUNK_POINTS = 1 << 20  # samples a render chunk on a GPU

@@ -6,7 +6,7 @@ import ctypes
 
 import torch
 
-from nerfloc_core import native
+from nerfloc_core.render import native
 
 _pointer, _i64, _f32 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_float
 
@@ -40,7 +40,7 @@ def render_rays(table: torch.Tensor, shape: list[int], box: torch.Tensor, densit
     (n_rays, 3) at depths (n_rays, n_pts) through ``function`` (default: :func:`loaded`), or None
     where the kernel cannot be built here or where the field's sizes are not the kernel's (a
     float32 table; at least 3 and at most 15 features; at most 128 hidden units, a multiple of 4).
-    Whether it should run is :mod:`nerfloc_core.backend`'s choice.
+    Whether it should run is :mod:`nerfloc_core.render.backend`'s choice.
 
     table: (vertices, width) density then features; shape: vertices along x, y, z; box: (2, 3)
     corners; density: (3,) scale, shift, min_sigma; occupied: the (nz-1, ny-1, nx-1) cells' bits

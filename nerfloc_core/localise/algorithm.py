@@ -1,8 +1,9 @@
-"""One localisation trial: the paper's Algorithm 1, its configuration and its result.
+"""One localisation trial: the paper's Algorithm 1 (its configuration: :mod:`.config`; its
+result: :mod:`.records`).
 
 :func:`localisation_steps` is Algorithm 1 as a generator: every iteration it yields a
 :class:`RenderRequest` (all particles x all selected pixels, one batch) and is sent back the
-renderer's :class:`~nerfloc_core.renderer.Rendered` answer. :func:`run_trial` answers each request
+renderer's :class:`~nerfloc_core.render.renderer.Rendered` answer. :func:`run_trial` answers each request
 with one ``render_pixels`` call; :func:`run_trials_batched` answers the requests of several trials
 of the same dataset with one concatenated call, with identical results.
 
@@ -10,7 +11,7 @@ Likelihood: ``e_ave`` (Eq. 2) on colours scaled by ``colour_scale`` (default 255
 and ``w = exp(-e_ave / sigma_e)``. In patch mode the error compares each rendered 3x3 patch with the
 observed patch pixel by pixel, i.e. Eq. 2 over every pixel of every patch; ``error_metric="ssim"``
 (patch mode only) instead scores each patch by its SSIM, the patch likelihood the paper's Section 7
-proposes (:func:`nerfloc_core.likelihood.ssim_error`). By default
+proposes (:func:`nerfloc_core.localise.likelihood.ssim_error`). By default
 (``resampling="elite"``) CEM and pick-and-perturb use only the ranking of the weights, so
 ``sigma_e`` and ``colour_scale`` change the reported ``best_weight`` but not the particles; with
 ``resampling="weighted"`` they use the values. ``error_metric`` and ``orb_detector`` select the
@@ -41,192 +42,28 @@ or localise a photo of the scene, whose pose is unknown (``--image``; :mod:`nerf
 
 from __future__ import annotations
 
-import difflib
 import time
 import zlib
-from dataclasses import asdict, dataclass, field as dataclass_field
-from typing import Annotated, Callable, Generator, Literal
+from dataclasses import asdict, dataclass
+from typing import Callable, Generator
 
 import numpy as np
-import pydantic
 import torch
-from pydantic import (BaseModel, ConfigDict, NonNegativeFloat, PositiveFloat, PositiveInt, ValidationError, field_validator,
-                      model_validator)
 
 from nerfloc_core.fields.base import Field
-from nerfloc_core.likelihood import ERROR_METRICS, PATCH_METRICS, average_error, weights as likelihood_weights
-from nerfloc_core.metrics import pose_errors, top_indices
-from nerfloc_core.poses import perturb_poses, pose_spherical, spherical_range
-from nerfloc_core.rays import pixel_rays
-from nerfloc_core.renderer import Rendered, render_pixels, render_rays
-from nerfloc_core.resamplers import (annealed, cem, cem_smoothed, mcl, perturb_spherical, pick_and_perturb,
-                                     population_gaussian)
-from nerfloc_core.samplers import (DEFAULT_ORB_DETECTOR, ORB_SETTINGS, SAMPLERS, expand_patches, make_sampler,
-                                   patch_centres, sampler_settings)
+from nerfloc_core.localise.config import QUERY_SPLIT, REPLICATE_STREAM, TEN_PERCENT, TrialConfig
+from nerfloc_core.localise.likelihood import average_error, weights as likelihood_weights
+from nerfloc_core.localise.metrics import pose_errors, top_indices
+from nerfloc_core.localise.poses import perturb_poses, pose_spherical, spherical_range
+from nerfloc_core.localise.records import IterationRecord, RenderRequest, Trace, TrialResult
+from nerfloc_core.localise.resamplers import (annealed, cem, cem_smoothed, mcl, perturb_spherical, pick_and_perturb,
+                                              population_gaussian)
+from nerfloc_core.localise.samplers import expand_patches, make_sampler, patch_centres, sampler_settings
+from nerfloc_core.render.rays import pixel_rays
+from nerfloc_core.render.renderer import Rendered, render_pixels, render_rays
 from nerfloc_core.scene import SceneDataset
 
-MODES = ("pixel", "patch")
-RESAMPLING = ("elite", "weighted")
-# Resamplers and the TrialConfig settings each one takes beyond the paper's (a grid states those of
-# its trials' resampler only, so adding a setting renames no trial of another resampler).
-RESAMPLER_SETTINGS = {"paper": (), "mcl": ("mcl_rotation_deg", "mcl_translation", "mcl_anneal"),
-                      "cem_smoothed": ("cem_smoothing",)}
-OBJECT_ONLY_RESAMPLERS = ("cem_smoothed",)  # CEM's Gaussian is over spherical particles
-QUERY_SPLIT = "test"
-TEN_PERCENT = 10.0
-REPLICATE_STREAM = zlib.crc32(b"replicate")  # tags the entropy of a replicate's streams
 DEFAULT_MAX_POINTS_PER_CALL = 1 << 22  # points per batched render call in run_trials_batched
-
-
-Fraction = Annotated[float, pydantic.Field(gt=0.0, le=1.0)]  # in (0, 1]
-
-
-class TrialConfig(BaseModel):
-    """Everything that defines a trial; plain data, checked when made (a ``ValidationError``, a
-    ``ValueError``, names the bad setting; :meth:`check_dataset` checks it against a scene). Only
-    ``dataset`` has no default."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    dataset: str
-    sampler: str = "MSERrand"  # a name in samplers.SAMPLERS
-    mode: Literal[MODES] = "pixel"  # "pixel" | "patch" (3x3 patches around round(n_pixels / 9) centres)
-    n_poses: int = 45  # at least n_top
-    n_pixels: PositiveInt = 100  # patch mode: at least 9
-    n_pts: Annotated[int, pydantic.Field(ge=2)] = 16
-    iterations: PositiveInt = 20
-    sigma_e: PositiveFloat = 2.0
-    colour_scale: PositiveFloat = 255.0  # errors computed on colours * colour_scale
-    seed: Annotated[int, pydantic.Field(ge=0, lt=2**32)] = 0
-    # an independent start: test view replicate mod n_views and its own pixel and particle stream
-    # (None: the seed draws the view and the start, as before replicates existed)
-    replicate: Annotated[int, pydantic.Field(ge=0, lt=2**32)] | None = None
-    query_view: int | None = None  # index into the test split; else from the replicate, else from the seed
-    n_top: PositiveInt = 5  # particles averaged by the metrics
-    # The paper's ambiguities, as switches (REPRODUCTION.md measures each):
-    error_metric: Literal[ERROR_METRICS] = "mae"  # Eq. 2 as written ("mae"), the text's "mse", or "ssim" (patch mode)
-    resampling: Literal[RESAMPLING] = "elite"  # "elite": the resamplers use the weights' ranking only; "weighted": their values too
-    orb_detector: Literal[tuple(ORB_SETTINGS)] = DEFAULT_ORB_DETECTOR  # "strongest" of a large low-threshold detection, or "opencv" defaults
-    # CEM (object-centric scenes): the elite is the best ceil(fraction * n_poses), at least 2; its
-    # deviations are floored at cem_min_std_deg (theta, phi) and cem_min_std_radius (r).
-    cem_elite_fraction: Fraction = 0.2
-    cem_min_std_deg: NonNegativeFloat = 0.0
-    cem_min_std_radius: NonNegativeFloat = 0.0
-    # Forward-facing scenes: initial particles are training poses perturbed by these (degrees of
-    # rotation about the camera's axes, world translation; standard deviations per component) ...
-    init_rotation_deg: float = 5.0
-    init_translation: float = 0.1
-    # ... and pick-and-perturb keeps the best fraction and perturbs kept poses by these.
-    keep_fraction: Fraction = 1.0 / 3.0
-    perturb_rotation_deg: float = 2.0
-    perturb_translation: float = 0.02
-    # Beyond the paper: the resampler ("paper", "mcl" or "cem_smoothed"; RESAMPLER_SETTINGS) ...
-    resampler: Literal[tuple(RESAMPLER_SETTINGS)] = "paper"
-    # ... MCL's motion noise at the first resampling (object scenes: degrees on theta and phi and
-    # units on r; forward-facing: degrees of camera rotation and world translation), multiplied by
-    # mcl_anneal at every later one ...
-    mcl_rotation_deg: NonNegativeFloat = 5.0
-    mcl_translation: NonNegativeFloat = 0.1
-    mcl_anneal: Fraction = 0.85
-    # ... and the smoothed CEM's alpha: the new mean and variance are alpha x the elite's plus
-    # (1 - alpha) x the previous ones.
-    cem_smoothing: Fraction = 0.7
-
-    @field_validator("sampler")
-    @classmethod
-    def _known_sampler(cls, name: str) -> str:
-        if name not in SAMPLERS:
-            near = difflib.get_close_matches(name, SAMPLERS, n=1, cutoff=0.0)
-            raise ValueError(f"unknown sampler {name!r}; did you mean {near[0]!r}? known: {sorted(SAMPLERS)}")
-        return name
-
-    @model_validator(mode="after")
-    def _consistent(self):
-        if self.n_poses < self.n_top:
-            raise ValueError(f"n_poses ({self.n_poses}) must be at least n_top ({self.n_top}), the particles averaged")
-        if self.mode == "patch" and self.n_pixels < 9:
-            raise ValueError(f"patch mode renders 3x3 patches: n_pixels must be at least 9, got {self.n_pixels}")
-        if self.error_metric in PATCH_METRICS and self.mode != "patch":
-            raise ValueError(f"error_metric {self.error_metric!r} compares 3x3 patches: it needs mode 'patch', "
-                             f"not {self.mode!r}")
-        return self
-
-    def check_dataset(self, dataset: SceneDataset) -> None:
-        """Raise ``ValueError`` where the config does not fit ``dataset`` (its train poses, its kind, the query view)."""
-        if "train" not in dataset.poses:
-            raise ValueError(f"dataset {dataset.name!r} has no train poses: the particles' range comes from them")
-        if self.resampler in OBJECT_ONLY_RESAMPLERS and dataset.kind != "object":
-            raise ValueError(f"resampler {self.resampler!r} works on object scenes only; {dataset.name!r} is "
-                             f"{dataset.kind}-facing (use 'paper' or 'mcl')")
-        n_views = dataset.split(QUERY_SPLIT)[0].shape[0]
-        if self.query_view is not None and not 0 <= self.query_view < n_views:
-            raise ValueError(f"query_view {self.query_view} is outside the {QUERY_SPLIT} split of "
-                             f"{dataset.name!r} (0..{n_views - 1})")
-
-
-def describe(error: ValidationError) -> str:
-    """One line per fault of a settings model (TrialConfig, a grid): the dotted key path and what is wrong."""
-    lines = []
-    for fault in error.errors():
-        key = ".".join(str(part) for part in fault["loc"])
-        message = "unknown key" if fault["type"] == "extra_forbidden" else fault["msg"]
-        lines.append(f"  {key}: {message}" if key else f"  {message}")
-    return "\n".join(lines)
-
-
-@dataclass
-class IterationRecord:
-    iteration: int  # 1-based
-    error_pct: float
-    translation_error_pct: float
-    rotation_error_pct: float
-    rotation_error_deg: float
-    best_weight: float
-    cumulative_forward_passes: int
-    cumulative_points_evaluated: int  # of those, the points the field computed (empty space skipped)
-
-
-@dataclass
-class TrialResult:
-    config: TrialConfig
-    query_view: int
-    error_pct: float
-    translation_error_pct: float
-    rotation_error_pct: float
-    rotation_error_deg: float
-    forward_passes: int
-    points_evaluated: int  # field evaluations actually made (forward_passes less the empty space skipped)
-    forward_passes_to_10pct: int | None
-    n_pixels_rendered: int  # pixels rendered per pose per iteration (patch: centres * 9)
-    iterations: list[IterationRecord]
-    top_poses: list  # (n_top, 4, 4) nested lists, highest weight first
-    top_weights: list[float]
-    pixels: list  # (k, 2) [row, col] rendered at the last iteration
-    wall_seconds: float
-    final_poses: list = dataclass_field(default_factory=list)  # (n_poses, 4, 4) the last iteration's particles
-
-    def to_dict(self) -> dict:
-        return asdict(self) | {"config": self.config.model_dump()}
-
-
-@dataclass(frozen=True)
-class RenderRequest:
-    """Render ``pixels`` (K, 2) long (row, col) from every pose (P, 4, 4) with ``n_pts`` samples per ray."""
-
-    poses: torch.Tensor
-    pixels: torch.Tensor
-    n_pts: int
-
-
-@dataclass
-class Trace:
-    """What Algorithm 1 returns: the per-iteration records and the last iteration's top particles."""
-
-    iterations: list[IterationRecord] = dataclass_field(default_factory=list)
-    top_poses: np.ndarray | None = None  # (n_top, 4, 4)
-    top_weights: np.ndarray | None = None  # (n_top,)
-    pixels: np.ndarray | None = None  # (k, 2)
-    final_poses: np.ndarray | None = None  # (n_poses, 4, 4): every particle of the last iteration
 
 
 # ---- randomness -------------------------------------------------------------------------------
@@ -520,9 +357,3 @@ def load_trial_dataset(name: str, format: str | None = None, data_root=None, que
 
             return cached_rendering(cache, name.endswith("_forward"), **options)
     return load_dataset(name, format, data_root, **options)
-
-
-if __name__ == "__main__":  # the command line lives in nerfloc_core.localise_cli
-    from nerfloc_core.localise_cli import main
-
-    main()

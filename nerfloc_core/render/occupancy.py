@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from nerfloc_core.compiling import compiled_when_it_pays
+from nerfloc_core.render.compiling import compiled_when_it_pays
 
 BOX_SLACK = 1e-4  # the ray-box interval is widened by this fraction of the box, against rounding
 

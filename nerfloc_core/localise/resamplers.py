@@ -27,8 +27,8 @@ import math
 
 import numpy as np
 
-from nerfloc_core.metrics import top_indices
-from nerfloc_core.poses import perturb_poses, wrap_degrees
+from nerfloc_core.localise.metrics import top_indices
+from nerfloc_core.localise.poses import perturb_poses, wrap_degrees
 
 MIN_ELITE = 2  # a variance needs at least two particles
 
@@ -168,7 +168,7 @@ def perturb_spherical(particles: np.ndarray, angle_deg: float, radius: float, rn
 def pick_and_perturb(poses: np.ndarray, weights: np.ndarray, keep_fraction: float, rotation_deg: float,
                      translation: float, rng: np.random.Generator, weighted: bool = False) -> np.ndarray:
     """Keep the best ``ceil(keep_fraction * n)`` poses (n, 4, 4), best first; fill the rest with
-    perturbations (:func:`~nerfloc_core.poses.perturb_poses`) of kept poses taken in turn, or with
+    perturbations (:func:`~nerfloc_core.localise.poses.perturb_poses`) of kept poses taken in turn, or with
     ``weighted`` drawn in proportion to their weights (n,)."""
     n = len(poses)
     best = top_indices(weights, max(1, math.ceil(keep_fraction * n)))

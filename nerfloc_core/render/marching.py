@@ -3,7 +3,7 @@
 The first functions are pure (tensors in, tensors out), in nerfacc's style: samples are a packed
 list of ``m`` (ray, sample) index pairs over ``n`` rays with at most ``n_samples`` samples each.
 :func:`render_marched` composes them with a :class:`~nerfloc_core.fields.grid.GridField`, with the
-same quadrature as the renderer (:mod:`nerfloc_core.compositing`: ``alpha = 1 - exp(-sigma * delta)``,
+same quadrature as the renderer (:mod:`nerfloc_core.render.compositing`: ``alpha = 1 - exp(-sigma * delta)``,
 ``T_i = prod_{j<i} (1 - alpha_j + 1e-10)``, the last sample at ``far`` taking the transmittance left).
 """
 
@@ -13,9 +13,9 @@ import math
 
 import torch
 
-from nerfloc_core.compositing import opacity, transmittance
+from nerfloc_core.render.compositing import opacity, transmittance
 from nerfloc_core.fields.grid import GridField
-from nerfloc_core.rays import Rays
+from nerfloc_core.render.rays import Rays
 from nerfloc_core.scene import Camera
 
 
@@ -65,7 +65,7 @@ def render_weights(sigma: torch.Tensor, step_len: float, ray_idx: torch.Tensor, 
                    n_rays: int, n_samples: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Weights ``w_i = alpha_i T_i`` (m,) of samples spaced ``delta`` = step_len apart, and the
     transmittance left after each ray's samples (n_rays,): the renderer's formula
-    (:func:`nerfloc_core.compositing.transmittance`) on the samples laid out per ray.
+    (:func:`nerfloc_core.render.compositing.transmittance`) on the samples laid out per ray.
 
     sigma: (m,) densities at the samples ``(ray_idx, sample_idx)`` (m,), indices below (n_rays, n_samples).
 
@@ -123,7 +123,7 @@ def last_sample_weight(field: GridField, far_coords: torch.Tensor, left: torch.T
     so it takes all the transmittance left (``left``, (n,)) wherever
     the field has density there. Outside the field's box (object scenes) it is 0; in NDC the box
     reaches the far plane, so what a forward-facing ray sees beyond every sample is the colour
-    there, in training as in :mod:`nerfloc_core.renderer`."""
+    there, in training as in :mod:`nerfloc_core.render.renderer`."""
     with torch.no_grad():
         opaque = (field.density_at(far_coords) > 0).float()
     return opaque * left

@@ -11,10 +11,10 @@ and MCL take the start as they take a drawn one:
 - object scenes: spherical particles ``(theta, phi, r)`` (CEM's Gaussian is over them, and every
   particle looks at the origin without roll); the velocity is the change of (theta, phi, r), the
   noise ``rotation_deg`` on theta and phi and ``translation`` on r (the resamplers' own
-  :func:`~nerfloc_core.resamplers.perturb_spherical`);
+  :func:`~nerfloc_core.localise.resamplers.perturb_spherical`);
 - forward-facing scenes: poses, as pick-and-perturb's; the velocity is the camera-frame motion
   ``T_{k-1}^-1 T_k`` applied again, the noise ``rotation_deg`` about the camera's axes and
-  ``translation`` in world units (:func:`~nerfloc_core.poses.perturb_poses`).
+  ``translation`` in world units (:func:`~nerfloc_core.localise.poses.perturb_poses`).
 
 A frame's estimate is its highest-weight particle; its errors are a trial's (Section 5.1, mean
 over the top ``n_top`` particles). Frame k runs the sequence's TrialConfig (its own ``iterations``,
@@ -47,8 +47,8 @@ from nerfloc_core.datasets.images import DatasetError, read_image
 from nerfloc_core.fields.base import Field
 from nerfloc_core.localise import TEN_PERCENT, TrialConfig, run_trial
 from nerfloc_core.photo import OPENGL_TO_OPENCV, fitted_photo, photo_scene
-from nerfloc_core.poses import perturb_poses, pose_spherical, spherical_from_pose, wrap_degrees
-from nerfloc_core.resamplers import perturb_spherical, spherical_particles
+from nerfloc_core.localise.poses import perturb_poses, pose_spherical, spherical_from_pose, wrap_degrees
+from nerfloc_core.localise.resamplers import perturb_spherical, spherical_particles
 from nerfloc_core.scene import Camera, SceneDataset
 
 TRACK_STREAM = zlib.crc32(b"track")  # tags the entropy of a frame's motion noise
@@ -316,9 +316,3 @@ def folder_sequence(folder: str | Path, camera: Camera, focal: float | None = No
     fitted = [fitted_photo(path, camera, focal) for path in files]
     return Sequence(images=torch.stack([image for image, _ in fitted]), poses=torch.full((len(files), 4, 4), math.nan),
                     names=[path.name for path in files], camera=fitted[0][1], source=f"folder:{folder}")
-
-
-if __name__ == "__main__":  # the command line lives in nerfloc_core.track_cli
-    from nerfloc_core.track_cli import main
-
-    main()

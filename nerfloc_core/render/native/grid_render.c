@@ -1,10 +1,10 @@
 /* Render rays through a GridField in one pass: sample points, the trilinear lookup of density and
  * features, the colour MLP and alpha compositing, fused so that a sample's values never leave the
- * core's registers and caches (nerfloc_core/native/__init__.py builds and loads this file).
+ * core's registers and caches (nerfloc_core/render/native/__init__.py builds and loads this file).
  *
  * It computes what the torch path computes (nerfloc_core/fields/grid.py: density_and_features,
- * colour_on_rays; nerfloc_core/renderer.py: render_chunk, composite), in float32, in the same
- * order where the order is fixed; sums may round differently (tested to 1e-5 on colours).
+ * colour_on_rays; nerfloc_core/render/compositing.py: render_samples, composite), in float32, in
+ * the same order where the order is fixed; sums may round differently (tested to 1e-5 on colours).
  *
  * Only samples in occupied cells are looked up, and only those with sigma > 0 (hits) are
  * coloured: a sample's eight table rows are summed as whole vectors (a row, ROW floats, is one

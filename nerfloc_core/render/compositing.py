@@ -4,7 +4,7 @@ nerf-pytorch's coarse pass with ``perturb=0``, ``raw_noise_std=0``, ``N_importan
 ``t_i = near + (far - near) * i / (N_pts - 1)``, spacings ``delta_i = (t_{i+1} - t_i) * |d|`` with
 a last spacing of 1e10, ``alpha_i = 1 - exp(-sigma_i delta_i)``, weights
 ``w_i = alpha_i * prod_{j<i} (1 - alpha_j + 1e-10)``, colour ``sum_i w_i c_i`` plus ``1 - sum_i w_i``
-on a white background. :mod:`nerfloc_core.marching` composites its packed samples with the same
+on a white background. :mod:`nerfloc_core.render.marching` composites its packed samples with the same
 :func:`opacity` and :func:`transmittance`. :func:`render_samples` renders a chunk of rays through a field's
 ``rgb_sigma_fn`` (as nerfacc's ``rendering`` does); ``native/grid_render.c`` computes the same sums.
 """
@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import torch
 
-from nerfloc_core.occupancy import OccupancyGrid
+from nerfloc_core.render.occupancy import OccupancyGrid
 
 # rgb_sigma_fn(points (m, 3), rays (m,) long, view_dirs (n_rays, 3), samples_per_ray) -> rgb (m, 3),
 # sigma (m,): a field at points on rays; samples_per_ray is given when every ray has that many
