@@ -25,10 +25,10 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from nerfloc_core.fields.base import Field
-from nerfloc_core.likelihood import average_error, weights
+from nerfloc_core.localise.likelihood import average_error, weights
 from nerfloc_core.localise import QUERY_SPLIT, field_device
-from nerfloc_core.renderer import render_pixels
-from nerfloc_core.samplers import make_sampler
+from nerfloc_core.render.renderer import render_pixels
+from nerfloc_core.localise.samplers import make_sampler
 from nerfloc_core.scene import SceneDataset
 
 AXES = {"x": 0, "y": 1, "z": 2}

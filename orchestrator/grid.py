@@ -43,9 +43,9 @@ from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, ValidationEr
                       model_serializer, model_validator)
 
 from nerfloc_core.localise import MODES, TrialConfig, describe
-from nerfloc_core.resamplers import PAPER_RESAMPLER, RESAMPLERS as RESAMPLER_REGISTRY
-from nerfloc_core.samplers import SAMPLERS as SAMPLER_REGISTRY
-from nerfloc_core.samplers import sampler_settings
+from nerfloc_core.localise.resamplers import PAPER_RESAMPLER, RESAMPLERS as RESAMPLER_REGISTRY
+from nerfloc_core.localise.samplers import SAMPLERS as SAMPLER_REGISTRY
+from nerfloc_core.localise.samplers import sampler_settings
 from nerfloc_core.train import TrainConfig
 
 SAMPLERS = tuple(SAMPLER_REGISTRY)

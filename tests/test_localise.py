@@ -7,7 +7,7 @@ import torch
 
 from nerfloc_core.datasets import procedural
 from nerfloc_core.localise import TrialConfig, run_trial, run_trials_batched
-from nerfloc_core.resamplers import PAPER_RESAMPLER, RESAMPLERS
+from nerfloc_core.localise.resamplers import PAPER_RESAMPLER, RESAMPLERS
 from nerfloc_core.scene import SceneDataset
 
 

@@ -13,8 +13,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from nerfloc_core import native
-from nerfloc_core.compiling import COMPILE_ENV, compile_policy
+from nerfloc_core.render import native
+from nerfloc_core.render.backend import render_backend
+from nerfloc_core.render.compiling import COMPILE_ENV, compile_policy
 from nerfloc_core.datasets import procedural
 from nerfloc_core.localise import TrialConfig, run_trial
 from tests.test_occupancy import baked_field
@@ -31,12 +32,10 @@ def short_trial() -> dict:
     field = baked_field(dataset)
     config = TrialConfig(dataset=dataset.name, sampler="MSERrand", mode="pixel", n_poses=12, n_pixels=90, n_pts=16,
                          iterations=6, seed=1)
-    rays = torch.zeros(1, 3), torch.tensor([[0.0, 0.0, 1.0]]), torch.tensor([[0.0, 0.0, 1.0]])
     with torch.no_grad():
         result = run_trial(config, field, dataset)
-        native_path = field.rendered(*rays, torch.linspace(0.5, 2.0, 16)[None], True) is not None
     return {"error_pct": result.error_pct, "rotation_error_deg": result.rotation_error_deg,
-            "path": "native" if native_path else "torch", "compile": compile_policy(), "native": native.setting()}
+            "path": render_backend(field, "cpu").name, "compile": compile_policy(), "native": native.setting()}
 
 
 def default_process_trial() -> dict:

@@ -1,7 +1,7 @@
 import numpy as np
 
 from nerfloc_core.localise import TrialConfig
-from nerfloc_core.resamplers import (PAPER_RESAMPLER, RESAMPLERS, annealed, cem, cem_smoothed, circular_mean_std,
+from nerfloc_core.localise.resamplers import (PAPER_RESAMPLER, RESAMPLERS, annealed, cem, cem_smoothed, circular_mean_std,
                                      elite_count, elite_gaussian, make_resampler, mcl, perturb_spherical,
                                      pick_and_perturb, population_gaussian, resamplers_for, systematic_indices)
 

@@ -17,7 +17,7 @@ from nerfloc_core.cli.localise import load_trial_field
 from nerfloc_core.datasets import dataset_format
 from nerfloc_core.likelihood_study import at_width, error_at, likelihood_curves, plot, write_csv
 from nerfloc_core.localise import QUERY_SPLIT, load_trial_dataset
-from nerfloc_core.samplers import SAMPLERS
+from nerfloc_core.localise.samplers import SAMPLERS
 
 REPORT_ANGLES = (0, 2, 5, 10, 20, 40)  # degrees at which the printed summary gives each sampler's error
 

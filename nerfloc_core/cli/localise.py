@@ -67,7 +67,7 @@ def save_figure(result: TrialResult, field: Field, dataset: SceneDataset, path: 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from nerfloc_core.renderer import render_image
+    from nerfloc_core.render.renderer import render_image
 
     observed = dataset.split(QUERY_SPLIT)[0][result.query_view].numpy()
     best = torch.tensor(result.top_poses[0], dtype=torch.float32, device=field_device(field))

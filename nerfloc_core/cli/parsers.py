@@ -113,7 +113,7 @@ def likelihood_study() -> argparse.ArgumentParser:
                         help="pixels of each sampler's draw")
     parser.add_argument("--n-pts", "--pts", dest="n_pts", type=int, default=32, help="samples per ray (N_pts)")
     parser.add_argument("--samplers", nargs="+", default=None, metavar="SAMPLER",
-                        help="the samplers compared (default: every one in nerfloc_core.samplers.SAMPLERS)")
+                        help="the samplers compared (default: every one in nerfloc_core.localise.samplers.SAMPLERS)")
     parser.add_argument("--axes", nargs="+", default=["x"], choices=AXES, help="camera axes turned about")
     parser.add_argument("--max-angle", type=float, default=40.0, help="turns from -this to +this, degrees")
     parser.add_argument("--step", type=float, default=1.0, help="degrees between turns")

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import pandas as pd
 
-from nerfloc_core.resamplers import PAPER_RESAMPLER, RESAMPLERS
-from nerfloc_core.samplers import SAMPLERS
+from nerfloc_core.localise.resamplers import PAPER_RESAMPLER, RESAMPLERS
+from nerfloc_core.localise.samplers import SAMPLERS
 
 PAPER_ORDER = {
     "mode": ["patch", "pixel"],
