@@ -19,21 +19,23 @@ from nerfloc_core.scene import SceneDataset
 
 DATA_ROOT_ENV = "NERFLOC_DATA_ROOT"
 DEFAULT_DATA_ROOT = "./data"
-FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data", "nerfstudio": "nerfstudio"}
+FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data", "nerfstudio": "nerfstudio"}  # under the data root
 LOADERS = {"blender": load_blender, "llff": load_llff, "nerfstudio": load_nerfstudio}
+FORMATS = (*LOADERS, "procedural")
 KNOWN_FORMATS = {
     "lego": "blender", "drums": "blender", "chair": "blender",
     "fern": "llff", "flower": "llff",
     "procedural": "procedural", "procedural_forward": "procedural",
 }
 
-__all__ = ["DatasetError", "dataset_format", "load_dataset", "resolve_data_root", "load_blender", "load_llff",
-           "load_nerfstudio"]
+__all__ = ["DatasetError", "dataset_format", "load_dataset", "resolve_data_root", "scene_folder", "format_loader",
+           "load_blender", "load_llff", "load_nerfstudio"]
 
 
-def resolve_data_root(cli_value: str | Path | None = None) -> Path:
-    """The data root: a command-line value if given, else ``$NERFLOC_DATA_ROOT``, else ``./data``."""
-    return Path(cli_value or os.environ.get(DATA_ROOT_ENV) or DEFAULT_DATA_ROOT)
+def resolve_data_root(cli_value: str | Path | None = None, default: str | Path | None = None) -> Path:
+    """The data root: a command-line value if given, else ``$NERFLOC_DATA_ROOT``, else ``default``
+    (a grid's ``data_root``), else ``./data``."""
+    return Path(cli_value or os.environ.get(DATA_ROOT_ENV) or default or DEFAULT_DATA_ROOT)
 
 
 def dataset_format(name: str, format: str | None = None) -> str:
@@ -45,9 +47,30 @@ def dataset_format(name: str, format: str | None = None) -> str:
     return KNOWN_FORMATS[name]
 
 
+def scene_folder(name: str, format: str, folder: str | None = None) -> str:
+    """A real scene's folder relative to the data root: ``folder`` if given, else the format's
+    standard one (``nerf_synthetic/<name>``, ``nerf_llff_data/<name>``, ``nerfstudio/<name>``)."""
+    if format not in FOLDERS:
+        raise ValueError(f"unknown dataset format {format!r}; known: {list(FORMATS)}")
+    return folder or f"{FOLDERS[format]}/{name}"
+
+
+def format_loader(format: str):
+    """The loader function of a format: ``loader(path, **options)``, the procedural one ``loader(forward=..., **options)``."""
+    if format == "procedural":
+        # imported here: the procedural scenes bring the renderer and fields, which the file formats do not need
+        from nerfloc_core.datasets.procedural import load_procedural
+
+        return load_procedural
+    if format not in LOADERS:
+        raise ValueError(f"unknown dataset format {format!r}; known: {list(FORMATS)}")
+    return LOADERS[format]
+
+
 def load_dataset(name: str, format: str | None = None, data_root: str | Path | None = None,
-                 **options) -> SceneDataset:
-    """Load scene ``name`` (e.g. ``lego``, ``fern``, ``procedural``) in ``format`` from the data root.
+                 folder: str | None = None, **options) -> SceneDataset:
+    """Load scene ``name`` (e.g. ``lego``, ``fern``, ``procedural``) in ``format`` from the data
+    root (:func:`resolve_data_root`), in ``folder`` under it (default: :func:`scene_folder`).
 
     ``options`` go to the format's loader (``downscale`` for Blender, ``factor`` and ``ndc`` for
     LLFF, ``test_every``, ``near``, ``far`` for nerfstudio, ``resolution`` and view counts for the
@@ -55,12 +78,10 @@ def load_dataset(name: str, format: str | None = None, data_root: str | Path | N
     """
     format = dataset_format(name, format)
     if format == "procedural":
-        from nerfloc_core.datasets.procedural import load_procedural
-
-        return load_procedural(forward=name.endswith("_forward"), **options)
-    if format not in FOLDERS:
-        raise ValueError(f"unknown dataset format {format!r}; known: {sorted(FOLDERS) + ['procedural']}")
-    folder = resolve_data_root(data_root) / FOLDERS[format] / name
-    if not folder.is_dir():
-        raise DatasetError(f"dataset folder not found: {folder} (set the data root with --data-root or ${DATA_ROOT_ENV})")
-    return LOADERS[format](folder, **options)
+        return format_loader(format)(forward=name.endswith("_forward"), **options)
+    root = resolve_data_root(data_root)
+    path = root / scene_folder(name, format, folder)
+    if not path.is_dir():
+        raise DatasetError(f"dataset {name!r} not found at {path} (data root {root}: set it with --data-root or "
+                           f"${DATA_ROOT_ENV})")
+    return format_loader(format)(path, **options)

@@ -1,67 +1,36 @@
-"""Grid YAML files: a pydantic schema checked on load, expansion into trials, stable trial ids.
+"""The grid YAML's schema: pydantic models checked on load (every fault names its key).
 
-A grid names its axes (datasets, samplers, modes, n_poses, n_pixels, n_pts, seeds) and the
-settings shared by every trial (iterations, sigma_e, further trial settings, the field, the
-resources per trial, where results go, MLflow). Every combination of the axes is one trial.
-
-A trial's id is a hash of its full configuration as the grid states it (every axis value and
-shared setting, plus the field's identity), so the same trial in a later launch has the same id.
-Sampler settings (``orb_detector``) are the exception: a trial states those its sampler takes,
-at the sampler's default where the grid is silent, and drops the others. So ORB trials name
-the detector they ran, and setting it renames no rand trial. Resamplers likewise: a grid's
-optional ``resamplers`` axis (or a dataset's own) gives each trial a ``resampler``; a trial states
-the settings of its resampler only (``mcl_*`` for "mcl"), and the paper's resampler is never
-stated, so grids written before the axis keep their trial ids.
-
-``iterations`` is one number shared by every trial, or a list: then an axis like the others.
-
-A grid with a ``sequence`` mapping is a *tracking grid*: each trial tracks one sequence of frames
-(:mod:`nerfloc_core.track`), every frame a trial of the axes' budget (poses, pixels, points,
-iterations), later frames started from the motion model. Its ``length``, ``motion_rotation_deg``
-and ``motion_translation`` are axes too; a dataset's own ``sequence`` mapping changes its other
-settings (``kind: views`` for a scene whose photos are a sequence). A tracking trial's id also
-hashes its sequence settings (:func:`sequence_settings`); grids without ``sequence`` hash nothing
-new, so they keep their trial ids. Replicate r of a tracking grid is an independent sequence: it
-starts at test view ``start_view + r`` (``views``: at the ``start_view + r``-th view) and its
-frames draw their pixels and particles as replicates ``r * REPLICATE_STRIDE + k`` of the seed.
+A grid names its axes (datasets, samplers, modes, n_poses, n_pixels, n_pts, seeds; optionally
+replicates, resamplers, iterations and a tracking grid's sequence axes) and the settings shared by
+every trial. The axis helpers here say which values each axis takes for a dataset.
 """
 
 from __future__ import annotations
 
-import hashlib
-import inspect
 import itertools
-import json
 import math
-from collections.abc import Hashable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
-from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator,
-                      model_serializer, model_validator)
+from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, create_model, field_validator, model_serializer,
+                      model_validator)
 
-from nerfloc_core.localise import MODES, OBJECT_ONLY_RESAMPLERS, RESAMPLER_SETTINGS, TrialConfig, describe
+from nerfloc_core.datasets import FORMATS, scene_folder
+from nerfloc_core.localise import MODES, OBJECT_ONLY_RESAMPLERS, RESAMPLER_SETTINGS, TrialConfig
 from nerfloc_core.samplers import SAMPLERS as SAMPLER_REGISTRY
-from nerfloc_core.samplers import sampler_settings
 from nerfloc_core.train import TrainConfig
 
 SAMPLERS = tuple(SAMPLER_REGISTRY)
 RESAMPLERS = tuple(RESAMPLER_SETTINGS)
-DEFAULT_FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data", "nerfstudio": "nerfstudio"}
-AXES = ("samplers", "modes", "n_poses", "n_pixels", "n_pts", "seeds")
+# Each axis of a grid and the TrialConfig setting it gives every trial, in the order trial params state them.
+AXIS_SETTINGS = {"samplers": "sampler", "modes": "mode", "n_poses": "n_poses", "n_pixels": "n_pixels",
+                 "n_pts": "n_pts", "seeds": "seed"}
+AXES = tuple(AXIS_SETTINGS)
 # TrialConfig keys that come from the grid's own axes and settings (never from `trial:`).
-TRIAL_KEYS_FROM_GRID = ("dataset", "sampler", "mode", "n_poses", "n_pixels", "n_pts", "seed", "replicate", "iterations",
-                        "sigma_e")
+TRIAL_KEYS_FROM_GRID = ("dataset", *AXIS_SETTINGS.values(), "replicate", "iterations", "sigma_e")
 
 PositiveInt = Annotated[int, Field(gt=0)]
-MAX_GRID_BYTES = 1_000_000  # a grid file is a few kB; the full grid is under 2 kB
-# The largest trial a worker is given: rays per iteration (n_poses x n_pixels; each (n_poses, n_pixels, 3)
-# float32 tensor is 200 MB at the limit) and samples per ray. The full grid's largest is 100 x 1000 x 64.
-MAX_RAYS_PER_ITERATION, MAX_PTS = 2**24, 4096
 STALL_SECONDS = 600.0  # a launch in which no worker was placed and no call returned for this long says why
-MAX_GRID_NODES = 100_000  # YAML nodes of a grid with its aliases expanded (an alias bomb expands to billions)
 MAX_TRIALS = 200_000  # trials of one grid, counted before any is made (the paper's full grid has 17,820)
 MAX_NAME = 100  # characters of a grid's or a dataset's name: it becomes folder names (<dataset>-<field key>/)
 MAX_SEED = 2**32  # seeds are below it (numpy's SeedSequence takes any; a Parquet int64 column does not)
@@ -103,11 +72,6 @@ def some_settings(model: type[BaseModel]):
 TrainSettings = some_settings(TrainConfig)
 # A grid's (or a dataset's) ``trial:`` mapping: TrialConfig settings other than those the grid's own keys set.
 TrialSettings = Annotated[some_settings(TrialConfig), AfterValidator(trial_keys_are_not_axes)]
-
-
-class GridError(ValueError):
-    """A grid file that cannot be used; the message names the file and the faulty key."""
-
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -162,7 +126,7 @@ class DatasetSpec(WithoutUnsetSequence):
     """One scene: its name, format, and folder relative to the data root (default per format)."""
 
     name: Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-z0-9_.-]+$")]
-    format: Literal["blender", "llff", "nerfstudio", "procedural"]
+    format: Literal[FORMATS]
     path: str | None = None
     resamplers: Annotated[list[Literal[RESAMPLERS]], Field(min_length=1)] | None = None  # over the grid's
     options: dict[str, Any] = {}  # passed to the format's loader (downscale, factor, resolution...)
@@ -184,7 +148,7 @@ class DatasetSpec(WithoutUnsetSequence):
         """The scene folder relative to the data root; None for the built-in procedural scenes."""
         if self.format == "procedural":
             return None
-        return self.path or f"{DEFAULT_FOLDERS[self.format]}/{self.name}"
+        return scene_folder(self.name, self.format, self.path)
 
     @property
     def forward_facing(self) -> bool:
@@ -376,239 +340,3 @@ def dataset_resamplers(grid: Grid, dataset: DatasetSpec) -> list[str | None]:
 def grid_replicates(grid: Grid) -> list[int | None]:
     """The replicates every seed runs: 0 .. replicates - 1, else [None] (unstated: the seed's own start)."""
     return [None] if grid.replicates is None else list(range(grid.replicates))
-
-
-@dataclass(frozen=True)
-class TrialSpec:
-    """One trial: its id, the dataset it runs on, the field identity and the TrialConfig settings."""
-
-    trial_id: str
-    dataset: DatasetSpec
-    field_key: str
-    params: dict  # keyword arguments of nerfloc_core.localise.TrialConfig, as the grid states them
-    sequence: dict | None = None  # a tracking trial's sequence settings (SequenceSpec's, one value per axis)
-
-    @property
-    def config(self) -> TrialConfig:
-        return TrialConfig(**self.params)
-
-    @property
-    def work(self) -> dict:
-        """What a worker is given: the params, and a tracking trial's sequence under ``sequence``."""
-        return self.params if self.sequence is None else {**self.params, "sequence": self.sequence}
-
-    @property
-    def frame_passes(self) -> list[int]:
-        """Field queries of each localisation the trial makes (poses x pixels x points x iterations):
-        one, or one per frame of its sequence (the first frame at ``first_iterations``)."""
-        p = self.params
-        per_iteration = p["n_poses"] * p["n_pixels"] * p["n_pts"]
-        if self.sequence is None:
-            return [per_iteration * p["iterations"]]
-        first = self.sequence["first_iterations"] or p["iterations"]
-        return [per_iteration * first] + [per_iteration * p["iterations"]] * (self.sequence["length"] - 1)
-
-    @property
-    def forward_passes(self) -> int:
-        """Field queries the trial will make, over all its frames."""
-        return sum(self.frame_passes)
-
-
-def load_grid(path: str | Path, overrides: list[str] = ()) -> Grid:
-    """Read and validate a grid file, with ``key.sub=value`` overrides (values in YAML syntax,
-    e.g. ``field.train.minutes=0.5``); any fault raises GridError naming the file and the key."""
-    path = Path(path)
-    raw = parse_yaml(read_grid_text(path), f"{path}: the file ")
-    if not isinstance(raw, dict):
-        raise GridError(f"{path}: a grid file must be a mapping of keys, got {type(raw).__name__}")
-    for override in overrides:
-        apply_override(raw, override, path)
-    try:
-        grid = Grid.model_validate(raw)
-    except ValidationError as error:
-        raise GridError(f"{path}: invalid grid:\n{describe(error)}") from error
-    check_settings(grid, path)
-    return grid
-
-
-def read_grid_text(path: Path) -> str:
-    try:
-        with path.open("rb") as stream:
-            data = stream.read(MAX_GRID_BYTES + 1)
-    except OSError as error:
-        raise GridError(f"{path}: cannot read grid file: {error.strerror}") from error
-    if len(data) > MAX_GRID_BYTES:
-        raise GridError(f"{path}: larger than {MAX_GRID_BYTES:,} bytes: not a grid file")
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as error:
-        raise GridError(f"{path}: not UTF-8 text (byte {error.start}): save the grid file as UTF-8") from error
-
-
-def apply_override(raw: dict, override: str, path: Path) -> None:
-    """Set ``a.b.c=value`` in the raw grid mapping (creating mappings on the way)."""
-    key, sep, value = override.partition("=")
-    if not sep or not key:
-        raise GridError(f"{path}: override {override!r} is not of the form key.sub=value")
-    *parents, last = key.split(".")
-    target = raw
-    for part in parents:
-        target = target.setdefault(part, {})
-        if not isinstance(target, dict):
-            raise GridError(f"{path}: override {override!r}: {part} is not a mapping")
-    target[last] = parse_yaml(value, f"{path}: override {override!r}: value ")
-
-
-class GridLoader(yaml.SafeLoader):
-    """yaml.SafeLoader that refuses a key repeated in one mapping (plain PyYAML keeps the last)."""
-
-    def construct_mapping(self, node, deep=False):
-        first_lines = {}
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=True)
-            if not isinstance(key, Hashable):
-                continue  # SafeLoader reports an unhashable key itself
-            if key in first_lines:
-                raise yaml.constructor.ConstructorError(
-                    None, None, f"repeated key {key!r} (first on line {first_lines[key] + 1})", key_node.start_mark)
-            first_lines[key] = key_node.start_mark.line
-        return super().construct_mapping(node, deep)
-
-
-def expanded_size(node, sizes: dict) -> int:
-    """Nodes of a composed YAML tree with every alias expanded (an alias is the node it names, so
-    shared nodes count once per use); linear in the distinct nodes."""
-    if id(node) not in sizes:
-        children = node.value if isinstance(node, yaml.SequenceNode) else \
-            [n for pair in node.value for n in pair] if isinstance(node, yaml.MappingNode) else []
-        sizes[id(node)] = 1 + sum(expanded_size(child, sizes) for child in children)
-    return sizes[id(node)]
-
-
-def parse_yaml(text: str, where: str):
-    """The value of a YAML text (grid file or override), or GridError: invalid YAML, a repeated key,
-    or more than MAX_GRID_NODES nodes once its aliases are expanded."""
-    loader = GridLoader(text)
-    try:
-        node = loader.get_single_node()
-        if node is not None and expanded_size(node, {}) > MAX_GRID_NODES:
-            raise GridError(f"{where}expands to more than {MAX_GRID_NODES:,} YAML nodes through its aliases "
-                            "(&anchor / *alias): not a grid")
-        return None if node is None else loader.construct_document(node)
-    except yaml.YAMLError as error:
-        raise GridError(f"{where}is not valid YAML: {error}") from error
-    except RecursionError as error:
-        raise GridError(f"{where}is nested too deeply to be a grid") from error
-    finally:
-        loader.dispose()
-
-
-def check_settings(grid: Grid, path: Path) -> None:
-    """Every dataset's training settings must make a TrainConfig, its options be its loader's, and
-    every trial's settings make a TrialConfig of a size a worker is given."""
-    for i, dataset in enumerate(grid.datasets):
-        if dataset.train and grid.field.type != "grid":
-            raise GridError(f"{path}: invalid grid:\n  datasets[{i}].train: training settings need field type 'grid', "
-                            f"not {grid.field.type!r}")
-        known = loader_options(dataset.format)
-        unknown = sorted(set(dataset.options) - known)
-        if unknown:
-            raise GridError(f"{path}: invalid grid:\n  datasets[{i}].options.{unknown[0]}: not an option of the "
-                            f"{dataset.format} loader (known: {sorted(known)})")
-        if grid.field.type == "grid":
-            try:
-                TrainConfig(**train_settings(grid, dataset))
-            except ValidationError as error:
-                raise GridError(f"{path}: invalid grid: the training settings of dataset {dataset.name!r} (field.train, "
-                                f"then datasets[{i}].train):\n{describe(error)}") from error
-    for trial in expand(grid):
-        try:
-            check_size(trial.config)
-        except ValueError as error:
-            text = describe(error) if isinstance(error, ValidationError) else f"  {error}"
-            raise GridError(f"{path}: invalid grid: trial {trial.params}:\n{text}") from error
-
-
-def check_size(config: TrialConfig) -> None:
-    """ValueError naming the limit when a trial is larger than a worker is given."""
-    rays = config.n_poses * config.n_pixels
-    if rays > MAX_RAYS_PER_ITERATION:
-        raise ValueError(f"n_poses x n_pixels = {rays:,} rays per iteration is more than the limit "
-                         f"{MAX_RAYS_PER_ITERATION:,}: lower n_poses or n_pixels")
-    if config.n_pts > MAX_PTS:
-        raise ValueError(f"n_pts {config.n_pts:,} is more than the limit {MAX_PTS:,} samples per ray")
-
-
-def loader_options(format: str) -> set[str]:
-    """The options a dataset entry may pass to its format's loader (its keyword arguments)."""
-    from nerfloc_core.datasets import LOADERS
-    from nerfloc_core.datasets.procedural import load_procedural
-
-    loader = {**LOADERS, "procedural": load_procedural}[format]
-    return set(inspect.signature(loader).parameters) - {"path", "forward"}  # given by the loader's caller
-
-
-def canonical_hash(value: Any, length: int = 16) -> str:
-    """A hex digest of a plain-data value, independent of key order."""
-    text = json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:length]
-
-
-def train_settings(grid: Grid, dataset: DatasetSpec) -> dict[str, Any]:
-    """The TrainConfig settings of a dataset's grid field: ``field.train``, then the dataset's own ``train``."""
-    return {**grid.field.train, **dataset.train}
-
-
-def field_key(grid: Grid, dataset: DatasetSpec) -> str:
-    """The identity of the field a dataset's trials run in: the dataset and the field settings."""
-    described = dataset.model_dump(exclude={"train", "trial", "image_size", "resamplers", "sequence"})  # the same keys as before datasets had settings
-    field = grid.field.model_dump() | {"train": train_settings(grid, dataset)}
-    return canonical_hash({"dataset": described, "field": field})
-
-
-SAMPLER_SETTING_NAMES = sorted({name for sampler in SAMPLERS for name in sampler_settings(sampler)})
-
-
-def with_sampler_settings(params: dict) -> dict:
-    """``params`` stating every setting its sampler takes (the sampler's default where unset) and
-    none that it ignores: ``orb_detector`` belongs to ORB trials only."""
-    takes = sampler_settings(params["sampler"])
-    kept = {k: v for k, v in params.items() if k not in SAMPLER_SETTING_NAMES or k in takes}
-    return {**takes, **kept}
-
-
-RESAMPLER_SETTING_NAMES = sorted({name for names in RESAMPLER_SETTINGS.values() for name in names})
-TRIAL_DEFAULTS = {name: f.default for name, f in TrialConfig.model_fields.items()}
-
-
-def with_resampler_settings(params: dict) -> dict:
-    """``params`` stating every setting its resampler takes (TrialConfig's default where unset)
-    and no other resampler's; the paper's resampler is left unstated."""
-    name = params.get("resampler", TRIAL_DEFAULTS["resampler"])
-    takes = {k: TRIAL_DEFAULTS[k] for k in RESAMPLER_SETTINGS[name]}
-    kept = {k: v for k, v in params.items() if k not in RESAMPLER_SETTING_NAMES or k in takes}
-    if name == TRIAL_DEFAULTS["resampler"]:
-        kept.pop("resampler", None)
-    return {**takes, **kept}
-
-
-def expand(grid: Grid) -> list[TrialSpec]:
-    """Every trial of the grid, grouped by dataset, in a stable order."""
-    trials = []
-    for dataset in grid.datasets:
-        key = field_key(grid, dataset)
-        axes = [getattr(grid, a) for a in AXES] + [grid_replicates(grid), dataset_resamplers(grid, dataset),
-                                                   iteration_values(grid), sequence_axes(grid, dataset)]
-        for sampler, mode, n_poses, n_pixels, n_pts, seed, replicate, resampler, iterations, sequence in \
-                itertools.product(*axes):
-            params = {
-                "dataset": dataset.name, "sampler": sampler, "mode": mode, "n_poses": n_poses,
-                "n_pixels": n_pixels, "n_pts": n_pts, "seed": seed, "iterations": iterations,
-                "sigma_e": grid.sigma_e, **grid.trial, **dataset.trial,
-                **({} if replicate is None else {"replicate": replicate}),
-                **({} if resampler is None else {"resampler": resampler}),
-            }
-            params = with_resampler_settings(with_sampler_settings(params))
-            identity = {"params": params, "field": key} | ({} if sequence is None else {"sequence": sequence})
-            trials.append(TrialSpec(canonical_hash(identity), dataset, key, params, sequence))
-    return trials
