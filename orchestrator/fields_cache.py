@@ -14,17 +14,24 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import tempfile
 import time
 from dataclasses import asdict
 from pathlib import Path
 
 import ray
+import torch
+from ray.util.queue import Queue
+from tqdm import tqdm
 
-from nerfloc_core.logs import log as logger
 from nerfloc_core.datasets.procedural import rendering_name
+from nerfloc_core.logs import log as logger
+from nerfloc_core.train import TrainConfig, train_field
 from orchestrator.grid import DatasetSpec, Grid, field_key, train_settings
-from orchestrator.runner import cache_is_lazy, exists, load_scene_dataset, read_bytes, write_bytes
+from orchestrator.locations import exists, read_bytes, write_bytes
+from orchestrator.runner import cache_is_lazy, load_scene_dataset
+from orchestrator.scene import Scene
 
 REPORT_SECONDS = 2.0  # a training task sends its progress to the driver at most this often
 
@@ -35,35 +42,32 @@ def join(location: str, *parts: str) -> str:
     return "/".join([base, *parts])
 
 
-def scene_for(grid: Grid, dataset: DatasetSpec, data_root: str, models: str) -> dict:
-    """The plain-data scene a worker loads (see orchestrator.runner)."""
+def scene_for(grid: Grid, dataset: DatasetSpec, data_root: str, models: str) -> Scene:
+    """The scene a worker loads: a trained field at ``<models>/<dataset>-<field key>/field.pt``,
+    a given checkpoint, or (``field: exact``) the procedural scene's own field."""
     key = field_key(grid, dataset)
-    folder = join(models, f"{dataset.name}-{key}")
-    if grid.field.type == "exact":
-        field = {"type": "exact"}
-    elif grid.field.type == "checkpoint":
-        field = {"type": "checkpoint", "location": grid.field.checkpoint.format(dataset=dataset.name)}
-    else:
-        field = {"type": "checkpoint", "location": join(folder, "field.pt"), "train": train_settings(grid, dataset)}
+    checkpoint, train = None, None
+    if grid.field.type == "checkpoint":
+        checkpoint = grid.field.checkpoint.format(dataset=dataset.name)
+    elif grid.field.type == "grid":
+        checkpoint, train = join(models, f"{dataset.name}-{key}", "field.pt"), train_settings(grid, dataset)
     cache = join(models, rendering_name(dataset.name.endswith("_forward"), **dataset.options)) \
         if dataset.format == "procedural" else None
-    return {"key": key, "dataset": dataset.model_dump(), "data_root": data_root, "field": field,
-            "dataset_cache": cache}
+    return Scene(key, dataset, data_root, checkpoint, train, cache)
 
 
-def needs_training(scene: dict) -> bool:
-    return "train" in scene["field"] and not exists(scene["field"]["location"])
+def needs_training(scene: Scene) -> bool:
+    return scene.train is not None and not exists(scene.checkpoint)
 
 
-def recorded_psnr(scene: dict) -> str | None:
+def recorded_psnr(scene: Scene) -> str | None:
     """The test PSNRs (dB) a trained field's training recorded in the ``field.json`` beside it, as
     JSON (e.g. ``{"marched_1_voxels": 24.1, "n_pts_16": 17.4}``); None for the exact field, a
     checkpoint without one, or one that cannot be read."""
-    location = scene["field"].get("location")
-    if location is None:
+    if scene.checkpoint is None:
         return None
     try:
-        metadata = json.loads(read_bytes(location.rsplit("/", 1)[0] + "/field.json"))
+        metadata = json.loads(read_bytes(scene.checkpoint.rsplit("/", 1)[0] + "/field.json"))
     except (OSError, ValueError):
         return None
     psnr = metadata.get("test_psnr") if isinstance(metadata, dict) else None
@@ -87,19 +91,15 @@ def cached_field_of(models: str, dataset: str, field_type: str) -> Path | None:
 
 
 @ray.remote(max_retries=1)
-def train_scene(scene: dict, progress=None) -> dict:
+def train_scene(scene: Scene, progress=None) -> dict:
     """Train a scene's field and store it at its location; returns the training metadata.
     ``progress``: a ``ray.util.queue.Queue`` that receives ``(dataset name, TrainProgress as a
     dict)`` at most every ``REPORT_SECONDS`` (and after the last step), or None."""
-    import torch
-
-    from nerfloc_core.train import TrainConfig, train_field
-
     torch.set_num_threads(max(1, int(ray.get_runtime_context().get_assigned_resources().get("CPU", 1))))
     dataset = load_scene_dataset(scene)
-    config = TrainConfig(**scene["field"]["train"])
-    report = reporter(progress, scene["dataset"]["name"])
-    location = scene["field"]["location"]
+    config = TrainConfig(**scene.train)
+    report = reporter(progress, scene.name)
+    location = scene.checkpoint
     if "://" not in location:  # local (or a shared mount): train in place, so training can resume
         return train_field(dataset, config, Path(location).parent, False, report).metadata
     with tempfile.TemporaryDirectory() as tmp:
@@ -133,35 +133,28 @@ def throttled(send, seconds: float = REPORT_SECONDS, clock=time.monotonic):
 
 
 @ray.remote(max_retries=1)
-def cache_dataset(scene: dict) -> None:
+def cache_dataset(scene: Scene) -> None:
     """Render a procedural dataset into its cache, on all the node's cores (no trial runs yet)."""
-    import os
-
-    import torch
-
     torch.set_num_threads(os.cpu_count() or 1)
     load_scene_dataset(scene)
 
 
-def prepare(scenes: list[dict], num_cpus: float, num_gpus: float, progress_bar: bool = True) -> tuple[int, int]:
+def prepare(scenes: list[Scene], num_cpus: float, num_gpus: float, progress_bar: bool = True) -> tuple[int, int]:
     """Train missing fields and render uncached procedural datasets, all in parallel, before any
     trial runs, showing each field's training progress (``FieldsProgress``). Returns (fields
     trained, datasets cached)."""
-    from ray.util.queue import Queue
-
     train = [s for s in scenes if needs_training(s)]
-    render = [s for s in scenes if s not in train and s["dataset_cache"] and not cache_is_lazy(s["dataset_cache"])
-              and not exists(s["dataset_cache"])]
+    render = [s for s in scenes if s not in train and s.dataset_cache and not cache_is_lazy(s.dataset_cache)
+              and not exists(s.dataset_cache)]
     if train or render:
-        logger.info(f"fields stage: training {', '.join(s['dataset']['name'] for s in train) or 'nothing'}; "
-              f"rendering {', '.join(s['dataset']['name'] for s in render) or 'nothing'} into the cache")
+        logger.info(f"fields stage: training {', '.join(s.name for s in train) or 'nothing'}; "
+              f"rendering {', '.join(s.name for s in render) or 'nothing'} into the cache")
     has_gpus = ray.cluster_resources().get("GPU", 0) > 0
     options = {"num_cpus": num_cpus, "num_gpus": num_gpus if has_gpus else 0}
     queue = Queue(actor_options={"num_cpus": 0}) if train else None
-    board = FieldsProgress([s["dataset"]["name"] for s in train], progress_bar, every=25.0,
-                           rendering=[s["dataset"]["name"] for s in render])
-    trained = {train_scene.options(**options).remote(s, queue): s["dataset"]["name"] for s in train}
-    rendered = {cache_dataset.remote(s): s["dataset"]["name"] for s in render}
+    board = FieldsProgress([s.name for s in train], progress_bar, every=25.0, rendering=[s.name for s in render])
+    trained = {train_scene.options(**options).remote(s, queue): s.name for s in train}
+    rendered = {cache_dataset.remote(s): s.name for s in render}
     try:
         pending = list(trained) + list(rendered)
         while pending:
@@ -191,8 +184,6 @@ class FieldsProgress:
 
     def __init__(self, names: list[str], bar: bool, every: float = 30.0, clock=time.monotonic, write=None,
                  rendering: list[str] = ()):
-        from tqdm import tqdm
-
         self.latest: dict[str, dict] = {}
         self.bars = {name: tqdm(total=100, desc=f"train {name}", unit="%", position=i, leave=False,
                                 dynamic_ncols=True, bar_format="{desc}: {bar} {percentage:3.0f}%{postfix}")

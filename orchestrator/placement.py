@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import ray
 
 from orchestrator.grid import STALL_SECONDS
+from orchestrator.scene import Scene
 
 IN_FLIGHT_PER_WORKER = 2
 MAX_FAILED_STARTS_PER_WORKER = 3
@@ -44,13 +45,13 @@ class TrialWorker:
     def ready(self) -> str:
         return self.name
 
-    def run(self, scene: dict, trials: list[tuple[str, dict]]) -> list[dict]:
+    def run(self, scene: Scene, trials: list[tuple[str, dict]]) -> list[dict]:
         """The trials' outcomes, each with this worker's name and the warnings the call raised."""
         with warnings.catch_warnings(record=True) as caught:  # the process's filters, recorded not printed
             try:
-                if scene["key"] not in self.scenes:
-                    self.scenes[scene["key"]] = self.runner.load(scene, self.device)
-                outcomes = self.runner.run(self.scenes[scene["key"]], trials, self.device)
+                if scene.key not in self.scenes:
+                    self.scenes[scene.key] = self.runner.load(scene, self.device)
+                outcomes = self.runner.run(self.scenes[scene.key], trials, self.device)
             except Exception as error:  # noqa: BLE001 - a scene that cannot load fails its trials, as values
                 from orchestrator.runner import failure
 
@@ -96,7 +97,7 @@ class RayCalls:
         actor = TrialWorker.options(**options).remote(runner, threads)
         return actor, actor.ready.remote()
 
-    def call(self, worker, scene: dict, trials: list[tuple[str, dict]]):
+    def call(self, worker, scene: Scene, trials: list[tuple[str, dict]]):
         """The ref of ``worker.run(scene, trials)``: a list of outcomes (orchestrator.runner)."""
         return worker.run.remote(scene, trials)
 
@@ -150,7 +151,7 @@ class Scheduler:
     """Runs trials on a pool of TrialWorker actors until every trial has an outcome; ``ray`` makes
     its Ray calls (``RayCalls``, or a fake in tests)."""
 
-    def __init__(self, runner, scenes: dict[str, dict], num_cpus: float = 1.0, num_gpus: float = 0.0,
+    def __init__(self, runner, scenes: dict[str, Scene], num_cpus: float = 1.0, num_gpus: float = 0.0,
                  workers: int | None = None, trials_per_call: int = 4, max_retries: int = 2,
                  stall_seconds: float = STALL_SECONDS, ray: RayCalls | None = None):
         self.runner, self.scenes, self.stall_seconds = runner, scenes, stall_seconds

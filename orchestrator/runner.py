@@ -1,27 +1,29 @@
 """What a worker does: load a scene (dataset and field) once, run trials in it, return plain values.
 
-A *scene* is described by a plain dict (it crosses Ray as data)::
-
-    {"key": field key, "dataset": DatasetSpec as a dict, "data_root": str,
-     "field": {"type": "exact"} or {"type": "checkpoint", "location": path or URI},
-     "dataset_cache": path or URI of a cached rendered dataset, or None}
-
-A trial outcome is a dict ``{"trial_id", "status": "ok" | "failed", "metrics", "iterations",
+A scene is an :class:`orchestrator.scene.Scene`. A trial outcome is a dict ``{"trial_id", "status": "ok" | "failed", "metrics", "iterations",
 "error_message"}`` (a tracking trial's also ``"frames"``): failures are values, never exceptions.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import tempfile
 import traceback
 from pathlib import Path
 
-import torch
+import numpy as np
 
+from nerfloc_core import datasets
+from nerfloc_core.datasets.procedural import LazyViews, lazy_rendering, rendering_from_bytes, rendering_to_bytes
+from nerfloc_core.fields.io import finite_field, load_field
+from nerfloc_core.fields.procedural import ProceduralField
+from nerfloc_core.localise import QUERY_SPLIT, TrialConfig, resolve_query_view, run_trial, run_trials_batched
+from nerfloc_core.track import LOST_PCT, MotionModel, path_sequence, track_sequence, view_sequence
 from orchestrator import records
-from orchestrator.grid import DatasetSpec
-from orchestrator.storage import is_local, open_location, published, read_file
+from orchestrator.grid import REPLICATE_STRIDE, DatasetSpec
+from orchestrator.scene import Scene
+from orchestrator.locations import Files, exists, is_local, open_location, read_bytes, write_bytes
 
 METRICS = records.names(records.TRIAL_COLUMNS, source="result")  # TrialResult attributes an outcome carries
 ITERATION_FIELDS = records.names(records.ITERATION_COLUMNS, source="result")
@@ -29,41 +31,14 @@ FRAME_FIELDS = records.names(records.FRAME_COLUMNS, source="result")  # FrameRes
 ERRORS = tuple(c.name for c in records.POSE_ERRORS)
 
 
-def read_bytes(location: str) -> bytes:
-    """The whole file at a path or URI."""
-    return read_file(*open_location(location))
-
-
-def write_bytes(location: str, data: bytes) -> None:
-    """Write a whole file at a path or URI, made visible only when complete (``storage.published``)."""
-    fs, path = open_location(location)
-    with published(fs, path) as target, fs.open_output_stream(target) as stream:
-        stream.write(data)
-
-
-def exists(location: str) -> bool:
-    fs, path = open_location(location)
-    from pyarrow.fs import FileType
-
-    return fs.get_file_info(path).type != FileType.NotFound
-
-
 def load_dataset_spec(spec: DatasetSpec, data_root: str):
-    """The SceneDataset of a grid's dataset entry."""
-    from nerfloc_core import datasets
-
-    if spec.format == "procedural":
-        return datasets.load_dataset(spec.name, "procedural", **spec.options)
-    folder = Path(data_root) / spec.folder
-    if not folder.is_dir():
-        raise datasets.DatasetError(f"dataset {spec.name!r} not found at {folder} (data root {data_root})")
-    return check_image_size(spec, datasets.LOADERS[spec.format](folder, **spec.options))
+    """The SceneDataset of a grid's dataset entry (``nerfloc_core.datasets.load_dataset``), checked
+    against its ``image_size``."""
+    return check_image_size(spec, datasets.load_dataset(spec.name, spec.format, data_root, spec.path, **spec.options))
 
 
 def check_image_size(spec: DatasetSpec, dataset):
     """The dataset, if its images are the grid entry's documented ``image_size`` (width, height)."""
-    from nerfloc_core import datasets
-
     size = [dataset.camera.width, dataset.camera.height]
     if spec.image_size is not None and size != list(spec.image_size):
         raise datasets.DatasetError(
@@ -72,25 +47,16 @@ def check_image_size(spec: DatasetSpec, dataset):
     return dataset
 
 
-class Files:
-    """Whole files at paths or URIs (read_bytes, write_bytes, exists), for a procedural rendering's cache."""
-
-    read, write, exists = staticmethod(read_bytes), staticmethod(write_bytes), staticmethod(exists)
-
-
-def load_scene_dataset(scene: dict):
+def load_scene_dataset(scene: Scene):
     """The scene's dataset, from its rendered cache when it has one: a procedural rendering
     without train images renders each test view the first time a trial asks for it
     (``nerfloc_core.datasets.procedural.cached_rendering``)."""
-    from nerfloc_core.datasets.procedural import lazy_rendering, rendering_from_bytes, rendering_to_bytes
-
-    cache = scene.get("dataset_cache")
-    spec = DatasetSpec(**scene["dataset"])
+    cache, spec = scene.dataset_cache, scene.dataset
     if cache and spec.format == "procedural" and cache_is_lazy(cache):
         return lazy_rendering(cache, spec.name.endswith("_forward"), Files, **spec.options)
     if cache and exists(cache):
         return rendering_from_bytes(read_bytes(cache))
-    dataset = load_dataset_spec(spec, scene["data_root"])
+    dataset = load_dataset_spec(spec, scene.data_root)
     if cache:
         write_bytes(cache, rendering_to_bytes(dataset))
     return dataset
@@ -104,9 +70,6 @@ def cache_is_lazy(cache: str) -> bool:
 def query_views(dataset, configs) -> None:
     """Render (or read) the test views ``configs`` (TrialConfigs) will use, before their trials
     time themselves, where the dataset renders its views lazily."""
-    from nerfloc_core.datasets.procedural import LazyViews
-    from nerfloc_core.localise import QUERY_SPLIT, resolve_query_view
-
     views = dataset.images.get(QUERY_SPLIT)
     if isinstance(views, LazyViews):
         for view in {resolve_query_view(config, dataset) for config in configs}:
@@ -114,21 +77,17 @@ def query_views(dataset, configs) -> None:
                 views[view]
 
 
-def load_scene_field(scene: dict, device: str):
-    field = scene["field"]
-    if field["type"] == "exact":
-        from nerfloc_core.fields.procedural import ProceduralField
-
+def load_scene_field(scene: Scene, device: str):
+    """The scene's field on ``device``: its checkpoint, or the procedural scene's own field."""
+    if scene.checkpoint is None:
         return ProceduralField().to(device)
-    from nerfloc_core.fields.io import finite_field, load_field
-
-    fs, path = open_location(field["location"])
+    fs, path = open_location(scene.checkpoint)
     if is_local(fs):
-        return finite_field(load_field(path, device)[0], field["location"])
+        return finite_field(load_field(path, device)[0], scene.checkpoint)
     with tempfile.TemporaryDirectory() as tmp:  # a checkpoint on an object store: fetch it first
         local = Path(tmp) / Path(path).name
-        local.write_bytes(read_bytes(field["location"]))
-        return finite_field(load_field(local, device)[0], field["location"])
+        local.write_bytes(read_bytes(scene.checkpoint))
+        return finite_field(load_field(local, device)[0], scene.checkpoint)
 
 
 def failure(trial_id: str, error: BaseException) -> dict:
@@ -163,13 +122,11 @@ class LocaliseRunner:
     def __init__(self, batch_trials: int = 1):
         self.batch_trials = batch_trials
 
-    def load(self, scene: dict, device: str):
+    def load(self, scene: Scene, device: str):
         return load_scene_field(scene, device), load_scene_dataset(scene)
 
     def run(self, loaded, trials: list[tuple[str, dict]], device: str) -> list[dict]:
         """Outcomes of ``trials`` ((trial_id, TrialConfig kwargs) pairs), ``batch_trials`` at a time."""
-        from nerfloc_core.localise import TrialConfig, run_trial, run_trials_batched
-
         field, dataset = loaded
         outcomes = []
         for start in range(0, len(trials), self.batch_trials):
@@ -227,11 +184,6 @@ def track(loaded, work: dict, device: str, sequence_of=None):
     """The TrackResult of one tracking trial (``TrialSpec.work``) and its query view (a path's
     first test view, or None); ``sequence_of(loaded, settings, replicate)`` makes its sequence
     (default :func:`trial_sequence`)."""
-    from nerfloc_core.localise import TrialConfig
-    from nerfloc_core.track import MotionModel, track_sequence
-
-    from orchestrator.grid import REPLICATE_STRIDE
-
     field, dataset = loaded
     params = dict(work)
     settings = params.pop("sequence")
@@ -250,9 +202,6 @@ def trial_sequence(loaded, settings: dict, replicate: int):
     view or None): a path from test
     view ``start_view + replicate`` (mod the test views), or ``length`` views from the
     ``start_view + replicate``-th (a ValueError naming the dataset where there are fewer)."""
-    from nerfloc_core.localise import QUERY_SPLIT
-    from nerfloc_core.track import path_sequence, view_sequence
-
     field, dataset = loaded
     length = settings["length"]
     if settings["kind"] == "path":
@@ -272,12 +221,6 @@ def tracked(trial_id: str, result, start: int | None) -> dict:
     summary (errors: means over the frames after the first; forward passes and seconds: sums over
     every frame; frames lost, forward passes per frame) and a frames row per frame; failed if an
     error is not finite."""
-    import json
-
-    import numpy as np
-
-    from nerfloc_core.track import LOST_PCT
-
     later = result.later()
     means = {k: float(np.mean([getattr(f, k) for f in later])) if all(getattr(f, k) is not None for f in later)
              else None for k in ERRORS}
@@ -299,7 +242,7 @@ def tracked(trial_id: str, result, start: int | None) -> dict:
 class NoopRunner:
     """Trials that do nothing: measures the scheduling overhead alone (benchmarks, tests)."""
 
-    def load(self, scene: dict, device: str):
+    def load(self, scene: Scene, device: str):
         return None
 
     def run(self, loaded, trials: list[tuple[str, dict]], device: str) -> list[dict]:

@@ -27,8 +27,6 @@ import socket
 import threading
 import time
 import uuid
-from collections.abc import Iterator
-from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -36,7 +34,7 @@ import pyarrow as pa
 import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
-from nerfloc_core.files import atomic_path
+from orchestrator.locations import is_local, local_path, open_location, published, read_file  # noqa: F401 - storage.local_path etc.
 from orchestrator.records import FRAMES_SCHEMA, ITERATIONS_SCHEMA, TRIALS_SCHEMA
 
 TABLES = {"trials": TRIALS_SCHEMA, "iterations": ITERATIONS_SCHEMA, "frames": FRAMES_SCHEMA}
@@ -64,52 +62,6 @@ def check_schema(found: pa.Schema, table: str) -> None:
 
 class LaunchLocked(RuntimeError):
     """Another launch holds the results location."""
-
-
-def open_location(location: str | Path) -> tuple[pafs.FileSystem, str]:
-    """(filesystem, path inside it) of a local path or a URI."""
-    location = str(location)
-    if "://" not in location:
-        return pafs.LocalFileSystem(), str(Path(location).resolve())
-    try:
-        return pafs.FileSystem.from_uri(location)
-    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
-        import fsspec  # protocols pyarrow has no native filesystem for (memory://, ...)
-
-        fs, path = fsspec.core.url_to_fs(location)
-        return pafs.PyFileSystem(pafs.FSSpecHandler(fs)), path
-
-
-def is_local(fs: pafs.FileSystem) -> bool:
-    return isinstance(fs, pafs.LocalFileSystem)
-
-
-@contextmanager
-def published(fs: pafs.FileSystem, path: str) -> Iterator[str]:
-    """The path to write the file ``path`` of ``fs`` under, so that it appears whole when the block
-    ends: locally a hidden temporary name renamed at the end (``nerfloc_core.files.atomic_path``);
-    elsewhere ``path`` itself (object stores publish an object only once its upload completes)."""
-    if not is_local(fs):
-        fs.create_dir(path.rsplit("/", 1)[0], recursive=True)
-        yield path
-        return
-    with atomic_path(path) as tmp:
-        yield str(tmp)
-
-
-def read_file(fs: pafs.FileSystem, path: str, missing_ok: bool = False) -> bytes | None:
-    """The bytes of the file ``path`` of ``fs``; None where there is none and ``missing_ok``
-    (else pyarrow's FileNotFoundError/OSError, naming the path)."""
-    if missing_ok and fs.get_file_info(path).type == pafs.FileType.NotFound:
-        return None
-    with fs.open_input_stream(path) as stream:
-        return stream.read()
-
-
-def local_path(location: str | Path) -> Path | None:
-    """The local directory of a location, or None when it is not on a local filesystem."""
-    fs, path = open_location(location)
-    return Path(path) if is_local(fs) else None
 
 
 def utc_now() -> datetime:

@@ -15,7 +15,7 @@ import sys
 from nerfloc_core.logs import add_flags, log as logger, setup
 from orchestrator.grid import GridError, parse_yaml
 from orchestrator.storage import LaunchLocked, ResultStore, read_file
-from orchestrator.launch import report_dir
+from orchestrator.launch_report import report_dir
 from orchestrator.tracking import MlflowLog, chart_url, local_path, log_report, resolve_tracking_uri, sync
 
 

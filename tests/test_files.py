@@ -6,7 +6,7 @@ import pyarrow.fs as pafs
 import pytest
 
 from nerfloc_core.files import atomic_path
-from orchestrator.storage import open_location, published, read_file
+from orchestrator.locations import open_location, published, read_file
 
 
 def test_a_file_appears_only_when_its_block_ends(tmp_path):

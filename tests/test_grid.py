@@ -249,7 +249,7 @@ def test_a_cluster_launch_without_token_auth_is_refused_unless_asked_for(tmp_pat
     assert not (tmp_path / "results").exists()
     for allow, expected in [(True, "goes on"), (False, "LaunchError: RAY_AUTH_MODE=disabled")]:
         # Ray reads RAY_AUTH_MODE once per process: one process per case
-        check = f"from orchestrator.launch import check_cluster_auth; check_cluster_auth({allow}); print('goes on')"
+        check = f"from orchestrator.cluster import check_cluster_auth; check_cluster_auth({allow}); print('goes on')"
         out = subprocess.run([sys.executable, "-c", check], cwd=REPO, capture_output=True, text=True, env=env)
         assert expected in out.stdout + out.stderr
 

@@ -82,14 +82,16 @@ def test_a_field_with_nan_weights_fails_its_trials_with_a_message(tmp_path):
 
     from nerfloc_core.fields.grid import GridField
     from nerfloc_core.fields.io import save_field
+    from orchestrator.grid import DatasetSpec
     from orchestrator.runner import load_scene_field
+    from orchestrator.scene import Scene
 
     field = GridField([-1.5] * 3, [1.5] * 3, [8] * 3)
     with torch.no_grad():
         next(field.parameters()).view(-1)[0] = float("nan")
     path = save_field(field, tmp_path / "field.pt")
     with pytest.raises(ValueError, match=r"field .*field\.pt has non-finite \(NaN or inf\) weights in "):
-        load_scene_field({"field": {"type": "checkpoint", "location": str(path)}}, "cpu")
+        load_scene_field(Scene("key", DatasetSpec(name="procedural", format="procedural"), ".", str(path)), "cpu")
 
 
 def test_a_trial_whose_errors_are_not_finite_fails_with_a_message(loaded):
@@ -291,7 +293,8 @@ def test_real_data_grid_trains_each_field_once_and_later_launches_find_them(tmp_
 
 
 def launch_plan(tmp_path, results):
-    from orchestrator.launch import make_plan, parse_args
+    from orchestrator.launch import parse_args
+    from orchestrator.plan import make_plan
 
     args = parse_args([str(small_grid(tmp_path, str(results), samplers=["rand"], modes=["pixel"], n_poses=[10],
                                       seeds=[0])), "--no-mlflow", "--no-progress", "--no-aggregate"])
@@ -299,8 +302,8 @@ def launch_plan(tmp_path, results):
 
 
 def test_a_lock_or_grid_yaml_that_is_a_symlink_is_never_followed(tmp_path, capsys):
-    from orchestrator.launch import run as run_launch
-    from orchestrator.launch import trials_to_run
+    from orchestrator.launch_run import run as run_launch
+    from orchestrator.launch_run import trials_to_run
 
     victim = tmp_path / "victim.txt"
     victim.write_text("precious\n")
@@ -324,7 +327,7 @@ def test_a_lock_that_is_a_folder_an_unwritable_top_or_a_full_disk_exit_7_with_th
     import errno
 
     from orchestrator import storage
-    from orchestrator.launch import run as run_launch
+    from orchestrator.launch_run import run as run_launch
 
     (tmp_path / "a" / "LOCK").mkdir(parents=True)
     plan, args = launch_plan(tmp_path, tmp_path / "a")
@@ -379,7 +382,7 @@ def test_results_in_memory_are_refused_at_start(tmp_path, capsys):
 
 
 def test_an_unreachable_head_fails_after_a_bounded_wait_with_a_message(tmp_path, capsys):
-    from orchestrator.launch import run as run_launch
+    from orchestrator.launch_run import run as run_launch
 
     plan, args = launch_plan(tmp_path, tmp_path / "results")
     args.address = "127.0.0.1:1"  # nothing listens there
@@ -392,7 +395,7 @@ def test_an_unreachable_head_fails_after_a_bounded_wait_with_a_message(tmp_path,
 def test_a_ray_that_does_not_start_gives_a_message_not_a_traceback(tmp_path, monkeypatch, capsys):
     import ray
 
-    from orchestrator.launch import run as run_launch
+    from orchestrator.launch_run import run as run_launch
 
     def timed_out(**options):
         raise Exception("Traceback line\nThe current node timed out during startup.")
@@ -409,7 +412,7 @@ def test_a_local_ray_gets_a_session_folder_only_its_user_can_enter(monkeypatch):
 
     import ray
 
-    from orchestrator.launch import start_ray
+    from orchestrator.cluster import start_ray
 
     seen = {}
     monkeypatch.setattr(ray, "init", lambda **options: seen.update(options))

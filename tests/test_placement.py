@@ -3,6 +3,8 @@ limit, scene affinity, replacement of a lost worker."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import pytest
 from ray.exceptions import RayError
 
@@ -36,7 +38,7 @@ class FakeRay:
         return worker, Ref(error=RayError("cannot place") if self.starts_fail else None)
 
     def call(self, worker, scene, trials):
-        self.calls.append((worker, scene["key"], [trial_id for trial_id, _ in trials]))
+        self.calls.append((worker, scene.key, [trial_id for trial_id, _ in trials]))
         ends = []
         for trial_id, _ in trials:
             self.attempts[trial_id] = self.attempts.get(trial_id, 0) + 1
@@ -61,7 +63,7 @@ class FakeRay:
 
 def schedule(fake: FakeRay, trials: list[Pending], **options) -> dict[str, tuple[str, int]]:
     """Run ``trials``; {trial_id: (final status, attempts)}."""
-    scenes = {key: {"key": key} for key in {t.key for t in trials}}
+    scenes = {key: SimpleNamespace(key=key) for key in {t.key for t in trials}}
     ended = {}
     scheduler = Scheduler(None, scenes, ray=fake, **{"workers": 1, "trials_per_call": 1, **options})
     scheduler.run(trials, lambda pending, outcome: ended.setdefault(pending.trial_id,
@@ -119,11 +121,11 @@ def test_each_kind_of_worker_warning_is_said_once():
             ref = super().call(worker, scene, trials)
             for outcome in ref.value:
                 outcome["warnings"] = ["RuntimeWarning: native kernel grid_render: no C compiler; using the torch path",
-                                       f"UserWarning: {scene['key']}"]
+                                       f"UserWarning: {scene.key}"]
             return ref
 
     said = []
-    scenes = {key: {"key": key} for key in "ab"}
+    scenes = {key: SimpleNamespace(key=key) for key in "ab"}
     scheduler = Scheduler(None, scenes, ray=Warns(), workers=2, trials_per_call=1)
     scheduler.run(trials("a", 3) + trials("b", 3), lambda pending, outcome: None, on_warning=said.append)
     assert sorted(line.split(" (worker")[0] for line in said) == [

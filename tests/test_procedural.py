@@ -130,7 +130,7 @@ def test_the_one_trial_command_and_a_launch_share_the_procedural_rendering(tmp_p
     options = {"resolution": 24, "n_train": 4, "n_test": 2}
     grid = load_grid("experiments/quickstart.yaml", [f"datasets=[{{name: procedural, format: procedural, "
                                                      f"options: {{resolution: 24, n_train: 4, n_test: 2, splits: [test]}}}}]"])
-    cache = scene_for(grid, grid.datasets[0], "data", str(tmp_path))["dataset_cache"]
+    cache = scene_for(grid, grid.datasets[0], "data", str(tmp_path)).dataset_cache
     assert cache == str(tmp_path / rendering_name(splits=["test"], **options))
     first = load_trial_dataset("procedural", cache=tmp_path, **options)
     assert not Path(cache).exists()  # nothing rendered before a view is used
@@ -171,10 +171,10 @@ def test_a_worker_renders_only_the_views_its_trials_use_before_timing_them(tmp_p
     scene = scene_for(grid, grid.datasets[0], "data", str(tmp_path))
     runner = LocaliseRunner(batch_trials=2)
     loaded = runner.load(scene, "cpu")
-    assert not Path(scene["dataset_cache"]).exists()
+    assert not Path(scene.dataset_cache).exists()
     trials = [(f"t{seed}", {"dataset": "procedural", "sampler": "rand", "mode": "pixel", "n_poses": 5, "n_pixels": 20,
                             "n_pts": 4, "iterations": 1, "seed": seed}) for seed in (0, 1)]
     outcomes = runner.run(loaded, trials, "cpu")
     assert [o["status"] for o in outcomes] == ["ok", "ok"]
     views = {resolve_query_view(TrialConfig(**params), loaded[1]) for _, params in trials}
-    assert sorted(p.name for p in Path(scene["dataset_cache"]).iterdir()) == sorted(f"test-{v}.pt" for v in views)
+    assert sorted(p.name for p in Path(scene.dataset_cache).iterdir()) == sorted(f"test-{v}.pt" for v in views)

@@ -28,7 +28,7 @@ PARAMS = {"dataset": "procedural", "sampler": "ORB", "mode": "patch", "n_poses":
 
 
 def rows_of(params: dict) -> tuple[dict, list[dict]]:
-    spec = TrialSpec("t1", None, "key", params)
+    spec = TrialSpec("t1", None, "key", TrialConfig(**params), params)
     return trial_rows(spec, success("t1", a_result(params)) | {"worker": "n/1"}, 1, "launch", "grid")
 
 

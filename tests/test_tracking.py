@@ -400,7 +400,7 @@ def test_ctrl_c_does_not_wait_for_a_slow_tracking_server(tmp_path):
     """D21: stop() waited up to 60 s for the tracker after Ctrl-C."""
     import ray  # noqa: F401 - imported by a launch long before it stops
 
-    from orchestrator.launch import stop
+    from orchestrator.launch_run import stop
 
     class Slow:  # a tracking server answering in 2 s per request
         def __getattr__(self, name):
