@@ -235,10 +235,10 @@ def planned_trials(results: Results) -> pd.DataFrame | None:
     if grid is None:
         return None
     try:
-        grid = Grid.model_validate(grid)
-    except ValueError:
+        trials = expand(Grid.model_validate(grid))
+    except ValueError:  # a grid this version refuses, or with a trial it refuses (InvalidTrial)
         return None
-    return pd.DataFrame([{"trial_id": t.trial_id, **t.params} for t in expand(grid)])
+    return pd.DataFrame([{"trial_id": t.trial_id, **t.params} for t in trials])
 
 
 def of_the_grid(results: Results, planned: pd.DataFrame | None) -> Results:
