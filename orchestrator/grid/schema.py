@@ -2,7 +2,7 @@
 
 A grid names its axes (datasets, samplers, modes, n_poses, n_pixels, n_pts, seeds; optionally
 replicates, resamplers, iterations and a tracking grid's sequence axes) and the settings shared by
-every trial. The axis helpers here say which values each axis takes for a dataset.
+every trial. The axis functions here say which values each axis takes for a dataset.
 """
 
 from __future__ import annotations
