@@ -16,7 +16,7 @@ from nerfloc_core.logs import log as logger, setup
 from orchestrator.cli import sync_mlflow_parser
 from orchestrator.grid import GridError, parse_yaml
 from orchestrator.storage import LaunchLocked, ResultStore, read_file
-from orchestrator.launch import report_dir
+from orchestrator.launch_report import report_dir
 from orchestrator.tracking import MlflowLog, chart_url, local_path, log_report, resolve_tracking_uri, sync
 
 
