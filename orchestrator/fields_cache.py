@@ -70,22 +70,6 @@ def recorded_psnr(scene: dict) -> str | None:
     return json.dumps(psnr, sort_keys=True) if isinstance(psnr, dict) and psnr else None
 
 
-def cached_field_of(models: str, dataset: str, field_type: str) -> Path | None:
-    """The newest trained field of ``dataset`` and ``field_type`` in a local models location
-    (``<models>/<dataset>-<key>/field.pt`` with its field.json), whatever its settings; None if none."""
-    if "://" in models:
-        return None
-    found = []
-    for path in Path(models).glob(f"{dataset}-*/field.pt"):
-        try:
-            metadata = json.loads((path.parent / "field.json").read_text())
-        except (OSError, ValueError):
-            continue
-        if metadata.get("dataset") == dataset and metadata.get("field_type") == field_type:
-            found.append(path)
-    return max(found, key=lambda p: p.stat().st_mtime, default=None)
-
-
 @ray.remote(max_retries=1)
 def train_scene(scene: dict, progress=None) -> dict:
     """Train a scene's field and store it at its location; returns the training metadata.

@@ -18,16 +18,14 @@ import sys
 import time
 import uuid
 from contextlib import ExitStack
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
 
 from nerfloc_core import native
 from nerfloc_core.logs import add_flags, level_flags, log as logger, setup
-from orchestrator.estimate import (MAX_BUSY, busy_cores, calibration_device, calibration_trials, cost_from_calibration,
-                                   estimate_lines)
-from orchestrator.grid import DatasetSpec, Grid, GridError, TrialSpec, canonical_hash, expand, load_grid, train_settings
+from orchestrator.grid import Grid, GridError, TrialSpec, expand, load_grid
 from orchestrator.recorder import Recorder
 
 EXIT_BAD_GRID, EXIT_MISSING_DATA, EXIT_LOCKED, EXIT_ALL_FAILED, EXIT_AGGREGATE_FAILED = 2, 3, 4, 5, 6
@@ -148,109 +146,6 @@ def make_plan(args: argparse.Namespace) -> Plan:
     return Plan(grid=grid, grid_text=yaml.safe_dump(grid.model_dump(), sort_keys=False), trials=expand(grid),
                 missing=missing, data_root=data_root, results=results,
                 models=args.models or grid.results.models)
-
-
-def timing_field(grid: Grid, dataset: DatasetSpec):
-    """A field with the compute cost of the dataset's (weights do not matter for timing), or None."""
-    if grid.field.type == "exact":
-        from nerfloc_core.datasets.procedural import ProceduralField
-
-        return ProceduralField()
-    if grid.field.type == "grid":
-        from nerfloc_core.fields.grid import GridField
-        from nerfloc_core.train import TrainConfig
-
-        config = TrainConfig(**train_settings(grid, dataset))
-        side = config.resolutions[-1]
-        return GridField([-1.5] * 3, [1.5] * 3, [side] * 3, n_features=config.n_features, hidden=config.hidden)
-    return None
-
-
-def points_per_second(grid: Grid, dataset: DatasetSpec) -> float | None:
-    """Field queries per second of one single-threaded worker with the dataset's field, measured
-    now by rendering 4096 rays x 64 points (None when there is no field to time)."""
-    import torch
-
-    from nerfloc_core.compiling import steady_state
-    from nerfloc_core.renderer import render_rays
-    from nerfloc_core.scene import Camera
-
-    field = timing_field(grid, dataset)
-    if field is None:
-        return None
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    camera = Camera(height=100, width=100, focal=100.0, near=2.0, far=6.0)
-    origins = torch.tensor([[0.0, 0.0, 4.0]]).expand(4096, 3)
-    directions = torch.nn.functional.normalize(torch.randn(4096, 3) * 0.1 + torch.tensor([0.0, 0.0, -1.0]), dim=-1)
-    with torch.no_grad(), steady_state():  # the kernels a worker runs after its first trials
-        render_rays(field, camera, origins, directions, 16)  # warm-up (and compile)
-        start = time.perf_counter()
-        render_rays(field, camera, origins, directions, 64)
-        elapsed = time.perf_counter() - start
-    torch.set_num_threads(threads)
-    return 4096 * 64 / elapsed
-
-
-def dry_run(plan: Plan, workers: int | None = None, skip_missing: bool = False, address: str | None = None) -> str:
-    from orchestrator.fields_cache import cached_field_of, needs_training, scene_for
-    from orchestrator.storage import ResultStore
-
-    grid, trials = plan.grid, plan.trials
-    total_fp = sum(t.forward_passes for t in trials)
-    slots = workers or grid.resources.workers or max(1, min(int((os.cpu_count() or 1) / grid.resources.num_cpus),
-                                                            os.cpu_count() or 1))
-    device = calibration_device(grid.resources.num_gpus)
-    beside = 0 if address or device != "cpu" else min(slots, os.cpu_count() or 1, MAX_BUSY + 1) - 1  # the other local workers a CPU calibration shares the CPU with
-    store = ResultStore(plan.results)
-    recorded = store.trials()  # one read: what a relaunch skips, and the finished trials the estimate fits
-    done = set(recorded["trial_id"]) & {t.trial_id for t in trials} if len(recorded) else set()
-    to_train = [d.name for d in grid.datasets if d.name not in plan.missing
-                and needs_training(scene_for(grid, d, plan.data_root, plan.models))]
-    fields = "no training (exact)" if grid.field.type == "exact" else \
-        f"to train: {', '.join(to_train) or 'none'} (cache: {plan.models})"
-    lines = [f"grid {grid.name}: {len(trials):,} trials",
-             f"  datasets: {', '.join(d.name for d in grid.datasets)}; field: {grid.field.type}, {fields}",
-             f"  forward passes: {total_fp:.3e} in total",
-             f"  data root: {plan.data_root}",
-             f"  missing datasets: {', '.join(plan.missing) if plan.missing else 'none'}",
-             f"  results: {plan.results} ({len(done):,} trials already done)"]
-    remaining = [t for t in trials if t.trial_id not in done and not (skip_missing and t.dataset.name in plan.missing)]
-    finished = recorded[recorded["status"] == "ok"] if len(recorded) else recorded
-
-    def calibrate(spec, dataset_trials):
-        scene = scene_for(grid, spec, plan.data_root, plan.models)
-        if spec.name in plan.missing:
-            return None
-        note = ""
-        if needs_training(scene):  # time with another cached field of the scene, if there is one
-            stand_in = cached_field_of(plan.models, spec.name, grid.field.type)
-            if stand_in is None:
-                return None
-            scene = {**scene, "field": {"type": "checkpoint", "location": str(stand_in)}}
-            note = f", with the cached field {stand_in.parent.name} (other training settings: this grid's is not trained yet)"
-        from orchestrator.runner import load_scene_dataset, load_scene_field
-
-        where = "one CPU thread" if device == "cpu" else device
-        logger.info(f"dry run: timing {spec.name} (calibration trials, {where}, beside {beside} busy process(es)) ...")
-        with busy_cores(beside, scene, calibration_trials(dataset_trials)):
-            cost = cost_from_calibration(dataset_trials, load_scene_field(scene, device), load_scene_dataset(scene))
-        if device != "cpu":
-            note += f", on {device}"
-        if beside:
-            note += f", beside {beside} other process{'es' * (beside > 1)} running them (as the launch's other workers)"
-        return replace(cost, source=cost.source + note)
-
-    rates = {}  # per training settings: datasets with the same field time the same synthetic render
-
-    def fallback_rate(spec):
-        key = canonical_hash(train_settings(grid, spec))
-        if key not in rates:
-            rates[key] = points_per_second(grid, spec)
-        return rates[key]
-
-    lines += estimate_lines(grid, remaining, finished, slots, calibrate, fallback_rate)
-    return "\n".join(lines)
 
 
 def check_cluster_auth(allow_no_auth: bool) -> None:
@@ -660,7 +555,13 @@ def launch(argv=None) -> int:
         logger.error(f"error: {error}")
         return EXIT_BAD_GRID
     if args.dry_run:
-        logger.info(dry_run(plan, args.workers, args.skip_missing, args.address))
+        from orchestrator.estimate import dry_run  # imports Ray: only once RAY_LOOPBACK_ENV is set
+
+        try:
+            logger.info(dry_run(plan, args.workers, args.skip_missing, lambda: start_ray(args.address)))
+        except LaunchError as error:  # Ray did not start for the calibration
+            logger.error(f"error: {error}")
+            return error.code
         return 0
     if plan.missing and not args.skip_missing:
         logger.error(f"error: dataset(s) not found under the data root {plan.data_root}: {', '.join(plan.missing)} "
