@@ -1,20 +1,14 @@
 """The dry run: what a launch would do, and how long its remaining trials will take.
 
-A trial's time is close to linear in its forward passes, with a per-dataset slope (the scene
-decides how many samples are empty space) and intercept (detection, resampling, bookkeeping)::
-
-    seconds(trial) = a_d + b_d * forward_passes
-
-fitted per dataset by least squares on the dataset's finished ok trials in the results location
-(``wall_seconds`` as a launch measured them), when there are at least MIN_FINISHED of two or more
-sizes; else on calibration trials of the grid itself, run now by the launch's own Ray workers
-(``TrialWorker`` actors, as many as the launch would start, so they share the CPU as its workers
-do; each call after a one-iteration copy of itself, not counted, that pays the detections and
-caches a launch's worker pays once). The lines are summed over the trials not yet done and divided
-by the worker slots; a calibration adds the seconds it took to start Ray and the workers and to
-load the scenes. A tracking trial's line is per frame (its seconds and forward passes divided by
-its frames). A dataset whose data is missing or whose field is not trained yet is not timed, and
-its line says so.
+A trial's time is close to linear in its forward passes: ``seconds = a_d + b_d * forward_passes``
+per dataset d (the scene decides how many samples are empty space; detection, resampling and
+bookkeeping are the intercept), fitted on the dataset's finished ok trials in the results location
+(at least MIN_FINISHED, of two sizes or more), else on calibration trials of the grid run now by
+the launch's own Ray workers (``TrialWorker`` actors, as many as the launch would start, sharing the
+CPU as its workers do). The lines are summed over the trials not yet done and divided by the worker
+slots; a calibration adds the seconds it spent beyond its trials' lines (starting Ray and the
+workers, loading scenes, compiling, detecting), which a launch pays as well. A tracking trial's line
+is per frame. A dataset whose data is missing or whose field is not trained yet is named, not timed.
 """
 
 from __future__ import annotations
@@ -27,6 +21,7 @@ import numpy as np
 import pandas as pd
 import ray
 
+from nerfloc_core.compiling import COMPILE_ENV, compile_policy
 from nerfloc_core.logs import log
 from orchestrator.fields_cache import needs_training, scene_for
 from orchestrator.grid import Grid, TrialSpec
@@ -39,6 +34,7 @@ MIN_FINISHED = 10
 # pass still grows above 5e6 (BENCHMARKS.md, "The dry-run estimate"): lines through 5e6 put a lego
 # seed's 108 trials at N_poses 45 at 0.77 of their measured time, through 2e7 at 0.86.
 CALIBRATION_POINTS = 2e7
+WARM_UP = "warm-up~"  # the id prefix of a calibration call's warm-up trials
 
 
 @dataclass(frozen=True)
@@ -85,7 +81,8 @@ def calibration_groups(trials: list[TrialSpec], batch: int) -> list[list[TrialSp
     together as a launch's batches do; smallest groups first."""
     groups = []
     for kind in dict.fromkeys((t.params["sampler"], t.params["mode"]) for t in trials):
-        own = sorted((t for t in trials if (t.params["sampler"], t.params["mode"]) == kind), key=lambda t: t.forward_passes)
+        own = sorted((t for t in trials if (t.params["sampler"], t.params["mode"]) == kind),
+                     key=lambda t: t.forward_passes)
         nearest = min(own, key=lambda t: abs(np.log(t.forward_passes / CALIBRATION_POINTS)))
         for chosen in [own[0]] if nearest is own[0] else [own[0], nearest]:
             same = [t for t in own if t.forward_passes == chosen.forward_passes][:batch]
@@ -98,31 +95,50 @@ def calibrate(grid: Grid, scenes: dict[str, dict], left: dict[str, list[TrialSpe
     """Run each of ``left``'s datasets' calibration groups on ``slots`` TrialWorker actors
     (``scenes``: name -> the worker's scene; ``start_ray()`` starts or joins Ray). A call is a group
     after a one-iteration copy of it, which pays what a launch's worker pays once for many trials
-    (the query views' detections, compiling, caches) and is not counted. Returns (name -> its
-    fitted line, or why there is none; the seconds spent outside trials: Ray's and the workers'
-    start, the scenes' loading)."""
+    (compiling, the query views' detections, caches) and is not fitted. Returns (name -> its line,
+    or why there is none; the seconds the calibration spent beyond its trials' lines: Ray's and the
+    workers' start, the scenes' loading, compiling, detections, which a launch pays as well)."""
     res = grid.resources
     batch = 1 if grid.sequence is not None else min(res.batch_trials, res.trials_per_call)
     runner = LocaliseRunner(batch) if grid.sequence is None else TrackRunner()
-    specs, pending = {}, []  # "dataset~group~copy" -> the trial it times; the calls' trials in order
+    specs, pending = {}, []  # "[warm-up~]dataset~group~copy" -> its trial; the calls' trials in order
     for name, trials in left.items():
         for g, group in enumerate(calibration_groups(trials, batch)):
-            pending += [Pending(f"warm-up~{name}~{g}~{i}", scenes[name]["key"], {**t.work, "iterations": 1})
-                        for i, t in enumerate(group)]
-            specs.update({f"{name}~{g}~{i}": t for i, t in enumerate(group)})
-            pending += [Pending(f"{name}~{g}~{i}", scenes[name]["key"], t.work) for i, t in enumerate(group)]
-    outcomes = {}
+            for warm_up in (True, False):
+                ids = [f"{WARM_UP * warm_up}{name}~{g}~{i}" for i in range(batch)]
+                specs.update(zip(ids, group))
+                pending += [Pending(i, scenes[name]["key"], {**t.work, "iterations": 1} if warm_up else t.work)
+                            for i, t in zip(ids, group)]
+    outcomes, policy = {}, os.environ.get(COMPILE_ENV)
+    if compile_policy() == "auto":  # a launch's workers compile after their first trials: these from the first call
+        os.environ[COMPILE_ENV] = "always"  # (before Ray starts: its local workers inherit it)
     started = time.perf_counter()
-    start_ray()
     try:
+        start_ray()
         scheduler = Scheduler(runner, {s["key"]: s for s in scenes.values()}, res.num_cpus, res.num_gpus, slots,
                               2 * batch, 0, res.stall_seconds)
         scheduler.run(pending, lambda trial, outcome: outcomes.__setitem__(trial.trial_id, outcome))
     finally:
         ray.shutdown()
-    elapsed = time.perf_counter() - started
-    in_trials = sum(o["metrics"]["wall_seconds"] for o in outcomes.values() if o["status"] == "ok") / scheduler.n_workers
-    return calibration_costs(list(left), specs, outcomes, scheduler.n_workers), max(0.0, elapsed - in_trials)
+        if policy is None:
+            os.environ.pop(COMPILE_ENV, None)
+        else:
+            os.environ[COMPILE_ENV] = policy
+    elapsed, workers = time.perf_counter() - started, scheduler.n_workers
+    costs = calibration_costs(list(left), {i: t for i, t in specs.items() if not i.startswith(WARM_UP)}, outcomes,
+                              workers)
+    return costs, beyond_lines(elapsed, workers, costs, specs)
+
+
+def beyond_lines(elapsed: float, workers: int, costs: dict[str, TrialCost | str], specs: dict[str, TrialSpec]) -> float:
+    """The seconds of a calibration's wall time ``elapsed`` on ``workers`` beyond what its trials'
+    lines give them (``specs``: id -> trial; a warm-up is one iteration of its trial)."""
+    steady = 0.0
+    for i, trial in specs.items():
+        if isinstance(cost := costs[trial.dataset.name], TrialCost):
+            share = 1 / trial.params["iterations"] if i.startswith(WARM_UP) else 1
+            steady += float(cost.seconds(np.multiply(trial.frame_passes, share)).sum())
+    return max(0.0, elapsed - steady / workers)
 
 
 def calibration_costs(names: list[str], specs: dict[str, TrialSpec], outcomes: dict[str, dict],
@@ -160,13 +176,15 @@ def estimate_lines(grid: Grid, left: dict[str, list[TrialSpec]], costs: dict[str
             continue
         seconds = float(sum(cost.seconds(t.frame_passes).sum() for t in trials))
         total, timed = total + seconds / slots, timed + len(trials)
-        parts.append(f"    {name}: {len(trials):,} trials, {cost.intercept:.2f} s + {cost.slope * 1e6:.3f} s per "
-                     f"million forward passes ({cost.source}) -> {seconds / 3600:.2f} h ({seconds:,.0f} s) of one worker")
+        parts.append(f"    {name}: {len(trials):,} trials, {cost.intercept:.2f} s + {cost.slope * 1e6:.3f} s per million "
+                     f"forward passes ({cost.source}) -> {seconds / 3600:.2f} h ({seconds:,.0f} s) "
+                     "of one worker")
     if not timed:
         return ["  estimate: none (no dataset can be timed here):", *parts]
     unit = "trial" if grid.sequence is None else "frame of a tracked sequence"
     which = f"{timed:,} trials left" + (f" that can be timed, of {count:,}" if timed < count else "")
-    start = f"; plus {overhead:,.0f} s to start Ray and the workers and load the scenes, measured now" if overhead else ""
+    start = f"; plus {overhead:,.0f} s to start Ray and the workers, load the scenes and warm up, measured now" \
+        if overhead else ""
     return [f"  estimate: {total / 3600:.2f} h ({total:,.0f} s) on {slots} worker{'s' * (slots > 1)} for the {which} "
             f"(seconds per {unit} = a + b x forward passes, per dataset{start}):", *parts]
 
@@ -175,33 +193,34 @@ def dry_run(plan, workers: int | None, skip_missing: bool, start_ray) -> str:
     """The dry run's report of ``plan`` (orchestrator.launch.Plan): the trials, forward passes,
     fields to train, data, results, and the estimate; ``start_ray()`` starts or joins Ray, called
     only where a dataset must be calibrated."""
-    grid, trials = plan.grid, plan.trials
-    cpus = os.cpu_count() or 1
+    grid, cpus = plan.grid, os.cpu_count() or 1
     slots = workers or grid.resources.workers or max(1, min(int(cpus / grid.resources.num_cpus), cpus))
     recorded = ResultStore(plan.results).trials()  # one read: what a relaunch skips, and the finished trials to fit
-    done = set(recorded["trial_id"]) & {t.trial_id for t in trials} if len(recorded) else set()
+    done = set(recorded["trial_id"]) & {t.trial_id for t in plan.trials} if len(recorded) else set()
     scenes = {d.name: scene_for(grid, d, plan.data_root, plan.models) for d in grid.datasets}
-    untrained = {name for name, scene in scenes.items() if name not in plan.missing and needs_training(scene)}
-    fields = "no training (exact)" if grid.field.type == "exact" else \
-        f"to train: {', '.join(n for n in scenes if n in untrained) or 'none'} (cache: {plan.models})"
-    lines = [f"grid {grid.name}: {len(trials):,} trials",
-             f"  datasets: {', '.join(scenes)}; field: {grid.field.type}, {fields}",
-             f"  forward passes: {sum(t.forward_passes for t in trials):.3e} in total",
-             f"  data root: {plan.data_root}",
-             f"  missing datasets: {', '.join(plan.missing) if plan.missing else 'none'}",
-             f"  results: {plan.results} ({len(done):,} trials already done)"]
-    left = {name: [t for t in trials if t.dataset.name == name and t.trial_id not in done] for name in scenes}
+    untrained = [name for name, scene in scenes.items() if name not in plan.missing and needs_training(scene)]
+    left = {name: [t for t in plan.trials if t.dataset.name == name and t.trial_id not in done] for name in scenes}
     left = {name: rows for name, rows in left.items() if rows and not (skip_missing and name in plan.missing)}
-    finished = recorded[recorded["status"] == "ok"] if len(recorded) else None
-    costs = {name: cost_from_finished(finished, name) if finished is not None else None for name in left}
-    for name in left:
-        if costs[name] is None and name in plan.missing:
-            costs[name] = "its data is missing"
-        elif costs[name] is None and name in untrained:
-            costs[name] = "its field is not trained yet: the launch's fields stage trains it first"
+    finished = recorded[recorded["status"] == "ok"] if len(recorded) else recorded
+    why = {**dict.fromkeys(untrained, "its field is not trained yet: the launch's fields stage trains it first"),
+           **dict.fromkeys(plan.missing, "its data is missing")}  # a dataset with no line of finished trials
+    costs = {name: cost_from_finished(finished, name) or why.get(name) for name in left}
     to_time, overhead = {name: left[name] for name in left if costs[name] is None}, 0.0
     if to_time:
         log.info(f"dry run: timing {', '.join(to_time)} (calibration trials on {slots} worker(s)) ...")
         calibrated, overhead = calibrate(grid, scenes, to_time, slots, start_ray)
         costs.update(calibrated)
-    return "\n".join(lines + estimate_lines(grid, left, costs, slots, overhead))
+    return "\n".join(plan_lines(plan, len(done), untrained) + estimate_lines(grid, left, costs, slots, overhead))
+
+
+def plan_lines(plan, done: int, untrained: list[str]) -> list[str]:
+    """The dry run's first lines: the grid's trials, datasets and field, forward passes, data and results."""
+    grid = plan.grid
+    fields = "no training (exact)" if grid.field.type == "exact" else \
+        f"to train: {', '.join(untrained) or 'none'} (cache: {plan.models})"
+    return [f"grid {grid.name}: {len(plan.trials):,} trials",
+            f"  datasets: {', '.join(d.name for d in grid.datasets)}; field: {grid.field.type}, {fields}",
+            f"  forward passes: {sum(t.forward_passes for t in plan.trials):.3e} in total",
+            f"  data root: {plan.data_root}",
+            f"  missing datasets: {', '.join(plan.missing) if plan.missing else 'none'}",
+            f"  results: {plan.results} ({done:,} trials already done)"]

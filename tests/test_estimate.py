@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from orchestrator.estimate import (CALIBRATION_POINTS, TrialCost, calibration_costs, calibration_groups,
+from orchestrator.estimate import (CALIBRATION_POINTS, TrialCost, beyond_lines, calibration_costs, calibration_groups,
                                    cost_from_finished, estimate_lines, fit_cost)
 from orchestrator.grid import Grid, expand
 
@@ -84,6 +84,17 @@ def test_the_calibration_fits_each_dataset_on_its_timed_trials_and_not_on_the_wa
     assert costs["procedural_forward"] == "its calibration trials failed: ValueError: no field"
 
 
+def test_what_a_calibration_spends_beyond_its_trials_lines_counts_once_for_the_launch():
+    trials = expand(Grid.model_validate(GRID))
+    trial, forward = trials[0], trials[-1]  # 3 iterations: a warm-up is a third of its trial
+    line = TrialCost(1.0, 1e-5, "calibration")
+    specs = {"warm-up~procedural~0~0": trial, "procedural~0~0": trial, "procedural_forward~0~0": forward}
+    steady = (1.0 + 1e-5 * trial.forward_passes / 3) + (1.0 + 1e-5 * trial.forward_passes)
+    costs = {"procedural": line, "procedural_forward": "its calibration trials failed: ..."}
+    assert forward.dataset.name == "procedural_forward" and beyond_lines(30.0, 2, costs, specs) == pytest.approx(30.0 - steady / 2)
+    assert beyond_lines(0.5, 1, costs, specs) == 0.0  # never below nothing
+
+
 def test_the_estimate_sums_each_datasets_line_over_the_trials_left_per_worker_and_says_what_it_cannot_time():
     grid = Grid.model_validate(GRID)
     trials = expand(grid)
@@ -92,7 +103,7 @@ def test_the_estimate_sums_each_datasets_line_over_the_trials_left_per_worker_an
     lines = estimate_lines(grid, left, costs, 2, 30.0)
     expected = 30.0 + (sum(1.0 + 1e-4 * t.forward_passes for t in left["procedural"]) + 4 * 0.5) / 2
     assert lines[0].startswith(f"  estimate: {expected / 3600:.2f} h ({expected:,.0f} s) on 2 workers for the 8 trials left")
-    assert "plus 30 s to start Ray" in lines[0]
+    assert "plus 30 s to start Ray and the workers, load the scenes and warm up" in lines[0]
     assert "(calibration)" in lines[1] and "0.50 s + 0.000 s per million forward passes (rows)" in lines[2]
     untimed = estimate_lines(grid, left, {**costs, "procedural_forward": "its data is missing"}, 1, 0.0)
     assert "for the 4 trials left that can be timed, of 8" in untimed[0]
@@ -109,7 +120,7 @@ def test_a_dry_run_times_calibration_trials_of_the_grid_on_the_launchs_workers(t
                          cwd=REPO, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert "grid est: 8 trials" in out.stdout and "(0 trials already done)" in out.stdout
-    assert "on 2 workers for the 8 trials left" in out.stdout and "s to start Ray and the workers" in out.stdout
+    assert "on 2 workers for the 8 trials left" in out.stdout and "s to start Ray and the workers, load the scenes and warm up" in out.stdout
     # per dataset: the smallest trial and the one nearest the target size, 4 trials a batch, each after its warm-up
     assert out.stdout.count("calibration trials now on 2 workers") == 2, out.stdout
     assert "dry run: timing procedural, procedural_forward" in out.stdout  # an info line of the nerfloc logger
