@@ -30,9 +30,8 @@ from orchestrator.runner import LocaliseRunner, TrackRunner
 from orchestrator.storage import ResultStore
 
 MIN_FINISHED = 10
-# Forward passes of the larger calibration trials (2-7 s each on a CPU). A trial's cost per forward
-# pass still grows above 5e6 (BENCHMARKS.md, "The dry-run estimate"): lines through 5e6 put a lego
-# seed's 108 trials at N_poses 45 at 0.77 of their measured time, through 2e7 at 0.86.
+# Forward passes of the larger calibration trials: a trial's cost per forward pass still grows above 5e6
+# (BENCHMARKS.md, "The dry-run estimate": lines through 5e6 put 108 lego trials at 0.77, through 2e7 at 0.86).
 CALIBRATION_POINTS = 2e7
 WARM_UP = "warm-up~"  # the id prefix of a calibration call's warm-up trials
 
@@ -92,12 +91,10 @@ def calibration_groups(trials: list[TrialSpec], batch: int) -> list[list[TrialSp
 
 def calibrate(grid: Grid, scenes: dict[str, dict], left: dict[str, list[TrialSpec]], slots: int,
               start_ray) -> tuple[dict[str, TrialCost | str], float]:
-    """Run each of ``left``'s datasets' calibration groups on ``slots`` TrialWorker actors
-    (``scenes``: name -> the worker's scene; ``start_ray()`` starts or joins Ray). A call is a group
-    after a one-iteration copy of it, which pays what a launch's worker pays once for many trials
-    (compiling, the query views' detections, caches) and is not fitted. Returns (name -> its line,
-    or why there is none; the seconds the calibration spent beyond its trials' lines: Ray's and the
-    workers' start, the scenes' loading, compiling, detections, which a launch pays as well)."""
+    """Run each of ``left``'s datasets' calibration groups on ``slots`` TrialWorker actors (``scenes``:
+    name -> the worker's scene; ``start_ray()`` starts or joins Ray), each call a group after an
+    unfitted one-iteration copy of it that pays what a launch's worker pays once (compiling, the views'
+    detections). Returns (name -> its line, or why there is none; the seconds beyond the lines)."""
     res = grid.resources
     batch = 1 if grid.sequence is not None else min(res.batch_trials, res.trials_per_call)
     runner = LocaliseRunner(batch) if grid.sequence is None else TrackRunner()
@@ -143,17 +140,15 @@ def beyond_lines(elapsed: float, workers: int, costs: dict[str, TrialCost | str]
 
 def calibration_costs(names: list[str], specs: dict[str, TrialSpec], outcomes: dict[str, dict],
                       workers: int) -> dict[str, TrialCost | str]:
-    """Per dataset of ``names``, the line fitted on its calibration ``outcomes`` (id -> outcome with
-    ``metrics.wall_seconds``; the ids of ``specs``, id -> the trial timed, others not counted), or
-    why there is none."""
+    """Per dataset of ``names``, the line fitted on its calibration ``outcomes`` (id -> outcome; only
+    the ids of ``specs``, id -> the trial timed), or why there is none."""
     costs = {}
     for name in names:
         mine = {i: o for i, o in outcomes.items() if i in specs and specs[i].dataset.name == name}
         kept = [i for i, o in mine.items() if o["status"] == "ok"]
         failed = [o["error_message"] for o in mine.values() if o["status"] != "ok"]
         if not kept:
-            costs[name] = f"its calibration trials failed: {failed[0].splitlines()[0]}" if failed else \
-                "no calibration trial came back"
+            costs[name] = f"its calibration trials failed: {failed[0].splitlines()[0]}" if failed else "none came back"
             continue
         frames = [len(specs[i].frame_passes) for i in kept]  # a tracking trial's line is per frame
         costs[name] = fit_cost([specs[i].forward_passes / n for i, n in zip(kept, frames)],
@@ -176,9 +171,9 @@ def estimate_lines(grid: Grid, left: dict[str, list[TrialSpec]], costs: dict[str
             continue
         seconds = float(sum(cost.seconds(t.frame_passes).sum() for t in trials))
         total, timed = total + seconds / slots, timed + len(trials)
-        parts.append(f"    {name}: {len(trials):,} trials, {cost.intercept:.2f} s + {cost.slope * 1e6:.3f} s per million "
-                     f"forward passes ({cost.source}) -> {seconds / 3600:.2f} h ({seconds:,.0f} s) "
-                     "of one worker")
+        parts.append(f"    {name}: {len(trials):,} trials, {cost.intercept:.2f} s + {cost.slope * 1e6:.3f} s per "
+                     f"million forward passes ({cost.source}) -> {seconds / 3600:.2f} h ({seconds:,.0f} s) of one "
+                     "worker")
     if not timed:
         return ["  estimate: none (no dataset can be timed here):", *parts]
     unit = "trial" if grid.sequence is None else "frame of a tracked sequence"
