@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from nerfloc_core.render import compiling
-from nerfloc_core.render.compiling import compiled_when_it_pays, steady_state
+from nerfloc_core.render.compiling import compiled_when_it_pays
 from nerfloc_core.localise import TrialConfig, run_trial
 from nerfloc_core.render.renderer import render_pixels
 from nerfloc_core.render.rays import image_pixels
@@ -56,7 +56,7 @@ def test_auto_compiles_once_the_kernel_has_seen_enough_rows(monkeypatch, fake_co
 def test_never_gradients_tiny_inputs_and_the_gpu_stay_eager(monkeypatch, fake_compile):
     kernel = compiled_when_it_pays(doubled)
     monkeypatch.setenv("NERFLOC_COMPILE", "never")
-    with torch.no_grad(), steady_state():
+    with torch.no_grad():
         kernel(torch.ones(5), 0.0)
     monkeypatch.setenv("NERFLOC_COMPILE", "always")
     kernel(torch.ones(5, requires_grad=True), 0.0)  # gradients on
@@ -66,16 +66,6 @@ def test_never_gradients_tiny_inputs_and_the_gpu_stay_eager(monkeypatch, fake_co
     with torch.no_grad():
         kernel(torch.ones(5), 0.0)
     assert fake_compile == [5]
-
-
-def test_steady_state_compiles_under_auto_from_the_first_call(monkeypatch, fake_compile):
-    monkeypatch.setenv("NERFLOC_COMPILE", "auto")
-    kernel = compiled_when_it_pays(doubled)
-    with torch.no_grad():
-        with steady_state():
-            kernel(torch.ones(4), 0.0)
-        kernel(torch.ones(4), 0.0)
-    assert fake_compile == [4]
 
 
 def test_a_failed_compile_warns_once_and_runs_eagerly(monkeypatch):

@@ -16,7 +16,6 @@ platform) the kernel warns once and stays eager; GPU tensors always run eagerly.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import os
 import warnings
@@ -26,27 +25,14 @@ import torch
 COMPILE_ENV = "NERFLOC_COMPILE"
 POLICIES = ("auto", "always", "never")
 COMPILE_AFTER_ROWS = 20_000_000  # about 14 paper-setting fern trials (8 s), more than a warm compile
-_steady = {"depth": 0}  # inside steady_state(), "auto" means "always"
 
 
 def compile_policy() -> str:
-    """``$NERFLOC_COMPILE``: auto, always or never (default auto); auto reads as always inside
-    :func:`steady_state`."""
+    """``$NERFLOC_COMPILE``: auto, always or never (default auto)."""
     policy = os.environ.get(COMPILE_ENV, "auto").strip().lower() or "auto"
     if policy not in POLICIES:
         raise ValueError(f"${COMPILE_ENV} must be one of {', '.join(POLICIES)}, got {policy!r}")
-    return "always" if policy == "auto" and _steady["depth"] else policy
-
-
-@contextlib.contextmanager
-def steady_state():
-    """Run the kernels as a long-running worker does after its first trials (compiled unless the
-    policy is never): for timing what a launch will see, as the dry run's calibration does."""
-    _steady["depth"] += 1
-    try:
-        yield
-    finally:
-        _steady["depth"] -= 1
+    return policy
 
 
 def compiled_when_it_pays(kernel):

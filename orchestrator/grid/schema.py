@@ -17,7 +17,7 @@ from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, create_model
 
 from nerfloc_core.datasets import FORMATS, scene_folder
 from nerfloc_core.localise import MODES, TrialConfig
-from nerfloc_core.localise.resamplers import PAPER_RESAMPLER, RESAMPLERS as RESAMPLER_REGISTRY
+from nerfloc_core.localise.resamplers import RESAMPLERS as RESAMPLER_REGISTRY
 from nerfloc_core.localise.samplers import SAMPLERS as SAMPLER_REGISTRY
 from nerfloc_core.train import TrainConfig
 
