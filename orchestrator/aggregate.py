@@ -24,7 +24,7 @@ from nerfloc_core.files import replace_path
 from nerfloc_core.logs import log as logger, setup
 from orchestrator.cli import aggregate_parser
 from orchestrator.grid import Grid, GridError, expand, parse_yaml
-from orchestrator.report import compare, figures, paper_tables, replicates, sequences
+from orchestrator.report import compare, figures, paper_tables, replicate_tables, sequences
 from orchestrator.report.order import PAPER_ORDER, by_resampler, ordered
 from orchestrator.report.results import NotResults, Results, read_results
 from orchestrator.report.table import Table
@@ -90,7 +90,7 @@ def build_report(results: Results, n_pixels: int = 100, n_poses: int = 45) -> Re
         ("Tracking", tracking),
         ("Figures", plots),
         ("Comparison with the paper", comparison_tables(ours, trials, n_pixels, n_poses) if ours else []),
-        ("Statistics over replicates", replicate_tables(results) if ours else []),
+        ("Statistics over replicates", replicate_items(results) if ours else []),
         ("Failed trials", [failed_table(results.failed)] if not results.failed.empty else []),
     ]
     report.sections = [(title, items) for title, items in sections if items]
@@ -118,23 +118,23 @@ def comparison_tables(ours: dict[str, Table], trials: pd.DataFrame, n_pixels: in
     agreement = compare.rank_agreement(data)
     tables = [t for t in tables if t is not None] + ([agreement] if agreement is not None else [])
     if tables:
-        tables.append(replicates.rank_agreement_table(trials, compare.reference("mean_error")))
+        tables.append(replicate_tables.rank_agreement_table(trials, compare.reference("mean_error")))
     return [t for t in tables if not t.data.empty]
 
 
-def replicate_tables(results: Results) -> list[Table | ReportFigure]:
+def replicate_items(results: Results) -> list[Table | ReportFigure]:
     """Replicate-level tests, the per-replicate table, the variance split and convergence by start
     (pairs need two samplers)."""
     trials = results.trials
     tables = []
     if trials["sampler"].nunique() > 1:
-        tables.append(replicates.sampler_pairs_table(trials))
+        tables.append(replicate_tables.sampler_pairs_table(trials))
         if "MSERrand" in set(trials["sampler"]):
-            tables.append(replicates.against_best_table(trials))
-    tables += [replicates.per_replicate_table(trials), replicates.variance_table(trials)]
+            tables.append(replicate_tables.against_best_table(trials))
+    tables += [replicate_tables.per_replicate_table(trials), replicate_tables.variance_table(trials)]
     if results.iterations.empty:
         return [t for t in tables if not t.data.empty]
-    convergence = replicates.convergence_table(trials, results.iterations)
+    convergence = replicate_tables.convergence_table(trials, results.iterations)
     return [t for t in tables if not t.data.empty] + [convergence, ReportFigure(
         "start_and_end", "Start and end of each replicate",
         "Each replicate's mean error after the first iteration against its mean final error, over its matched "

@@ -45,7 +45,7 @@ from orchestrator.grid import GridError
 from orchestrator.report.compare import QUANTITIES, paired
 from orchestrator.report.order import ordered
 from orchestrator.report.paper_tables import mean_error_data
-from orchestrator.report import replicates
+from orchestrator.report.replicate_statistics import by_sampler, differences, paired_test, spearman
 from orchestrator.report.results import read_results
 
 
@@ -109,7 +109,7 @@ def variant_rows(name: str, trials: pd.DataFrame, recorded_psnr: dict | None = N
         row = {"variant": name, "dataset": dataset, "trials": len(group),
                "mean_error_pct": group["error_pct"].mean(),
                "converged_share": float((group["error_pct"] <= TEN_PERCENT).mean()),
-               "spearman_vs_paper": replicates.spearman(ours["ours"], ours["paper"]), "cells": len(ours)}
+               "spearman_vs_paper": spearman(ours["ours"], ours["paper"]), "cells": len(ours)}
         row |= {f"{mode} {sampler}": value for mode, sampler, value in
                 cells[cells["dataset"] == dataset][["mode", "sampler", "mean_error_pct"]].itertuples(index=False)}
         row |= mser_rand_beats_orb(group)
@@ -123,10 +123,10 @@ def mser_rand_beats_orb(trials: pd.DataFrame) -> dict:
     """MSERrand against ORB over replicates (each seed or replicate one start on one view): their
     number, in how many MSERrand errs less on average over its matched cells, and the one-sided
     Wilcoxon signed-rank p-value of MSERrand erring less."""
-    diff = replicates.differences(replicates.by_sampler(trials), "MSERrand", "ORB")["difference"].to_numpy()
+    diff = differences(by_sampler(trials), "MSERrand", "ORB")["difference"].to_numpy()
     if not len(diff):
         return {"replicates": 0, "MSERrand_lower_in": 0, "p_MSERrand_below_ORB": np.nan}
-    test = replicates.paired_test(diff, "less")
+    test = paired_test(diff, "less")
     return {"replicates": test["n_replicates"], "MSERrand_lower_in": test["a_lower"],
             "p_MSERrand_below_ORB": test["p_wilcoxon"]}
 
@@ -135,8 +135,8 @@ def mser_rand_against(trials: pd.DataFrame, other: str) -> dict:
     """MSERrand against ``other`` over replicates: the mean difference of their errors over matched
     cells (percentage points, negative: MSERrand errs less) and the one-sided Wilcoxon p of MSERrand
     erring less."""
-    diff = replicates.differences(replicates.by_sampler(trials), "MSERrand", other)["difference"].to_numpy()
-    test = replicates.paired_test(diff, "less") if len(diff) else {"mean_difference_pct": np.nan, "p_wilcoxon": np.nan}
+    diff = differences(by_sampler(trials), "MSERrand", other)["difference"].to_numpy()
+    test = paired_test(diff, "less") if len(diff) else {"mean_difference_pct": np.nan, "p_wilcoxon": np.nan}
     return {f"MSERrand_minus_{other}": test["mean_difference_pct"], f"p_MSERrand_below_{other}": test["p_wilcoxon"]}
 
 

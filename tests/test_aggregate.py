@@ -19,7 +19,7 @@ from orchestrator.aggregate import build_report, main
 from orchestrator.grid import expand, load_grid
 from orchestrator.report.compare import REFERENCE
 from orchestrator.report.results import read_results
-from orchestrator.report.replicates import against_best, holm, sampler_pairs
+from orchestrator.report.replicate_statistics import against_best, holm, sampler_pairs
 
 KEYS = ["mode", "sampler", "dataset"]
 REPO = Path(__file__).resolve().parents[1]

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from orchestrator.report.order import KEYS, ordered
-from orchestrator.report.replicates import spearman
+from orchestrator.report.replicate_statistics import spearman
 from orchestrator.report.paper_tables import format_count
 from orchestrator.report.table import MISSING, NONE_REACHED, Table
 

@@ -11,8 +11,9 @@ from __future__ import annotations
 import pandas as pd
 from scipy import stats
 
-from orchestrator.report import replicates
+from orchestrator.report import replicate_statistics
 from orchestrator.report.order import KEYS, ordered
+from orchestrator.report.replicate_tables import format_interval
 from orchestrator.report.table import MISSING, NONE_REACHED, Table
 
 METRICS = {
@@ -23,13 +24,14 @@ METRICS = {
 
 def mean_error_data(trials: pd.DataFrame) -> pd.DataFrame:
     """Mean final error per (mode, sampler, dataset), with its 95% interval over independent
-    replicates (``replicates.mean_error_data``: ci95_low_pct, ci95_high_pct, n_replicates) and,
+    replicates (``replicate_statistics.mean_error_data``: ci95_low_pct, ci95_high_pct, n_replicates) and,
     for the comparison with the paper only, the paper's own Student-t half-width over trials
     (``paper_t_ci95_halfwidth_pct``: it counts every trial as independent)."""
     groups = ordered(trials).groupby(KEYS, observed=True)["error_pct"]
     data = groups.agg(mean_error_pct="mean", sem="sem", n_trials="count").reset_index()
     data["paper_t_ci95_halfwidth_pct"] = data.pop("sem") * stats.t.ppf(0.975, data["n_trials"] - 1)
-    over_replicates = replicates.mean_error_data(trials).drop(columns="mean_error_pct").astype({k: str for k in KEYS})
+    over_replicates = replicate_statistics.mean_error_data(trials).drop(columns="mean_error_pct")
+    over_replicates = over_replicates.astype({k: str for k in KEYS})
     data = data.astype({k: str for k in KEYS}).merge(over_replicates, on=KEYS, how="left")
     return ordered(data)
 
@@ -57,7 +59,7 @@ def forward_pass_data(trials: pd.DataFrame) -> pd.DataFrame:
 
 def mean_error_table(trials: pd.DataFrame) -> Table:
     data = mean_error_data(trials)
-    cells = [replicates.format_interval(mean, low, high, n) if pd.notna(n) else f"{mean:.2f}"
+    cells = [format_interval(mean, low, high, n) if pd.notna(n) else f"{mean:.2f}"
              for mean, low, high, n in data[["mean_error_pct", "ci95_low_pct", "ci95_high_pct",
                                              "n_replicates"]].itertuples(index=False)]
     return Table(
