@@ -8,7 +8,7 @@
 # sequence runs 20 iterations. Every sampler, both modes, 3 replicates.
 #   python -m orchestrator.launch experiments/tracking.yaml --data-root ../shared/datasets --skip-missing
 # The datasets and field are the replicates grid's (experiments/replicates.yaml), so its trained
-# fields are reused. The procedural scene (exact field) is experiments/tracking_procedural.yaml.
+# fields are reused. The procedural scene (its own field) is experiments/tracking_procedural.yaml.
 name: tracking
 description: Tracking sequences on lego (rendered orbit) and fern (its photos), two per-frame budgets and the two between
 data_root: ../shared/datasets

@@ -1,4 +1,4 @@
-# experiments/tracking.yaml's study on the procedural scene with its exact field (no data, no
+# experiments/tracking.yaml's study on the procedural scene with its own field (no data, no
 # training): smooth orbits rendered from the field, from test view r for replicate r.
 #   python -m orchestrator.launch experiments/tracking_procedural.yaml
 name: tracking_procedural
@@ -22,7 +22,7 @@ sequence:
   motion_translation: [0.05]
   path_rotation_deg: 2.0
 field:
-  type: exact
+  type: procedural
 resources:
   num_cpus: 1
   trials_per_call: 2

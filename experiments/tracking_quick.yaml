@@ -1,4 +1,4 @@
-# A tiny tracking grid on the procedural scene (exact field, no data, no training): two samplers
+# A tiny tracking grid on the procedural scene (its own field: no data, no training): two samplers
 # track two short paths each, in well under a minute. The end-to-end tests launch it.
 #   python -m orchestrator.launch experiments/tracking_quick.yaml
 name: tracking_quick
@@ -20,7 +20,7 @@ sequence:
   motion_rotation_deg: [2.0]
   motion_translation: [0.05]
 field:
-  type: exact
+  type: procedural
 resources:
   num_cpus: 1
   trials_per_call: 1

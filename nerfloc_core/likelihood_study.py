@@ -7,7 +7,7 @@ Corner samplers (ORB) should cut off more sharply than stable-region ones (MSER)
 
 Command line (:mod:`nerfloc_core.cli.likelihood_study`)::
 
-    nerfloc likelihood-study --dataset procedural --field exact --out out/likelihood
+    nerfloc likelihood-study --dataset procedural --field procedural --out out/likelihood
     nerfloc likelihood-study --data-root DATA --dataset lego --checkpoint field.pt --out ...
 
 writes ``likelihood.csv`` (sampler, axis, angle_deg, error, likelihood, n_pixels) and ``likelihood.png``.

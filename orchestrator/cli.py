@@ -2,7 +2,7 @@
 
     nerfloc launch experiments/quickstart.yaml
     nerfloc aggregate results/quickstart --out report/
-    nerfloc localise --dataset procedural --field exact --sampler MSERrand
+    nerfloc localise --dataset procedural --field procedural --sampler MSERrand
     nerfloc COMMAND --help
 
 Each subcommand is the ``main(argv)`` of a module that also runs as ``python -m`` (``COMMANDS``).

@@ -212,7 +212,7 @@ def dry_run(plan, workers: int | None, skip_missing: bool, start_ray) -> str:
 def plan_lines(plan, done: int, untrained: list[str]) -> list[str]:
     """The dry run's first lines: the grid's trials, datasets and field, forward passes, data and results."""
     grid = plan.grid
-    fields = "no training (exact)" if grid.field.type == "exact" else \
+    fields = "no training (procedural)" if grid.field.procedural else \
         f"to train: {', '.join(untrained) or 'none'} (cache: {plan.models})"
     return [f"grid {grid.name}: {len(plan.trials):,} trials",
             f"  datasets: {', '.join(d.name for d in grid.datasets)}; field: {grid.field.type}, {fields}",

@@ -3,7 +3,7 @@
 Trained fields live under the models location (a local path or a URI) at
 ``<models>/<dataset>-<field key>/field.pt``; a later launch with the same dataset and field
 settings finds and reuses them. Missing ones are trained as Ray tasks, all datasets at once,
-before any trial runs. The procedural scene with ``field: exact`` needs no training; its
+before any trial runs. The procedural scene with ``field: procedural`` needs no training; its
 rendered images are cached in the models location too (``procedural-views-<hash>``,
 ``nerfloc_core.datasets.procedural.rendering_name``, which the one-trial command reads as well):
 without train images one test view at a time, by the first trial that asks for it; with train
@@ -44,7 +44,7 @@ def join(location: str, *parts: str) -> str:
 
 def scene_for(grid: Grid, dataset: DatasetSpec, data_root: str, models: str) -> Scene:
     """The scene a worker loads: a trained field at ``<models>/<dataset>-<field key>/field.pt``,
-    a given checkpoint, or (``field: exact``) the procedural scene's own field."""
+    a given checkpoint, or (``field: procedural``) the procedural scene's own field."""
     key = field_key(grid, dataset)
     checkpoint, train = None, None
     if grid.field.type == "checkpoint":
@@ -62,7 +62,7 @@ def needs_training(scene: Scene) -> bool:
 
 def recorded_psnr(scene: Scene) -> str | None:
     """The test PSNRs (dB) a trained field's training recorded in the ``field.json`` beside it, as
-    JSON (e.g. ``{"marched_1_voxels": 24.1, "n_pts_16": 17.4}``); None for the exact field, a
+    JSON (e.g. ``{"marched_1_voxels": 24.1, "n_pts_16": 17.4}``); None for the procedural field, a
     checkpoint without one, or one that cannot be read."""
     if scene.checkpoint is None:
         return None

@@ -106,7 +106,7 @@ def run_locked(plan: Plan, args: argparse.Namespace, store, launch_id: str) -> i
     try:
         if todo:
             scenes = start_cluster(plan, args)
-            recorder = Recorder(store, tracker, launch_id, plan.grid.field.type, len(todo), not args.no_progress,
+            recorder = Recorder(store, tracker, launch_id, plan.grid.field.recorded_type, len(todo), not args.no_progress,
                                 {s.key: fields_cache.recorded_psnr(s) for s in scenes})
             run_trials(plan, args, todo, scenes, recorder)
     except KeyboardInterrupt:  # Stopped, or what Ray's calls make of it

@@ -11,7 +11,7 @@ from orchestrator.grid import DatasetSpec
 class Scene:
     """A worker's scene, plain data (it crosses Ray). ``checkpoint``: the path or URI of the
     field's saved checkpoint (``nerfloc_core.fields.io``), or None for the procedural scene's own
-    field (a grid's ``field: exact``); ``train``: the TrainConfig settings the fields stage trains
+    field (a grid's ``field: procedural``); ``train``: the TrainConfig settings the fields stage trains
     that checkpoint with where it is missing, or None for a given one."""
 
     key: str  # the field key (orchestrator.grid.field_key)

@@ -63,6 +63,12 @@ def test_the_trial_flags_are_the_config_names_and_the_old_spellings_still_work()
     assert tracked["n_poses"] == 9 and "replicate" not in tracked  # a sequence sets its frames' replicates
 
 
+def test_the_procedural_field_is_named_procedural_and_its_former_name_exact_still_works():
+    for command in (parsers.localise, parsers.track, parsers.likelihood_study):
+        for name in ("procedural", "exact"):
+            assert command().parse_args(["--dataset", "procedural", "--field", name]).field == "procedural"
+
+
 def test_the_help_shows_the_defaults():
     text = " ".join(parsers.localise().format_help().split())
     assert "(default: 45)" in text and "(default: MSERrand)" in text and "(default: 0)" in text

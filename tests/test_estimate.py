@@ -20,7 +20,7 @@ SMALL = {"splits": ["test"], "resolution": 32, "n_test": 2}
 GRID = {"name": "est", "datasets": [{"name": "procedural", "format": "procedural", "options": SMALL},
                                     {"name": "procedural_forward", "format": "procedural", "options": SMALL}],
         "samplers": ["rand"], "modes": ["pixel"], "n_poses": [5, 20], "n_pixels": [50, 400], "n_pts": [8],
-        "seeds": [0], "iterations": 3, "field": {"type": "exact"}, "mlflow": {"enabled": False}}
+        "seeds": [0], "iterations": 3, "field": {"type": "procedural"}, "mlflow": {"enabled": False}}
 
 
 def test_the_fitted_line_recovers_a_linear_cost_and_never_goes_negative():

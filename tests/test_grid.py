@@ -18,7 +18,7 @@ GOOD = {
     "datasets": [{"name": "procedural", "format": "procedural"}],
     "samplers": ["rand", "MSER"], "modes": ["pixel", "patch"],
     "n_poses": [5, 10], "n_pixels": [100], "n_pts": [16], "seeds": [0, 1],
-    "field": {"type": "exact"},
+    "field": {"type": "procedural"},
 }
 
 
@@ -66,7 +66,9 @@ MALFORMED = {
     "unknown dataset format": (changed(datasets=[{"name": "lego", "format": "colmap"}]), "datasets.0.format"),
     "absolute dataset path": (changed(datasets=[{"name": "lego", "format": "blender", "path": "/data/lego"}]),
                               "must be relative to the data root"),
-    "exact field on a real scene": (changed(datasets=[{"name": "lego", "format": "blender"}]),
+    "procedural field on a real scene": (changed(datasets=[{"name": "lego", "format": "blender"}]),
+                                         "field type 'procedural' exists only for procedural scenes"),
+    "exact field on a real scene": (changed(datasets=[{"name": "lego", "format": "blender"}], field={"type": "exact"}),
                                     "field type 'exact' exists only for procedural scenes"),
     "GPU fraction above one": (changed(resources={"num_gpus": 2}), "resources.num_gpus"),
     "unknown trial setting": (changed(trial={"n_topp": 3}), "trial.n_topp: unknown key"),
@@ -81,7 +83,7 @@ MALFORMED = {
         "datasets.0.train.batch_ray: unknown key"),
     "training settings of a dataset without training": (
         changed(datasets=[{"name": "procedural", "format": "procedural", "train": {"minutes": 1}}]),
-        "datasets[0].train: training settings need field type 'grid', not 'exact'"),
+        "datasets[0].train: training settings need field type 'grid', not 'procedural'"),
     "value TrialConfig rejects": (changed(n_poses=[3]), "n_poses (3) must be at least n_top"),
     "trial setting out of range": (changed(trial={"keep_fraction": 2}), "trial.keep_fraction: Input should be less"),
     "training setting of the wrong kind": (changed(field={"type": "grid", "train": {"clock": "gpu"}}),
@@ -138,6 +140,19 @@ def test_a_shared_setting_or_the_field_changes_every_id(tmp_path):
     other_scene = {**GOOD, "datasets": [{"name": "procedural", "format": "procedural", "options": {"resolution": 50}}]}
     other_field = {t.trial_id for t in expand(load_grid(write(tmp_path, other_scene)))}
     assert not ids & more_iterations and not ids & other_field
+
+
+def test_the_procedural_field_under_its_former_name_exact_has_the_same_field_key_and_trial_ids(tmp_path):
+    from orchestrator.grid import canonical_hash, field_key
+
+    procedural = load_grid(write(tmp_path, GOOD))
+    exact = load_grid(write(tmp_path, {**GOOD, "field": {"type": "exact"}}))
+    assert [t.trial_id for t in expand(procedural)] == [t.trial_id for t in expand(exact)]
+    dataset = procedural.datasets[0]
+    assert field_key(procedural, dataset) == field_key(exact, dataset) == canonical_hash(
+        {"dataset": dataset.model_dump(exclude={"train", "trial", "image_size", "resamplers"}),
+         "field": {"type": "exact", "train": {}, "checkpoint": None}})  # hashed under the former name
+    assert procedural.field.recorded_type == exact.field.recorded_type == "exact"  # results rows' field column
 
 
 def test_a_sampler_setting_renames_only_the_trials_of_the_samplers_that_take_it(tmp_path):

@@ -162,7 +162,7 @@ def test_command_line_writes_json_and_figure(scene, tmp_path, monkeypatch, capsy
 
     monkeypatch.setattr("nerfloc_core.datasets.load_dataset", lambda *args, **kwargs: scene)
     out = tmp_path / "trial.json"
-    localise_cli.main(["--dataset", "procedural", "--field", "exact", "--sampler", "MSERrand", "--poses", "10",
+    localise_cli.main(["--dataset", "procedural", "--field", "procedural", "--sampler", "MSERrand", "--poses", "10",
                    "--pixels", "50", "--pts", "8", "--iterations", "3", "--seed", "1", "--json", str(out),
                    "--figure", str(tmp_path / "trial.png")])
     saved = json.loads(out.read_text())
@@ -171,7 +171,7 @@ def test_command_line_writes_json_and_figure(scene, tmp_path, monkeypatch, capsy
     assert "error" in capsys.readouterr().out
     assert (tmp_path / "trial.png").stat().st_size > 10_000
     with pytest.raises(SystemExit, match="did you mean 'ORBrand'"):
-        localise_cli.main(["--dataset", "procedural", "--field", "exact", "--sampler", "ORBrnd"])
+        localise_cli.main(["--dataset", "procedural", "--field", "procedural", "--sampler", "ORBrnd"])
 
 
 @pytest.mark.parametrize("switch", [{"resampling": "weighted"}, {"error_metric": "mse"},

@@ -36,7 +36,7 @@ def run(scene, monkeypatch, tmp_path):
     monkeypatch.setattr("nerfloc_core.datasets.load_dataset", lambda *args, **kwargs: scene)
 
     def run_photo(image, *extra):
-        return localise_cli.main(["--dataset", "procedural", "--field", "exact", "--image", str(image), "--poses", "40",
+        return localise_cli.main(["--dataset", "procedural", "--field", "procedural", "--image", str(image), "--poses", "40",
                               "--pixels", "200", "--pts", "16", "--iterations", "10", "--seed", "0",
                               "--json", str(tmp_path / "pose.json"), "--figure", str(tmp_path / "pose.png"), *extra])
     return run_photo

@@ -19,7 +19,7 @@ SMALL = {"splits": ["test"], "resolution": 32}
 BASE = {"name": "base", "datasets": [{"name": "procedural", "format": "procedural", "options": {**SMALL, "n_test": 2}},
                                      {"name": "procedural_forward", "format": "procedural", "options": SMALL}],
         "samplers": ["ORB", "MSERrand"], "modes": ["pixel"], "n_poses": [6], "n_pixels": [40], "n_pts": [8],
-        "seeds": [0, 1], "iterations": 3, "field": {"type": "exact"}, "mlflow": {"enabled": False},
+        "seeds": [0, 1], "iterations": 3, "field": {"type": "procedural"}, "mlflow": {"enabled": False},
         "resources": {"num_cpus": 1, "num_gpus": 0}}
 
 

@@ -78,7 +78,7 @@ def test_complete_cells_keeps_the_cells_where_every_sampler_and_mode_finished():
 
     grid = Grid.model_validate({"name": "g", "datasets": [{"name": "procedural", "format": "procedural"}],
                                 "samplers": ["rand", "ORB"], "modes": ["pixel", "patch"], "n_poses": [5, 10],
-                                "n_pixels": [100], "n_pts": [16], "seeds": [0, 1], "field": {"type": "exact"}})
+                                "n_pixels": [100], "n_pts": [16], "seeds": [0, 1], "field": {"type": "procedural"}})
     trials = expand(grid)
     missing = next(t for t in trials if t.params["sampler"] == "ORB" and t.params["n_poses"] == 10
                    and t.params["seed"] == 1)

@@ -40,7 +40,7 @@ def track(scene, monkeypatch, tmp_path):
     monkeypatch.setattr("nerfloc_core.datasets.load_dataset", lambda *args, **kwargs: scene)
 
     def run(*flags):
-        return track_cli.main(["--dataset", "procedural", "--field", "exact", *flags])
+        return track_cli.main(["--dataset", "procedural", "--field", "procedural", *flags])
     return run
 
 

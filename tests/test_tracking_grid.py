@@ -98,7 +98,7 @@ def test_the_study_grids_reuse_the_replicates_grids_fields_and_hold_both_budgets
     assert {(45, 100, 16, 20), (10, 100, 16, 5)} <= budgets
     fern = [t for t in expand(study) if t.dataset.name == "fern"]
     assert {t.sequence["kind"] for t in fern} == {"views"} and {t.params["sampler"] for t in fern} == set(study.samplers)
-    assert load_grid(REPO / "experiments" / "tracking_procedural.yaml").field.type == "exact"
+    assert load_grid(REPO / "experiments" / "tracking_procedural.yaml").field.type == "procedural"
 
 
 @pytest.fixture(scope="module")
@@ -271,11 +271,11 @@ def test_the_nerfloc_command_lists_its_commands_and_runs_track(capsys, tmp_path)
         main(["trak"])
     assert bad.value.code == 2 and "invalid choice: 'trak'" in capsys.readouterr().err
     out = tmp_path / "track.json"
-    assert main(["track", "--dataset", "procedural", "--field", "exact", "--resolution", "24", "--frames", "2",
+    assert main(["track", "--dataset", "procedural", "--field", "procedural", "--resolution", "24", "--frames", "2",
                  "--poses", "6", "--pixels", "20", "--pts", "8", "--iterations", "2", "--json", str(out)]) == 0
     assert len(json.loads(out.read_text())["frames"]) == 2 and "after the first frame" in capsys.readouterr().out
     with pytest.raises(SystemExit) as refused:
-        main(["track", "--dataset", "procedural", "--field", "exact", "--frames", "1"])
+        main(["track", "--dataset", "procedural", "--field", "procedural", "--frames", "1"])
     assert "at least 2 frames" in str(refused.value.code)
 
 

@@ -89,12 +89,18 @@ def data_flags(parser: argparse.ArgumentParser) -> None:
                         help="the dataset's format: blender, llff, nerfstudio or procedural (default: from its name)")
 
 
+def field_name(name: str) -> str:
+    """A ``--field`` value under its one name: ``exact``, the former name, reads as ``procedural``."""
+    return "procedural" if name == "exact" else name
+
+
 def field_flags(parser: argparse.ArgumentParser) -> None:
-    """``--checkpoint`` or ``--field exact``, and ``--device``: the field a command renders."""
+    """``--checkpoint`` or ``--field procedural``, and ``--device``: the field a command renders."""
     parser.add_argument("--checkpoint", default=None,
                         help="a trained field checkpoint (field.pt, or a nerf-pytorch .tar)")
-    parser.add_argument("--field", choices=["exact"], default=None,
-                        help="the procedural scene's exact field, instead of a checkpoint")
+    parser.add_argument("--field", type=field_name, choices=["procedural"], default=None,
+                        help="the procedural scene's own field, instead of a checkpoint (exact, its former name, "
+                             "is read too)")
     parser.add_argument("--device", default="cpu", help="torch device to render on")
 
 

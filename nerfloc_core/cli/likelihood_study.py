@@ -1,6 +1,6 @@
 """``nerfloc likelihood-study`` (``python -m nerfloc_core.likelihood_study``): the paper's likelihood figure.
 
-    nerfloc likelihood-study --dataset procedural --field exact --out out/likelihood
+    nerfloc likelihood-study --dataset procedural --field procedural --out out/likelihood
 
 writes ``likelihood.csv`` and ``likelihood.png`` (:mod:`nerfloc_core.likelihood_study`) and prints
 each sampler's error at a few angles.
@@ -29,7 +29,7 @@ def main(argv=None) -> Path:
     if unknown:
         raise SystemExit(f"unknown samplers {unknown}; known: {sorted(SAMPLERS)}")
     if args.field is None and args.checkpoint is None and args.dataset.startswith("procedural"):
-        args.field = "exact"
+        args.field = "procedural"
     options = dict(resolution=args.width) if dataset_format(args.dataset, args.format) == "procedural" else {}
     dataset = at_width(load_trial_dataset(args.dataset, args.format, args.data_root, **options), args.width)
     if not 0 <= args.view < dataset.split(QUERY_SPLIT)[0].shape[0]:

@@ -1,6 +1,6 @@
 """``nerfloc localise`` (``python -m nerfloc_core.localise``): one localisation trial.
 
-    nerfloc localise --dataset procedural --field exact --sampler MSERrand \\
+    nerfloc localise --dataset procedural --field procedural --sampler MSERrand \\
         --n-poses 45 --n-pixels 100 --n-pts 16 --seed 0 --json out.json --figure out.png
     nerfloc localise --data-root DATA --dataset lego --checkpoint field.pt --image photo.png
 
@@ -29,16 +29,16 @@ from nerfloc_core.scene import SceneDataset
 
 
 def load_trial_field(args, dataset: SceneDataset, device) -> tuple[Field, dict]:
-    """(the field named on the command line: ``--checkpoint PATH`` or ``--field exact`` (procedural
-    scenes), its checkpoint's metadata: ``{}`` for the exact field)."""
-    if args.field == "exact":
+    """(the field named on the command line: ``--checkpoint PATH`` or ``--field procedural``
+    (procedural scenes), its checkpoint's metadata: ``{}`` for the procedural field)."""
+    if args.field == "procedural":
         if dataset.source != "procedural":
-            raise SystemExit("--field exact is only known for the procedural scenes")
+            raise SystemExit("--field procedural is only known for the procedural scenes")
         from nerfloc_core.datasets.procedural import exact_field
 
         return exact_field(dataset).to(device), {}
     if args.checkpoint is None:
-        raise SystemExit("give --checkpoint PATH (a trained field) or --field exact (procedural scenes)")
+        raise SystemExit("give --checkpoint PATH (a trained field) or --field procedural (procedural scenes)")
     from nerfloc_core.fields.io import finite_field, load_field
 
     field, metadata = load_field(args.checkpoint, device=device)[:2]

@@ -1,6 +1,6 @@
 """``nerfloc track`` (``python -m nerfloc_core.track``): tracking a sequence of frames.
 
-    nerfloc track --dataset procedural --field exact --sampler MSERrand --frames 10 --json out.json
+    nerfloc track --dataset procedural --field procedural --sampler MSERrand --frames 10 --json out.json
     nerfloc track --dataset fern --checkpoint fern.pt --sequence views --split all --frames 8
     nerfloc track --dataset lego --checkpoint lego.pt --images my_frames/
 

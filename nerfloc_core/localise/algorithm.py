@@ -32,7 +32,7 @@ comparisons between samplers are paired within a replicate.
 
 Run one trial from the command line::
 
-    python -m nerfloc_core.localise --dataset procedural --field exact --sampler MSERrand \\
+    python -m nerfloc_core.localise --dataset procedural --field procedural --sampler MSERrand \\
         --poses 45 --pixels 100 --pts 16 --seed 0 --json out.json --figure out.png
 
 or localise a photo of the scene, whose pose is unknown (``--image``; :mod:`nerfloc_core.photo`)::

@@ -27,7 +27,7 @@ Sequences (:class:`Sequence`): a smooth path rendered from a field (:func:`path_
 dataset's views in name order (:func:`view_sequence`), or a folder of photos with no ground truth
 (:func:`folder_sequence`). The command line is :mod:`nerfloc_core.cli.track`::
 
-    python -m nerfloc_core.track --dataset procedural --field exact --sampler MSERrand --frames 10 --json out.json
+    python -m nerfloc_core.track --dataset procedural --field procedural --sampler MSERrand --frames 10 --json out.json
 """
 
 from __future__ import annotations

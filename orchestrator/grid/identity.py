@@ -32,9 +32,10 @@ def train_settings(grid: Grid, dataset: DatasetSpec) -> dict[str, Any]:
 
 
 def field_key(grid: Grid, dataset: DatasetSpec) -> str:
-    """The identity of the field a dataset's trials run in: the dataset and the field settings."""
+    """The identity of the field a dataset's trials run in: the dataset and the field settings (the
+    type as recorded: ``procedural`` and ``exact`` give one key)."""
     described = dataset.model_dump(exclude={"train", "trial", "image_size", "resamplers", "sequence"})  # the same keys as before datasets had settings
-    field = grid.field.model_dump() | {"train": train_settings(grid, dataset)}
+    field = grid.field.model_dump() | {"type": grid.field.recorded_type, "train": train_settings(grid, dataset)}
     return canonical_hash({"dataset": described, "field": field})
 
 

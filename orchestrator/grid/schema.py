@@ -158,14 +158,17 @@ class DatasetSpec(WithoutUnsetSequence):
 
 
 class FieldSpec(Strict):
-    """Which radiance field each dataset is localised in.
+    """Which radiance field each dataset is localised in, by its type.
 
-    ``exact``: the procedural scene's analytic field (no training). ``grid``: a field trained by
-    ``nerfloc_core.train.train_field`` with the ``train`` settings (a launch stage, cached).
-    ``checkpoint``: a saved field, ``checkpoint`` is a path template with ``{dataset}``.
+    ``procedural``: the procedural scene's own analytic field (no training; ``exact``, its former
+    name, is read too). ``grid``: a field trained by ``nerfloc_core.train.train_field`` with the
+    ``train`` settings (a launch stage, cached). ``checkpoint`` names where the field comes from,
+    not its kind: a saved field, ``checkpoint`` is a path template with ``{dataset}``.
     """
 
-    type: Literal["grid", "exact", "checkpoint"] = "grid"
+    type: Annotated[Literal["grid", "procedural", "checkpoint", "exact"], Field(
+        description="procedural: the procedural scene's own field (exact: its former name); grid: trained "
+                    "with the train settings; checkpoint: loaded from the checkpoint path")] = "grid"
     train: TrainSettings = {}
     checkpoint: str | None = None
 
@@ -178,6 +181,17 @@ class FieldSpec(Strict):
         if self.type != "grid" and self.train:
             raise ValueError(f"'train' settings are only used with field type 'grid', not {self.type!r}")
         return self
+
+    @property
+    def procedural(self) -> bool:
+        """Whether this is the procedural scene's own field (stated ``procedural`` or ``exact``)."""
+        return self.type in ("procedural", "exact")
+
+    @property
+    def recorded_type(self) -> str:
+        """The type as field keys hash it and results rows record it: the procedural field keeps its
+        former name ``exact`` there, so either spelling gives the same field keys and trial ids."""
+        return "exact" if self.procedural else self.type
 
 
 class Resources(Strict):
@@ -259,11 +273,11 @@ class Grid(WithoutUnsetSequence):
         return value
 
     @model_validator(mode="after")
-    def _exact_field_needs_procedural(self):
-        if self.field.type == "exact":
+    def _procedural_field_needs_procedural_scenes(self):
+        if self.field.procedural:
             real = [d.name for d in self.datasets if d.format != "procedural"]
             if real:
-                raise ValueError(f"field type 'exact' exists only for procedural scenes, not {real}")
+                raise ValueError(f"field type {self.field.type!r} exists only for procedural scenes, not {real}")
         return self
 
     @model_validator(mode="after")
