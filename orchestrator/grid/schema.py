@@ -168,7 +168,8 @@ class FieldSpec(Strict):
 
     type: Annotated[Literal["grid", "procedural", "checkpoint", "exact"], Field(
         description="procedural: the procedural scene's own field (exact: its former name); grid: trained "
-                    "with the train settings; checkpoint: loaded from the checkpoint path")] = "grid"
+                    "with the train settings; checkpoint: a saved field of any kind, named by where it comes "
+                    "from (the checkpoint path)")] = "grid"
     train: TrainSettings = {}
     checkpoint: str | None = None
 
