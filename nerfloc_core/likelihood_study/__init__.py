@@ -122,9 +122,3 @@ def plot(rows: list[dict], image: np.ndarray, pixels: dict[str, np.ndarray], pat
 def error_at(curve: list[dict], angle: float) -> float:
     """Mean error of a curve's rows at +-angle (degrees)."""
     return float(np.mean([r["error"] for r in curve if abs(abs(r["angle_deg"]) - angle) < 1e-9]))
-
-
-if __name__ == "__main__":  # the command line lives in nerfloc_core.cli.likelihood_study
-    from nerfloc_core.cli.likelihood_study import main
-
-    main()
