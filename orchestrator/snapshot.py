@@ -100,7 +100,7 @@ def write_tables(stores: list[ResultStore], folder: Path, trial_ids: set[str] | 
     for table in TABLES:
         rows = pa.concat_tables(attempts_once([store.read(table) for store in stores]))
         if trial_ids is not None:
-            rows = rows.filter(pc.is_in(rows["trial_id"], pa.array(sorted(trial_ids))))
+            rows = rows.filter(pc.is_in(rows["trial_id"], pa.array(sorted(trial_ids), type=pa.string())))
         if table == "frames" and not rows.num_rows:
             continue
         rows = rows.sort_by([("trial_id", "ascending"), ("attempt_id", "ascending")] +

@@ -70,6 +70,10 @@ def test_a_snapshot_of_a_grid_holds_only_that_grids_trials(tmp_path):
     assert len(ResultStore(tmp_path / "all").trials()) == len(rows) > len(specs)
     assert set(ResultStore(tmp_path / "grid").trials()["trial_id"]) == {s.trial_id for s in specs}
     assert len(ResultStore(tmp_path / "fewer").trials()) == len(specs) // 2
+    # no complete cell: an empty snapshot, not a traceback
+    write_results(tmp_path / "one", rows[:1])
+    assert main([str(tmp_path / "one"), str(tmp_path / "none"), "--grid", str(grid), "--complete-cells"]) == 0
+    assert len(ResultStore(tmp_path / "none").trials()) == 0
 
 
 def test_complete_cells_keeps_the_cells_where_every_sampler_and_mode_finished():
