@@ -52,17 +52,18 @@ def test_the_committed_replicates_cover_every_view_of_each_scene_before_repeatin
             assert sorted(views[start:start + n_views]) == list(range(n_views)), dataset
 
 
-@pytest.mark.parametrize("plan", ["sensitivity", "start_sensitivity", "ssim"])
-def test_the_committed_sensitivity_report_is_made_from_the_committed_variants(tmp_path, plan):
+@pytest.mark.parametrize("plan, folder", [("sensitivity", "sensitivity"), ("start_sensitivity", "start_sensitivity"),
+                                          ("ssim", "ssim"), ("field_ladder", "field_ladder/table2")])
+def test_the_committed_sensitivity_report_is_made_from_the_committed_variants(tmp_path, plan, folder):
     import shutil
 
     from orchestrator.sensitivity import load_plan, report
 
-    committed = REPO / "reproduction" / plan
-    shutil.copytree(committed, tmp_path / plan)
-    report(load_plan(REPO / "experiments" / f"{plan}.yaml"), tmp_path / plan)
+    committed = REPO / "reproduction" / folder
+    shutil.copytree(committed, tmp_path / folder)
+    report(load_plan(REPO / "experiments" / f"{plan}.yaml"), tmp_path / folder)
     for name in ("report.md", "sensitivity.csv"):
-        assert (tmp_path / plan / name).read_text() == (committed / name).read_text(), name
+        assert (tmp_path / folder / name).read_text() == (committed / name).read_text(), name
 
 
 def test_the_committed_trials_are_still_trials_of_their_grids():
