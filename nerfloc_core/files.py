@@ -1,6 +1,6 @@
 """Files that appear whole: write to a temporary name beside the target, then rename.
 
-The one definition of the pattern for local files; ``orchestrator.storage.published`` builds on
+The one definition of the pattern for local files; ``orchestrator.locations.published`` builds on
 it for paths and URIs (object stores publish an object only when its upload completes).
 """
 

@@ -13,7 +13,8 @@ from pathlib import Path
 from nerfloc_core.logs import level_flags, log as logger
 from orchestrator import tracking
 from orchestrator.plan import Plan
-from orchestrator.storage import ResultStore, local_path
+from orchestrator.locations import local_path
+from orchestrator.storage import ResultStore
 
 
 def start_tracker(plan: Plan, args: argparse.Namespace, store, launch_id: str, n_trials: int):

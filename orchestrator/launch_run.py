@@ -24,7 +24,8 @@ from orchestrator.plan import Plan
 from orchestrator.recorder import Recorder
 from orchestrator.runner import LocaliseRunner, TrackRunner
 from orchestrator.scene import Scene
-from orchestrator.storage import LaunchLocked, ResultStore, local_path
+from orchestrator.locations import local_path
+from orchestrator.storage import LaunchLocked, ResultStore
 from orchestrator.stopping import STOPPING, exit_now
 
 

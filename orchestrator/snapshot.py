@@ -38,7 +38,8 @@ from nerfloc_core.files import atomic_path
 from nerfloc_core.logs import log as logger, setup
 from orchestrator.cli import snapshot_parser
 from orchestrator.grid import SAMPLER_SETTING_NAMES, GridError, TrialSpec, expand, load_grid
-from orchestrator.storage import TABLES, LaunchLocked, ResultStore, read_file
+from orchestrator.locations import read_file
+from orchestrator.storage import TABLES, LaunchLocked, ResultStore
 
 PART = "part-snapshot.parquet"
 INFO = "snapshot.json"  # sources, rows per table, the sources' unreadable part files

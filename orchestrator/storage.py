@@ -34,7 +34,7 @@ import pyarrow as pa
 import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
-from orchestrator.locations import is_local, local_path, open_location, published, read_file  # noqa: F401 - storage.local_path etc.
+from orchestrator.locations import is_local, open_location, published, read_file
 from orchestrator.records import FRAMES_SCHEMA, ITERATIONS_SCHEMA, TRIALS_SCHEMA
 
 TABLES = {"trials": TRIALS_SCHEMA, "iterations": ITERATIONS_SCHEMA, "frames": FRAMES_SCHEMA}

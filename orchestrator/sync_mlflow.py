@@ -15,7 +15,8 @@ import sys
 from nerfloc_core.logs import log as logger, setup
 from orchestrator.cli import sync_mlflow_parser
 from orchestrator.grid import GridError, parse_yaml
-from orchestrator.storage import LaunchLocked, ResultStore, read_file
+from orchestrator.locations import read_file
+from orchestrator.storage import LaunchLocked, ResultStore
 from orchestrator.launch_report import report_dir
 from orchestrator.tracking import MlflowLog, chart_url, local_path, log_report, resolve_tracking_uri, sync
 

@@ -38,7 +38,8 @@ from mlflow.exceptions import MlflowException  # noqa: E402
 from mlflow.tracking import MlflowClient  # noqa: E402
 
 from orchestrator import records  # noqa: E402
-from orchestrator.storage import ResultStore, local_path  # noqa: E402
+from orchestrator.locations import local_path  # noqa: E402
+from orchestrator.storage import ResultStore  # noqa: E402
 
 logger = logging.getLogger(__name__)
 FINAL_METRICS = records.names(records.TRIAL_COLUMNS, mlflow="metric")

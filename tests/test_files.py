@@ -1,4 +1,4 @@
-"""nerfloc_core.files.atomic_path and orchestrator.storage.published: a file appears whole or not at all."""
+"""nerfloc_core.files.atomic_path and orchestrator.locations.published: a file appears whole or not at all."""
 
 from __future__ import annotations
 

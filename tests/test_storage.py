@@ -14,7 +14,8 @@ import pandas as pd
 import pyarrow.dataset as ds
 import pytest
 
-from orchestrator.storage import HeartbeatLock, LaunchLocked, ResultStore, open_location, utc_now
+from orchestrator.locations import open_location
+from orchestrator.storage import HeartbeatLock, LaunchLocked, ResultStore, utc_now
 
 
 def row(trial_id: str, status: str = "ok", **values) -> dict:

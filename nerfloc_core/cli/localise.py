@@ -12,6 +12,7 @@ prints a summary and writes the result (``--json``) and a figure (``--figure``).
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -81,12 +82,26 @@ def save_figure(result: TrialResult, field: Field, dataset: SceneDataset, path: 
     axes[1].set_title(f"render at the best estimate ({result.error_pct:.2f}% error)")
     for axis in axes[:2]:
         axis.axis("off")
-    iterations = [r.iteration for r in result.iterations]
+    plot_errors(axes[2], [r.iteration for r in result.iterations], result.iterations, TEN_PERCENT, "iteration",
+                "top-5 error")
+    write_figure(figure, path)
+
+
+def plot_errors(axis, steps: list[int], records: list, threshold: float, xlabel: str, title: str) -> None:
+    """Section 5.1's errors of ``records`` (each with error_pct, translation_error_pct,
+    rotation_error_pct; None drawn as a gap) against ``steps``, log scale, ``threshold`` dotted."""
     for key, label in [("error_pct", "error"), ("translation_error_pct", "TE"), ("rotation_error_pct", "RE")]:
-        axes[2].plot(iterations, [getattr(r, key) for r in result.iterations], marker="o", ms=3, label=label)
-    axes[2].axhline(TEN_PERCENT, color="grey", ls=":", lw=1)
-    axes[2].set(xlabel="iteration", ylabel="% (of max distance / of 180 deg)", yscale="log", title="top-5 error")
-    axes[2].legend()
+        values = [math.nan if getattr(r, key) is None else getattr(r, key) for r in records]
+        axis.plot(steps, values, marker="o", ms=3, label=label)
+    axis.axhline(threshold, color="grey", ls=":", lw=1)
+    axis.set(xlabel=xlabel, ylabel="% (of max distance / of 180 deg)", yscale="log", title=title)
+    axis.legend()
+
+
+def write_figure(figure, path: str | Path) -> None:
+    """Lay out, write (folders made) and close a matplotlib figure."""
+    import matplotlib.pyplot as plt
+
     figure.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=110)

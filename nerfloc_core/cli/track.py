@@ -16,7 +16,6 @@ a line per frame, writes every frame's pose (OpenGL and OpenCV axes), errors and
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +23,7 @@ from pydantic import ValidationError
 
 from nerfloc_core.cli import parsers
 from nerfloc_core.cli.flags import settings
-from nerfloc_core.cli.localise import load_trial_field
+from nerfloc_core.cli.localise import load_trial_field, plot_errors, write_figure
 from nerfloc_core.localise import TrialConfig, describe, load_trial_dataset
 from nerfloc_core.logs import log as logger, setup
 from nerfloc_core.track import (LOST_PCT, MotionModel, TrackResult, folder_sequence, path_sequence, track_sequence,
@@ -107,17 +106,8 @@ def save_figure(result: TrackResult, path: str | Path) -> None:
     axes[0].set(xlabel="world x", ylabel="world y", title="camera positions, top view")
     axes[0].set_aspect("equal", adjustable="datalim")
     axes[0].legend()
-    frames = [f.frame for f in result.frames]
-    for key, label in [("error_pct", "error"), ("translation_error_pct", "TE"), ("rotation_error_pct", "RE")]:
-        values = [math.nan if getattr(f, key) is None else getattr(f, key) for f in result.frames]
-        axes[1].plot(frames, values, marker="o", ms=3, label=label)
-    axes[1].axhline(LOST_PCT, color="grey", ls=":", lw=1)
-    axes[1].set(xlabel="frame", ylabel="% (of max distance / of 180 deg)", yscale="log", title="top-5 error per frame")
-    axes[1].legend()
-    figure.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
+    plot_errors(axes[1], [f.frame for f in result.frames], result.frames, LOST_PCT, "frame", "top-5 error per frame")
+    write_figure(figure, path)
 
 
 def main(argv=None) -> TrackResult:

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pandas as pd
 import pyarrow.fs as pafs
-from orchestrator.storage import ResultStore, local_path, read_file
+from orchestrator.locations import local_path, read_file
+from orchestrator.storage import ResultStore
 
 KEY_COLUMNS = ("trial_id", "dataset", "sampler", "mode", "status")  # a row without one cannot be placed in a table
 
