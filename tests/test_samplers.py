@@ -220,3 +220,23 @@ def test_the_edge_sampler_draws_edge_pixels_only():
         assert {tuple(p) for p in pixels} <= {tuple(p) for p in pool}
     with pytest.raises(ValueError, match="'Canny' found no candidate pixels"):
         make_sampler("Canny", np.full((32, 32, 3), 90, np.uint8), 10, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("dataset, format, view", [("lego", "blender", 0), ("lego", "blender", 7), ("fern", "llff", 1)])
+def test_mser_pool_is_every_distinct_region_pixel_row_major(data_root, dataset, format, view):
+    """The pool equals its definition, computed the slow way (np.unique over the regions' pixels),
+    on real query views; mser_pixels marks them in a mask instead (100x faster here)."""
+    from nerfloc_core.datasets import load_dataset
+    from nerfloc_core.localise.samplers import MSER_MAX_AREA, MSER_MIN_AREA, MSER_REFERENCE_AREA, grey
+
+    image = load_dataset(dataset, format, data_root).images["test"][view]
+    image = (np.clip(np.asarray(image), 0, 1) * 255).astype(np.uint8)
+    scale = min(1.0, image.shape[0] * image.shape[1] / MSER_REFERENCE_AREA)
+    mser = cv2.MSER_create(min_area=max(1, round(MSER_MIN_AREA * scale)), max_area=round(MSER_MAX_AREA * scale))
+    regions, _ = mser.detectRegions(grey(image))
+    expected = np.unique(np.concatenate(regions)[:, ::-1].astype(np.int64), axis=0)
+    margin = 1
+    expected = expected[(expected >= margin).all(1) & (expected[:, 0] < image.shape[0] - margin)
+                        & (expected[:, 1] < image.shape[1] - margin)]
+    found = mser_pixels.__wrapped__(image, margin)
+    assert found.dtype == np.int64 and np.array_equal(found, expected)

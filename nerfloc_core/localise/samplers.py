@@ -197,8 +197,10 @@ def mser_pixels(image: np.ndarray, margin: int) -> np.ndarray:
     regions, _ = mser.detectRegions(grey(image))
     if not regions:
         return np.zeros((0, 2), np.int64)
-    pixels = np.unique(np.concatenate(regions)[:, ::-1].astype(np.int64), axis=0)  # (x, y) -> (row, col)
-    return inside(pixels, image.shape, margin)
+    covered = np.zeros(image.shape[:2], bool)  # the regions overlap: a mask keeps each pixel once
+    points = np.concatenate(regions)  # (x, y)
+    covered[points[:, 1], points[:, 0]] = True
+    return inside(np.argwhere(covered).astype(np.int64), image.shape, margin)
 
 
 def choose(pool: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
