@@ -7,15 +7,22 @@ bookkeeping are the intercept), fitted on the dataset's finished ok trials in th
 the launch's own Ray workers (``TrialWorker`` actors, as many as the launch would start, sharing the
 CPU as its workers do). The lines are summed over the trials not yet done and divided by the worker
 slots; a calibration adds the seconds it spent beyond its trials' lines (starting Ray and the
-workers, loading scenes, compiling, detecting), which a launch pays as well. A tracking trial's line
-is per frame. A dataset whose data is missing or whose field is not trained yet is named, not timed.
+workers, loading scenes, compiling, detecting), which a launch pays as well. The calibration's
+outcomes are recorded as a launch records them (Parquet, and MLflow where the launch logs to it,
+into a temporary location and sqlite store), so its trials share the CPU with the driver's
+recording as a launch's do: on two cores with two workers that recording took a fifth of a
+launch's time (BENCHMARKS.md, "The dry-run estimate"). A tracking trial's line is per frame. A
+dataset whose data is missing or whose field is not trained yet is named, not timed.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
+import tempfile
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -26,9 +33,11 @@ from nerfloc_core.logs import log
 from orchestrator.fields_cache import needs_training, scene_for
 from orchestrator.grid import Grid, TrialSpec
 from orchestrator.placement import Pending, Scheduler
+from orchestrator.recorder import Recorder
 from orchestrator.runner import LocaliseRunner, TrackRunner
 from orchestrator.scene import Scene
 from orchestrator.storage import ResultStore
+from orchestrator.tracking import BackgroundTracker, MlflowLog, sqlite_uri
 
 MIN_FINISHED = 10
 # Forward passes of the larger calibration trials: a trial's cost per forward pass still grows above 5e6
@@ -90,12 +99,32 @@ def calibration_groups(trials: list[TrialSpec], batch: int) -> list[list[TrialSp
     return sorted(groups, key=lambda group: group[0].forward_passes)
 
 
+@contextlib.contextmanager
+def launch_recorder(grid: Grid, trials: int, mlflow: bool):
+    """A Recorder of ``trials`` outcomes as a launch's driver has (Parquet, and with ``mlflow`` a
+    background MLflow tracker), into a temporary results location and sqlite store, closed on exit."""
+    with tempfile.TemporaryDirectory(prefix="nerfloc-calibration-") as folder:
+        store = ResultStore(folder)
+        tracker = BackgroundTracker(lambda: MlflowLog(sqlite_uri(Path(folder) / "mlflow.db"), grid.name,
+                                                      store.canonical), "calibration", grid.name, trials) \
+            if mlflow else None
+        recorder = Recorder(store, tracker, "calibration", grid.field.recorded_type, trials, progress=False,
+                            lines=False)
+        try:
+            yield recorder
+        finally:
+            recorder.close()
+            if tracker is not None:
+                tracker.close(60)
+
+
 def calibrate(grid: Grid, scenes: dict[str, Scene], left: dict[str, list[TrialSpec]], slots: int,
-              start_ray) -> tuple[dict[str, TrialCost | str], float]:
+              start_ray, mlflow: bool = False) -> tuple[dict[str, TrialCost | str], float]:
     """Run each of ``left``'s datasets' calibration groups on ``slots`` TrialWorker actors (``scenes``:
     name -> the worker's scene; ``start_ray()`` starts or joins Ray), each call a group after an
     unfitted one-iteration copy of it that pays what a launch's worker pays once (compiling, the views'
-    detections). Returns (name -> its line, or why there is none; the seconds beyond the lines)."""
+    detections), each outcome recorded as a launch records it (``mlflow``: to MLflow as well).
+    Returns (name -> its line, or why there is none; the seconds beyond the lines)."""
     res = grid.resources
     batch = 1 if grid.sequence is not None else min(res.batch_trials, res.trials_per_call)
     runner = LocaliseRunner(batch) if grid.sequence is None else TrackRunner()
@@ -110,19 +139,25 @@ def calibrate(grid: Grid, scenes: dict[str, Scene], left: dict[str, list[TrialSp
     outcomes, policy = {}, os.environ.get(COMPILE_ENV)
     if compile_policy() == "auto":  # a launch's workers compile after their first trials: these from the first call
         os.environ[COMPILE_ENV] = "always"  # (before Ray starts: its local workers inherit it)
+    def finished(trial: Pending, outcome: dict, recorder: Recorder) -> None:
+        outcomes[trial.trial_id] = outcome
+        recorder.add(specs[trial.trial_id], trial, outcome)
+
     started = time.perf_counter()
     try:
-        start_ray()
-        scheduler = Scheduler(runner, {s.key: s for s in scenes.values()}, res.num_cpus, res.num_gpus, slots,
-                              2 * batch, 0, res.stall_seconds)
-        scheduler.run(pending, lambda trial, outcome: outcomes.__setitem__(trial.trial_id, outcome))
+        with launch_recorder(grid, len(pending), mlflow) as recorder:
+            start_ray()
+            scheduler = Scheduler(runner, {s.key: s for s in scenes.values()}, res.num_cpus, res.num_gpus, slots,
+                                  2 * batch, 0, res.stall_seconds)
+            scheduler.run(pending, lambda trial, outcome: finished(trial, outcome, recorder))
+            elapsed = time.perf_counter() - started
     finally:
         ray.shutdown()
         if policy is None:
             os.environ.pop(COMPILE_ENV, None)
         else:
             os.environ[COMPILE_ENV] = policy
-    elapsed, workers = time.perf_counter() - started, scheduler.n_workers
+    workers = scheduler.n_workers
     costs = calibration_costs(list(left), {i: t for i, t in specs.items() if not i.startswith(WARM_UP)}, outcomes,
                               workers)
     return costs, beyond_lines(elapsed, workers, costs, specs)
@@ -185,10 +220,11 @@ def estimate_lines(grid: Grid, left: dict[str, list[TrialSpec]], costs: dict[str
             f"(seconds per {unit} = a + b x forward passes, per dataset{start}):", *parts]
 
 
-def dry_run(plan, workers: int | None, skip_missing: bool, start_ray) -> str:
+def dry_run(plan, workers: int | None, skip_missing: bool, start_ray, mlflow: bool = True) -> str:
     """The dry run's report of ``plan`` (orchestrator.launch.Plan): the trials, forward passes,
     fields to train, data, results, and the estimate; ``start_ray()`` starts or joins Ray, called
-    only where a dataset must be calibrated."""
+    only where a dataset must be calibrated; ``mlflow``: the launch would log to MLflow (with the
+    grid's mlflow.enabled)."""
     grid, cpus = plan.grid, os.cpu_count() or 1
     slots = workers or grid.resources.workers or max(1, min(int(cpus / grid.resources.num_cpus), cpus))
     recorded = ResultStore(plan.results).trials()  # one read: what a relaunch skips, and the finished trials to fit
@@ -204,7 +240,7 @@ def dry_run(plan, workers: int | None, skip_missing: bool, start_ray) -> str:
     to_time, overhead = {name: left[name] for name in left if costs[name] is None}, 0.0
     if to_time:
         log.info(f"dry run: timing {', '.join(to_time)} (calibration trials on {slots} worker(s)) ...")
-        calibrated, overhead = calibrate(grid, scenes, to_time, slots, start_ray)
+        calibrated, overhead = calibrate(grid, scenes, to_time, slots, start_ray, mlflow and grid.mlflow.enabled)
         costs.update(calibrated)
     return "\n".join(plan_lines(plan, len(done), untrained) + estimate_lines(grid, left, costs, slots, overhead))
 

@@ -67,7 +67,8 @@ def launch(argv=None) -> int:
         from orchestrator.estimate import dry_run  # imports Ray: only once RAY_LOOPBACK_ENV is set
 
         try:
-            logger.info(dry_run(plan, args.workers, args.skip_missing, lambda: start_ray(args.address)))
+            logger.info(dry_run(plan, args.workers, args.skip_missing, lambda: start_ray(args.address),
+                                not args.no_mlflow))
         except LaunchError as error:  # Ray did not start for the calibration
             logger.error(f"error: {error}")
             return error.code

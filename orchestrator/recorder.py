@@ -55,7 +55,8 @@ class Recorder:
     the progress bar."""
 
     def __init__(self, store, tracker, launch_id: str, field_name: str, total: int, progress: bool,
-                 field_psnr: dict | None = None):
+                 field_psnr: dict | None = None, lines: bool = True):
+        """``progress``: a progress bar, else (with ``lines``) a line every LINE_SECONDS."""
         self.store, self.tracker, self.launch_id, self.field_name = store, tracker, launch_id, field_name
         self.field_psnr = field_psnr or {}  # field key -> its recorded test PSNRs (JSON)
         self.trials, self.unlogged = [], []
@@ -63,7 +64,7 @@ class Recorder:
         self.last_flush = time.monotonic()
         self.ok = self.failed = self.forward_passes = 0
         self.started = self.last_line = time.monotonic()
-        self.progress, self.total = progress, total
+        self.progress, self.lines, self.total = progress, lines, total
         self.bar = tqdm(total=total, unit="trial", disable=not progress, dynamic_ncols=True, mininterval=0.5)
 
     def add(self, spec: TrialSpec, pending, outcome: dict) -> None:
@@ -87,7 +88,7 @@ class Recorder:
         logger.warning(f"warning: {message}")
 
     def tick(self) -> None:
-        if not self.progress and time.monotonic() - self.last_line >= LINE_SECONDS:
+        if self.lines and not self.progress and time.monotonic() - self.last_line >= LINE_SECONDS:
             self.last_line = time.monotonic()
             elapsed = time.monotonic() - self.started
             logger.info(f"trials: {self.ok + self.failed} of {self.total} done ({self.failed} failed) in {elapsed:.0f} s, "

@@ -12,7 +12,9 @@ import pytest
 import yaml
 
 from orchestrator.estimate import (CALIBRATION_POINTS, TrialCost, beyond_lines, calibration_costs, calibration_groups,
-                                   cost_from_finished, estimate_lines, fit_cost)
+                                   cost_from_finished, estimate_lines, fit_cost, launch_recorder)
+from orchestrator.placement import Pending
+from orchestrator.storage import ResultStore
 from orchestrator.grid import Grid, expand
 
 REPO = Path(__file__).resolve().parents[1]
@@ -82,6 +84,25 @@ def test_the_calibration_fits_each_dataset_on_its_timed_trials_and_not_on_the_wa
     assert costs["procedural"].intercept == pytest.approx(1.0) and costs["procedural"].slope == pytest.approx(1e-5)
     assert costs["procedural"].source == "2 calibration trials now on 2 workers"
     assert costs["procedural_forward"] == "its calibration trials failed: ValueError: no field"
+
+
+@pytest.mark.parametrize("mlflow", [True, False])
+def test_a_calibration_records_its_outcomes_as_a_launch_does_in_a_temporary_location(mlflow):
+    """Its trials share the CPU with the driver's Parquet and MLflow recording as a launch's do."""
+    grid = Grid.model_validate({**GRID, "mlflow": {"enabled": True}})
+    specs = expand(grid)[:2]
+    with launch_recorder(grid, len(specs), mlflow) as recorder:
+        folder = Path(recorder.store.location)
+        for spec in specs:
+            done = {"trial_id": spec.trial_id, "status": "ok", "error_message": None, "iterations": [],
+                    "metrics": {"query_view": 0, "error_pct": 1.0, "forward_passes": 10, "wall_seconds": 0.1}}
+            recorder.add(spec, Pending(spec.trial_id, spec.field_key, spec.params, 1), done)
+        recorder.flush()
+        assert sorted(ResultStore(str(folder)).trials()["trial_id"]) == sorted(s.trial_id for s in specs)
+        tracker = recorder.tracker
+    assert not folder.exists()  # nothing left behind
+    assert (tracker is not None) == mlflow and (not mlflow or (tracker.logged == 2 and tracker.error is None))
+    assert recorder.lines is False  # no progress lines in a dry run's output
 
 
 def test_what_a_calibration_spends_beyond_its_trials_lines_counts_once_for_the_launch():

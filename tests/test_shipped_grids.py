@@ -23,7 +23,7 @@ STAGED = [(grid.name, index) for grid in GRIDS for index, dataset in enumerate(l
 def test_every_sensitivity_plan_names_a_shipped_grid_and_valid_variants(tmp_path):
     from orchestrator.sensitivity import load_plan, variant_grid
 
-    assert [p.name for p in PLANS] == ["field_ladder.yaml", "sensitivity.yaml", "ssim.yaml", "start_sensitivity.yaml"]
+    assert [p.name for p in PLANS] == ["field_ladder.yaml", "sensitivity.yaml", "ssim.yaml", "ssim_reduced.yaml", "start_sensitivity.yaml"]
     for path in PLANS:
         plan = load_plan(path)
         base = yaml.safe_load(Path(plan["base"]).read_text())
