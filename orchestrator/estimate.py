@@ -3,7 +3,7 @@
 A trial's time is close to linear in its forward passes: ``seconds = a_d + b_d * forward_passes``
 per dataset d (the scene decides how many samples are empty space; detection, resampling and
 bookkeeping are the intercept), fitted on the dataset's finished ok trials in the results location
-(at least MIN_FINISHED, of two sizes or more), else on calibration trials of the grid run now by
+(at least MIN_FINISHED, of sizes spanning MIN_SPAN), else on calibration trials of the grid run now by
 the launch's own Ray workers (``TrialWorker`` actors, as many as the launch would start, sharing the
 CPU as its workers do). The lines are summed over the trials not yet done and divided by the worker
 slots; a calibration adds the seconds it spent beyond its trials' lines (starting Ray and the
@@ -17,12 +17,9 @@ dataset whose data is missing or whose field is not trained yet is named, not ti
 
 from __future__ import annotations
 
-import contextlib
 import os
-import tempfile
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -33,13 +30,14 @@ from nerfloc_core.logs import log
 from orchestrator.fields_cache import needs_training, scene_for
 from orchestrator.grid import Grid, TrialSpec
 from orchestrator.placement import Pending, Scheduler
-from orchestrator.recorder import Recorder
+from orchestrator.recorder import Recorder, scratch_recorder
 from orchestrator.runner import LocaliseRunner, TrackRunner
 from orchestrator.scene import Scene
 from orchestrator.storage import ResultStore
-from orchestrator.tracking import BackgroundTracker, MlflowLog, sqlite_uri
 
 MIN_FINISHED = 10
+MIN_SPAN = 2.0  # finished trials give a line only where their sizes span this factor (Table 2's pixel and patch
+# trials, 1.44e6 and 1.43e6 forward passes, fitted a line that put a reduced grid at 0.36 h)
 # Forward passes of the larger calibration trials: a trial's cost per forward pass still grows above 5e6
 # (BENCHMARKS.md, "The dry-run estimate": lines through 5e6 put 108 lego trials at 0.77, through 2e7 at 0.86).
 CALIBRATION_POINTS = 2e7
@@ -74,9 +72,10 @@ def fit_cost(forward_passes, seconds, source: str) -> TrialCost:
 
 def cost_from_finished(finished: pd.DataFrame, dataset: str) -> TrialCost | None:
     """The line fitted on a dataset's finished ok trials (columns dataset, forward_passes,
-    wall_seconds, optionally sequence_length), or None with fewer than MIN_FINISHED or one size."""
+    wall_seconds, optionally sequence_length), or None with fewer than MIN_FINISHED or sizes
+    spanning less than MIN_SPAN."""
     rows = finished[finished["dataset"] == dataset]
-    if len(rows) < MIN_FINISHED or rows["forward_passes"].nunique() < 2:
+    if len(rows) < MIN_FINISHED or rows["forward_passes"].max() < MIN_SPAN * rows["forward_passes"].min():
         return None
     frames = rows["sequence_length"].fillna(1) if "sequence_length" in rows else 1  # per frame of a tracking trial
     return fit_cost(rows["forward_passes"] / frames, rows["wall_seconds"] / frames, f"{len(rows):,} finished trials")
@@ -97,25 +96,6 @@ def calibration_groups(trials: list[TrialSpec], batch: int) -> list[list[TrialSp
             same = [t for t in own if t.forward_passes == chosen.forward_passes][:batch]
             groups.append([same[i % len(same)] for i in range(batch)])
     return sorted(groups, key=lambda group: group[0].forward_passes)
-
-
-@contextlib.contextmanager
-def launch_recorder(grid: Grid, trials: int, mlflow: bool):
-    """A Recorder of ``trials`` outcomes as a launch's driver has (Parquet, and with ``mlflow`` a
-    background MLflow tracker), into a temporary results location and sqlite store, closed on exit."""
-    with tempfile.TemporaryDirectory(prefix="nerfloc-calibration-") as folder:
-        store = ResultStore(folder)
-        tracker = BackgroundTracker(lambda: MlflowLog(sqlite_uri(Path(folder) / "mlflow.db"), grid.name,
-                                                      store.canonical), "calibration", grid.name, trials) \
-            if mlflow else None
-        recorder = Recorder(store, tracker, "calibration", grid.field.recorded_type, trials, progress=False,
-                            lines=False)
-        try:
-            yield recorder
-        finally:
-            recorder.close()
-            if tracker is not None:
-                tracker.close(60)
 
 
 def calibrate(grid: Grid, scenes: dict[str, Scene], left: dict[str, list[TrialSpec]], slots: int,
@@ -145,7 +125,7 @@ def calibrate(grid: Grid, scenes: dict[str, Scene], left: dict[str, list[TrialSp
 
     started = time.perf_counter()
     try:
-        with launch_recorder(grid, len(pending), mlflow) as recorder:
+        with scratch_recorder(grid, len(pending), mlflow) as recorder:
             start_ray()
             scheduler = Scheduler(runner, {s.key: s for s in scenes.values()}, res.num_cpus, res.num_gpus, slots,
                                   2 * batch, 0, res.stall_seconds)

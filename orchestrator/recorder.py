@@ -8,6 +8,7 @@ file is written, so MLflow holds only what Parquet holds.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import tempfile
@@ -21,6 +22,7 @@ from tqdm import tqdm
 from orchestrator import records
 from orchestrator.grid import TrialSpec
 from orchestrator.storage import ResultStore, utc_now
+from orchestrator.tracking import BackgroundTracker, MlflowLog, sqlite_uri
 
 FLUSH_SECONDS, FLUSH_ROWS = 2.0, 256
 TRACK = records.names(records.TRIAL_COLUMNS, source="track")  # null in a localisation trial's row
@@ -143,3 +145,24 @@ class Recorder:
         if self.trials:
             self.flush()
         self.bar.close()
+
+
+@contextlib.contextmanager
+def scratch_recorder(grid, trials: int, mlflow: bool):
+    """A Recorder of ``trials`` outcomes of ``grid`` (an orchestrator.grid.Grid) as a launch's driver
+    has one (Parquet, and with ``mlflow`` a background MLflow tracker), into a temporary results
+    location and sqlite store, closed and removed on exit: the dry run's calibration records its
+    trials with it, so that they share the CPU with the recording as a launch's trials do."""
+    with tempfile.TemporaryDirectory(prefix="nerfloc-calibration-") as folder:
+        store = ResultStore(folder)
+        tracker = BackgroundTracker(lambda: MlflowLog(sqlite_uri(Path(folder) / "mlflow.db"), grid.name,
+                                                      store.canonical), "calibration", grid.name, trials) \
+            if mlflow else None
+        recorder = Recorder(store, tracker, "calibration", grid.field.recorded_type, trials, progress=False,
+                            lines=False)
+        try:
+            yield recorder
+        finally:
+            recorder.close()
+            if tracker is not None:
+                tracker.close(60)

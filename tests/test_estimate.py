@@ -12,8 +12,9 @@ import pytest
 import yaml
 
 from orchestrator.estimate import (CALIBRATION_POINTS, TrialCost, beyond_lines, calibration_costs, calibration_groups,
-                                   cost_from_finished, estimate_lines, fit_cost, launch_recorder)
+                                   cost_from_finished, estimate_lines, fit_cost)
 from orchestrator.placement import Pending
+from orchestrator.recorder import scratch_recorder
 from orchestrator.storage import ResultStore
 from orchestrator.grid import Grid, expand
 
@@ -37,11 +38,13 @@ def test_the_fitted_line_recovers_a_linear_cost_and_never_goes_negative():
     assert one_size.intercept == 0.0 and one_size.slope == pytest.approx(2e-6)
 
 
-def test_finished_trials_are_used_only_with_enough_rows_of_two_sizes():
+def test_finished_trials_are_used_only_with_enough_rows_of_sizes_a_factor_of_two_apart():
     rows = pd.DataFrame({"dataset": "lego", "forward_passes": [1e6, 2e6] * 6, "wall_seconds": [1.0, 2.0] * 6})
     assert cost_from_finished(rows, "lego").slope == pytest.approx(1e-6)
     assert cost_from_finished(rows.head(9), "lego") is None
     assert cost_from_finished(rows.assign(forward_passes=1e6), "lego") is None
+    near = rows.assign(forward_passes=[1.44e6, 1.4256e6] * 6)  # Table 2's pixel and patch trials: no line
+    assert cost_from_finished(near, "lego") is None
     assert cost_from_finished(rows, "fern") is None
     frames = rows.assign(forward_passes=rows["forward_passes"] * 4, wall_seconds=rows["wall_seconds"] * 4, sequence_length=4)
     assert cost_from_finished(frames, "lego").slope == pytest.approx(1e-6)  # a tracking trial's line is per frame
@@ -91,7 +94,7 @@ def test_a_calibration_records_its_outcomes_as_a_launch_does_in_a_temporary_loca
     """Its trials share the CPU with the driver's Parquet and MLflow recording as a launch's do."""
     grid = Grid.model_validate({**GRID, "mlflow": {"enabled": True}})
     specs = expand(grid)[:2]
-    with launch_recorder(grid, len(specs), mlflow) as recorder:
+    with scratch_recorder(grid, len(specs), mlflow) as recorder:
         folder = Path(recorder.store.location)
         for spec in specs:
             done = {"trial_id": spec.trial_id, "status": "ok", "error_message": None, "iterations": [],
