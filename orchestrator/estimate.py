@@ -36,8 +36,10 @@ from orchestrator.scene import Scene
 from orchestrator.storage import ResultStore
 
 MIN_FINISHED = 10
-MIN_SPAN = 2.0  # finished trials give a line only where their sizes span this factor (Table 2's pixel and patch
-# trials, 1.44e6 and 1.43e6 forward passes, fitted a line that put a reduced grid at 0.36 h)
+# Finished trials give a line only where their sizes span this factor and reach the largest trial left within
+# it: Table 2's pixel and patch trials (1.44e6 and 1.43e6 forward passes) fitted a line that put a reduced grid
+# at 0.36 h, and fern's cost per forward pass rises 1.5x from 3e6 to 1.4e7 (BENCHMARKS.md, "The dry-run estimate").
+MIN_SPAN = 2.0
 # Forward passes of the larger calibration trials: a trial's cost per forward pass still grows above 5e6
 # (BENCHMARKS.md, "The dry-run estimate": lines through 5e6 put 108 lego trials at 0.77, through 2e7 at 0.86).
 CALIBRATION_POINTS = 2e7
@@ -70,15 +72,17 @@ def fit_cost(forward_passes, seconds, source: str) -> TrialCost:
     return TrialCost(float(intercept), float(slope), source)
 
 
-def cost_from_finished(finished: pd.DataFrame, dataset: str) -> TrialCost | None:
+def cost_from_finished(finished: pd.DataFrame, dataset: str, largest: float) -> TrialCost | None:
     """The line fitted on a dataset's finished ok trials (columns dataset, forward_passes,
-    wall_seconds, optionally sequence_length), or None with fewer than MIN_FINISHED or sizes
-    spanning less than MIN_SPAN."""
+    wall_seconds, optionally sequence_length), or None with fewer than MIN_FINISHED, or sizes
+    spanning less than MIN_SPAN, or none within MIN_SPAN of ``largest`` (the largest trial left's
+    forward passes, per frame)."""
     rows = finished[finished["dataset"] == dataset]
-    if len(rows) < MIN_FINISHED or rows["forward_passes"].max() < MIN_SPAN * rows["forward_passes"].min():
-        return None
     frames = rows["sequence_length"].fillna(1) if "sequence_length" in rows else 1  # per frame of a tracking trial
-    return fit_cost(rows["forward_passes"] / frames, rows["wall_seconds"] / frames, f"{len(rows):,} finished trials")
+    sizes = rows["forward_passes"] / frames
+    if len(rows) < MIN_FINISHED or sizes.max() < MIN_SPAN * sizes.min() or MIN_SPAN * sizes.max() < largest:
+        return None
+    return fit_cost(sizes, rows["wall_seconds"] / frames, f"{len(rows):,} finished trials")
 
 
 def calibration_groups(trials: list[TrialSpec], batch: int) -> list[list[TrialSpec]]:
@@ -216,7 +220,8 @@ def dry_run(plan, workers: int | None, skip_missing: bool, start_ray, mlflow: bo
     finished = recorded[recorded["status"] == "ok"] if len(recorded) else recorded
     why = {**dict.fromkeys(untrained, "its field is not trained yet: the launch's fields stage trains it first"),
            **dict.fromkeys(plan.missing, "its data is missing")}  # a dataset with no line of finished trials
-    costs = {name: cost_from_finished(finished, name) or why.get(name) for name in left}
+    costs = {name: cost_from_finished(finished, name, max(max(t.frame_passes) for t in left[name])) or why.get(name)
+             for name in left}
     to_time, overhead = {name: left[name] for name in left if costs[name] is None}, 0.0
     if to_time:
         log.info(f"dry run: timing {', '.join(to_time)} (calibration trials on {slots} worker(s)) ...")

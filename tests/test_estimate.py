@@ -38,16 +38,17 @@ def test_the_fitted_line_recovers_a_linear_cost_and_never_goes_negative():
     assert one_size.intercept == 0.0 and one_size.slope == pytest.approx(2e-6)
 
 
-def test_finished_trials_are_used_only_with_enough_rows_of_sizes_a_factor_of_two_apart():
+def test_finished_trials_are_used_only_with_enough_rows_of_sizes_a_factor_of_two_apart_reaching_those_left():
     rows = pd.DataFrame({"dataset": "lego", "forward_passes": [1e6, 2e6] * 6, "wall_seconds": [1.0, 2.0] * 6})
-    assert cost_from_finished(rows, "lego").slope == pytest.approx(1e-6)
-    assert cost_from_finished(rows.head(9), "lego") is None
-    assert cost_from_finished(rows.assign(forward_passes=1e6), "lego") is None
+    assert cost_from_finished(rows, "lego", 4e6).slope == pytest.approx(1e-6)
+    assert cost_from_finished(rows, "lego", 4.1e6) is None  # trials left beyond twice the largest finished
+    assert cost_from_finished(rows.head(9), "lego", 2e6) is None
+    assert cost_from_finished(rows.assign(forward_passes=1e6), "lego", 1e6) is None
     near = rows.assign(forward_passes=[1.44e6, 1.4256e6] * 6)  # Table 2's pixel and patch trials: no line
-    assert cost_from_finished(near, "lego") is None
-    assert cost_from_finished(rows, "fern") is None
+    assert cost_from_finished(near, "lego", 1.44e6) is None
+    assert cost_from_finished(rows, "fern", 2e6) is None
     frames = rows.assign(forward_passes=rows["forward_passes"] * 4, wall_seconds=rows["wall_seconds"] * 4, sequence_length=4)
-    assert cost_from_finished(frames, "lego").slope == pytest.approx(1e-6)  # a tracking trial's line is per frame
+    assert cost_from_finished(frames, "lego", 2e6).slope == pytest.approx(1e-6)  # a tracking trial's line is per frame
 
 
 def test_calibration_takes_per_sampler_and_mode_its_smallest_and_nearest_the_target_size_in_batches_of_one_size():
