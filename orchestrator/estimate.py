@@ -3,7 +3,7 @@
 A trial's time is close to linear in its forward passes: ``seconds = a_d + b_d * forward_passes``
 per dataset d (the scene decides how many samples are empty space; detection, resampling and
 bookkeeping are the intercept), fitted on the dataset's finished ok trials in the results location
-(at least MIN_FINISHED, of sizes spanning MIN_SPAN), else on calibration trials of the grid run now by
+(at least MIN_FINISHED, of sizes spanning MIN_SPAN and reaching the trials left), else on calibration trials of the grid run now by
 the launch's own Ray workers (``TrialWorker`` actors, as many as the launch would start, sharing the
 CPU as its workers do). The lines are summed over the trials not yet done and divided by the worker
 slots; a calibration adds the seconds it spent beyond its trials' lines (starting Ray and the
@@ -205,7 +205,7 @@ def estimate_lines(grid: Grid, left: dict[str, list[TrialSpec]], costs: dict[str
 
 
 def dry_run(plan, workers: int | None, skip_missing: bool, start_ray, mlflow: bool = True) -> str:
-    """The dry run's report of ``plan`` (orchestrator.launch.Plan): the trials, forward passes,
+    """The dry run's report of ``plan`` (orchestrator.plan.Plan): the trials, forward passes,
     fields to train, data, results, and the estimate; ``start_ray()`` starts or joins Ray, called
     only where a dataset must be calibrated; ``mlflow``: the launch would log to MLflow (with the
     grid's mlflow.enabled)."""
@@ -227,17 +227,4 @@ def dry_run(plan, workers: int | None, skip_missing: bool, start_ray, mlflow: bo
         log.info(f"dry run: timing {', '.join(to_time)} (calibration trials on {slots} worker(s)) ...")
         calibrated, overhead = calibrate(grid, scenes, to_time, slots, start_ray, mlflow and grid.mlflow.enabled)
         costs.update(calibrated)
-    return "\n".join(plan_lines(plan, len(done), untrained) + estimate_lines(grid, left, costs, slots, overhead))
-
-
-def plan_lines(plan, done: int, untrained: list[str]) -> list[str]:
-    """The dry run's first lines: the grid's trials, datasets and field, forward passes, data and results."""
-    grid = plan.grid
-    fields = "no training (procedural)" if grid.field.procedural else \
-        f"to train: {', '.join(untrained) or 'none'} (cache: {plan.models})"
-    return [f"grid {grid.name}: {len(plan.trials):,} trials",
-            f"  datasets: {', '.join(d.name for d in grid.datasets)}; field: {grid.field.type}, {fields}",
-            f"  forward passes: {sum(t.forward_passes for t in plan.trials):.3e} in total",
-            f"  data root: {plan.data_root}",
-            f"  missing datasets: {', '.join(plan.missing) if plan.missing else 'none'}",
-            f"  results: {plan.results} ({done:,} trials already done)"]
+    return "\n".join(plan.lines(len(done), untrained) + estimate_lines(grid, left, costs, slots, overhead))

@@ -26,6 +26,18 @@ class Plan:
     results: str
     models: str
 
+    def lines(self, done: int, untrained: list[str]) -> list[str]:
+        """The dry run's first lines: the grid's trials, datasets and field, forward passes, data and results."""
+        grid = self.grid
+        fields = "no training (procedural)" if grid.field.procedural else \
+            f"to train: {', '.join(untrained) or 'none'} (cache: {self.models})"
+        return [f"grid {grid.name}: {len(self.trials):,} trials",
+                f"  datasets: {', '.join(d.name for d in grid.datasets)}; field: {grid.field.type}, {fields}",
+                f"  forward passes: {sum(t.forward_passes for t in self.trials):.3e} in total",
+                f"  data root: {self.data_root}",
+                f"  missing datasets: {', '.join(self.missing) if self.missing else 'none'}",
+                f"  results: {self.results} ({done:,} trials already done)"]
+
 
 def make_plan(args: argparse.Namespace) -> Plan:
     grid = load_grid(args.grid, args.set)
