@@ -54,7 +54,7 @@ def test_the_committed_replicates_cover_every_view_of_each_scene_before_repeatin
 
 @pytest.mark.parametrize("plan, folder", [("sensitivity", "sensitivity"), ("start_sensitivity", "start_sensitivity"),
                                           ("ssim", "ssim"), ("field_ladder", "field_ladder/table2"),
-                                          ("field_ladder", "field_ladder/reduced")])
+                                          ("field_ladder", "field_ladder/reduced"), ("ssim_reduced", "ssim_reduced")])
 def test_the_committed_sensitivity_report_is_made_from_the_committed_variants(tmp_path, plan, folder):
     import shutil
 
