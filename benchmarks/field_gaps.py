@@ -14,14 +14,13 @@ Per results folder (one field per dataset) and dataset it prints the field's rec
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import pandas as pd
-import yaml
 
 from orchestrator.report.compare import REFERENCE
 from orchestrator.report.results import read_results
+from orchestrator.sensitivity import field_psnr, load_plan
 
 SAMPLERS = ["rand", "MSER", "MSERrand"]
 PLAN = Path(__file__).resolve().parents[1] / "experiments" / "field_ladder.yaml"
@@ -31,17 +30,13 @@ def paper(name: str) -> pd.DataFrame:
     return pd.read_csv(REFERENCE / name)
 
 
-def recorded_psnr(trials: pd.DataFrame, dataset: str, folder: str) -> str:
-    values = trials["field_test_psnr"].dropna().unique() if "field_test_psnr" in trials else []
-    if len(values) == 1:
-        psnr = json.loads(values[0])
-    else:  # trials from before field_test_psnr: the plan's recorded_psnr of the variant of that name
-        variants = {v["name"]: v for v in yaml.safe_load(PLAN.read_text())["variants"]}
-        psnr = variants.get(Path(folder).name, {}).get("recorded_psnr", {}).get(dataset)
-        if psnr is None:
-            return "unknown"
-    marched = next(v for k, v in psnr.items() if k.startswith("marched"))
-    return f"{marched:.1f} / {psnr['n_pts_16']:.1f} dB"
+def field_label(trials: pd.DataFrame, dataset: str, folder: str) -> str:
+    """The field's PSNRs as the trials recorded them, else the plan's recorded_psnr for the variant
+    named like the folder (sensitivity.field_psnr)."""
+    variants = {v["name"]: v for v in load_plan(PLAN)["variants"]}
+    recorded = variants.get(Path(folder).name, {}).get("recorded_psnr", {}).get(dataset)
+    psnr = field_psnr(trials, recorded)
+    return f"{psnr['field_psnr_marched']:.1f} / {psnr['field_psnr_16pts']:.1f} dB" if psnr else "unknown"
 
 
 def main() -> None:
@@ -53,7 +48,7 @@ def main() -> None:
         trials = read_results(folder).trials
         trials = trials[trials["status"] == "ok"]
         for dataset, rows in trials.groupby("dataset"):
-            print(f"{folder} {dataset}: field {recorded_psnr(rows, dataset, folder)}, {len(rows)} trials")
+            print(f"{folder} {dataset}: field {field_label(rows, dataset, folder)}, {len(rows)} trials")
             ours = rows.groupby(["mode", "sampler"])["error_pct"].mean()
             theirs = mean_error[mean_error["dataset"] == dataset].set_index(["mode", "sampler"])["mean_error_pct"]
             for mode in ("pixel", "patch"):

@@ -123,6 +123,7 @@ def calibrate(grid: Grid, scenes: dict[str, Scene], left: dict[str, list[TrialSp
     outcomes, policy = {}, os.environ.get(COMPILE_ENV)
     if compile_policy() == "auto":  # a launch's workers compile after their first trials: these from the first call
         os.environ[COMPILE_ENV] = "always"  # (before Ray starts: its local workers inherit it)
+
     def finished(trial: Pending, outcome: dict, recorder: Recorder) -> None:
         outcomes[trial.trial_id] = outcome
         recorder.add(specs[trial.trial_id], trial, outcome)

@@ -91,7 +91,7 @@ def test_the_calibration_fits_each_dataset_on_its_timed_trials_and_not_on_the_wa
 
 
 @pytest.mark.parametrize("mlflow", [True, False])
-def test_a_calibration_records_its_outcomes_as_a_launch_does_in_a_temporary_location(mlflow):
+def test_a_calibration_records_its_outcomes_as_a_launch_does_in_a_temporary_location(mlflow, capsys):
     """Its trials share the CPU with the driver's Parquet and MLflow recording as a launch's do."""
     grid = Grid.model_validate({**GRID, "mlflow": {"enabled": True}})
     specs = expand(grid)[:2]
@@ -103,10 +103,12 @@ def test_a_calibration_records_its_outcomes_as_a_launch_does_in_a_temporary_loca
             recorder.add(spec, Pending(spec.trial_id, spec.field_key, spec.params, 1), done)
         recorder.flush()
         assert sorted(ResultStore(str(folder)).trials()["trial_id"]) == sorted(s.trial_id for s in specs)
+        recorder.last_line -= 60  # a launch's recorder would print a progress line now
+        recorder.tick()
+        assert "trials:" not in capsys.readouterr().out  # a dry run's output has none
         tracker = recorder.tracker
     assert not folder.exists()  # nothing left behind
     assert (tracker is not None) == mlflow and (not mlflow or (tracker.logged == 2 and tracker.error is None))
-    assert recorder.lines is False  # no progress lines in a dry run's output
 
 
 def test_what_a_calibration_spends_beyond_its_trials_lines_counts_once_for_the_launch():
