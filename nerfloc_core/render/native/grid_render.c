@@ -155,47 +155,68 @@ static inline vrow interpolate(const GridField *f, const Cell *cell) {
     return sum;
 }
 
-/* Layer outputs j..j+3 (weights w (outputs, n_in), bias-free) on x[i], i < n_in; four
- * accumulators in registers, each x[i] loaded once for all four */
-#define FOUR_OUTPUTS(w, n_in, j, x, a0, a1, a2, a3)                                         \
-    vfloat a0 = {0.0f}, a1 = {0.0f}, a2 = {0.0f}, a3 = {0.0f};                               \
+/* Keeps v in a register: loaded once, not again as each multiply-add's memory operand */
+#define IN_REGISTER(v) __asm__("" : "+x"(v))
+
+#define PAIR 2  /* vectors of hits coloured together: each weight loaded serves PAIR * BLOCK hits */
+
+/* Layer outputs j..j+3 (weights w (outputs, n_in), bias-free) on x[i][0..1], i < n_in, of two
+ * blocks of hits: eight accumulators in registers, so that each weight and each x[i] is loaded
+ * once for all of them. */
+#define FOUR_OUTPUTS(w, n_in, j, x, a)                                                       \
+    vfloat a[4][PAIR] = {{{0.0f}}};                                                          \
     for (int64_t i = 0; i < (n_in); i++) {                                                   \
-        vfloat xi = (x)[i];                                                                  \
-        a0 = fma_lanes((w)[((j) + 0) * (n_in) + i], xi, a0);                                 \
-        a1 = fma_lanes((w)[((j) + 1) * (n_in) + i], xi, a1);                                 \
-        a2 = fma_lanes((w)[((j) + 2) * (n_in) + i], xi, a2);                                 \
-        a3 = fma_lanes((w)[((j) + 3) * (n_in) + i], xi, a3);                                 \
+        vfloat x0 = (x)[i][0], x1 = (x)[i][1];                                               \
+        IN_REGISTER(x0); IN_REGISTER(x1);                                                    \
+        float w0 = (w)[((j) + 0) * (n_in) + i], w1 = (w)[((j) + 1) * (n_in) + i];            \
+        float w2 = (w)[((j) + 2) * (n_in) + i], w3 = (w)[((j) + 3) * (n_in) + i];            \
+        a[0][0] = fma_lanes(w0, x0, a[0][0]), a[0][1] = fma_lanes(w0, x1, a[0][1]);          \
+        a[1][0] = fma_lanes(w1, x0, a[1][0]), a[1][1] = fma_lanes(w1, x1, a[1][1]);          \
+        a[2][0] = fma_lanes(w2, x0, a[2][0]), a[2][1] = fma_lanes(w2, x1, a[2][1]);          \
+        a[3][0] = fma_lanes(w3, x0, a[3][0]), a[3][1] = fma_lanes(w3, x1, a[3][1]);          \
     }
 
-/* logit[k][s]: the colour before its sigmoid, of the colour MLP at a block's features
- * value[1 + c][s]; lane s is a sample of ray lane_ray[s] (non-decreasing), whose direction term
- * (first-layer bias included) is ray_terms[lane_ray[s]] (H,). */
-static void colour_block(const GridField *f, const vfloat value[ROW], const int64_t lane_ray[BLOCK],
-                         const float *ray_terms, vfloat logit[3]) {
+/* The direction term of hidden unit j of block b's lanes' rays (ray_terms[lane_ray[s]] (H,)): a
+ * ray's lanes are consecutive; the first ray's term is broadcast, each later ray's blended in. */
+static inline vfloat ray_terms_of(int64_t j, int64_t H, const int64_t lane_ray[BLOCK], const float *ray_terms) {
+    vfloat term = (vfloat){0.0f} + ray_terms[H * lane_ray[0] + j];
+    for (int s = 1; s < BLOCK; s++)
+        if (lane_ray[s] != lane_ray[s - 1]) {
+            vint lane;
+            for (int t = 0; t < BLOCK; t++) lane[t] = t;
+            vint later = lane >= s;
+            vfloat other = (vfloat){0.0f} + ray_terms[H * lane_ray[s] + j];
+            term = (vfloat)(((vint)other & later) | ((vint)term & ~later));
+        }
+    return term;
+}
+
+/* logit[k][b][s]: the colour before its sigmoid, of the colour MLP at PAIR blocks of hits'
+ * features value[1 + c][b][s]; lane s of block b is a hit on ray lane_ray[b * BLOCK + s] (a ray's
+ * lanes consecutive), whose direction term (first-layer bias included) is ray_terms[that ray]
+ * (H,). Each lane gets the operations, in the order, of a hit alone (x + 0 where masks of other
+ * rays' terms once added zeros: the same after the ReLU). */
+static void colour_block(const GridField *f, const vfloat value[ROW][PAIR], const int64_t lane_ray[PAIR * BLOCK],
+                         const float *ray_terms, vfloat logit[3][PAIR]) {
     int64_t C = f->n_features, H = f->hidden;
-    vfloat h1[MAX_HIDDEN], h2[MAX_HIDDEN];
+    vfloat h1[MAX_HIDDEN][PAIR], h2[MAX_HIDDEN][PAIR];
     for (int64_t j = 0; j < H; j += 4) {
-        FOUR_OUTPUTS(f->w1, C, j, value + 1, a0, a1, a2, a3)
-        h1[j] = a0, h1[j + 1] = a1, h1[j + 2] = a2, h1[j + 3] = a3;
+        FOUR_OUTPUTS(f->w1, C, j, value + 1, a)
+        for (int k = 0; k < 4; k++)
+            for (int b = 0; b < PAIR; b++)
+                h1[j + k][b] = relu(a[k][b] + ray_terms_of(j + k, H, lane_ray + b * BLOCK, ray_terms));
     }
-    vint lane;
-    for (int s = 0; s < BLOCK; s++) lane[s] = s;
-    for (int first = 0, last; first < BLOCK; first = last) {  /* each run of lanes of one ray */
-        for (last = first + 1; last < BLOCK && lane_ray[last] == lane_ray[first]; last++) {}
-        vint mine = (lane >= first) & (lane < last);
-        const float *term = ray_terms + H * lane_ray[first];
-        for (int64_t j = 0; j < H; j++) h1[j] += (vfloat)((vint)((vfloat){0.0f} + term[j]) & mine);  /* + 0 elsewhere */
-    }
-    for (int64_t j = 0; j < H; j++) h1[j] = relu(h1[j]);
     for (int64_t j = 0; j < H; j += 4) {
-        FOUR_OUTPUTS(f->w2, H, j, h1, a0, a1, a2, a3)
-        h2[j] = relu(a0 + f->b2[j]), h2[j + 1] = relu(a1 + f->b2[j + 1]);
-        h2[j + 2] = relu(a2 + f->b2[j + 2]), h2[j + 3] = relu(a3 + f->b2[j + 3]);
+        FOUR_OUTPUTS(f->w2, H, j, h1, a)
+        for (int k = 0; k < 4; k++)
+            for (int b = 0; b < PAIR; b++) h2[j + k][b] = relu(a[k][b] + f->b2[j + k]);
     }
-    vfloat out[3] = {{0.0f}, {0.0f}, {0.0f}};
+    vfloat out[3][PAIR] = {{{0.0f}}};
     for (int64_t i = 0; i < H; i++)
-        for (int k = 0; k < 3; k++) out[k] = fma_lanes(f->w3[k * H + i], h2[i], out[k]);
-    for (int k = 0; k < 3; k++) logit[k] = value[1 + k] + (out[k] + f->b3[k]);
+        for (int k = 0; k < 3; k++)
+            for (int b = 0; b < PAIR; b++) out[k][b] = fma_lanes(f->w3[k * H + i], h2[i][b], out[k][b]);
+    for (int k = 0; k < 3; k++)
+        for (int b = 0; b < PAIR; b++) logit[k][b] = value[1 + k][b] + (out[k][b] + f->b3[k]);
 }
 
 /* A sample with sigma > 0: its interpolated row, where it is, and its colour's logits. */
@@ -205,55 +226,80 @@ typedef struct {
     float sigma, logit[3];
 } Hit;
 
-/* Samples start..start + BLOCK - 1 of ray r: their hits appended to hits[*m], their evaluated
- * samples added to evaluated[r]. Cells first, then every lookup, then the densities, so that
- * the lookups' cache misses overlap (a lookup is eight independent loads). */
-static void find_hits(const GridField *f, int64_t r, int64_t start, int64_t n_pts, const float *origins,
-                      const float *directions, const float *depths, Hit *hits, int64_t *m, int64_t *evaluated) {
-    int n = n_pts - start < BLOCK ? (int)(n_pts - start) : BLOCK, kept = 0;
-    Cell cells[BLOCK];
-    int64_t samples[BLOCK];
-    for (int s = 0; s < n; s++) {
+/* A sample to look up: its cell, and where it lies. */
+typedef struct {
+    Cell cell;
+    int64_t ray, sample;
+} Lookup;
+
+/* The samples of ray r in cells it evaluates (occupied, inside the box) appended to lookups[*n];
+ * their number added to evaluated[r]. */
+static void find_lookups(const GridField *f, int64_t r, int64_t n_pts, const float *origins, const float *directions,
+                         const float *depths, Lookup *lookups, int64_t *n, int64_t *evaluated) {
+    int64_t kept = *n;
+    for (int64_t s = 0; s < n_pts; s++) {
         float p[3];
-        point_on_ray(origins + 3 * r, directions + 3 * r, depths[n_pts * r + start + s], p);
+        point_on_ray(origins + 3 * r, directions + 3 * r, depths[n_pts * r + s], p);
         Cell cell = cell_of(f, p);
-        if (cell.evaluated) cells[kept] = cell, samples[kept++] = start + s;
+        if (cell.evaluated) lookups[kept].cell = cell, lookups[kept].ray = r, lookups[kept++].sample = s;
     }
-    evaluated[r] += kept;
-    vrow rows[BLOCK];
-    for (int s = 0; s < kept; s++) rows[s] = interpolate(f, &cells[s]);
-    for (int s = 0; s < kept; s++) {
-        float sigma = f->density_scale * softplus(rows[s][0] + f->density_shift);
-        if (!cells[s].inside || sigma < f->min_sigma) continue;  /* sigma exactly 0 */
+    evaluated[r] += kept - *n;
+    *n = kept;
+}
+
+#ifndef PREFETCH_AHEAD
+#define PREFETCH_AHEAD 8  /* lookups ahead whose table rows are prefetched */
+#endif
+
+/* Ask for the eight table rows of a cell ahead of their use. */
+static inline void prefetch_rows(const GridField *f, const Cell *cell) {
+    int64_t nx = f->shape[0], ny = f->shape[1];
+    for (int dz = 0; dz < 2; dz++)
+        for (int dy = 0; dy < 2; dy++) {
+            const float *row = f->table + (cell->row + (dz * ny + dy) * nx) * ROW;
+            __builtin_prefetch(row, 0, 3), __builtin_prefetch(row + ROW, 0, 3);
+        }
+}
+
+/* The hits (sigma > 0) of lookups (n,) appended to hits[*m]. The rows of the lookup PREFETCH_AHEAD
+ * ahead are asked for while one is interpolated, so that many lookups' cache misses overlap (on a
+ * CPU whose caches do not hold the table, most of a forward-facing scene's time). */
+static void find_hits(const GridField *f, const Lookup *lookups, int64_t n, Hit *hits, int64_t *m) {
+    for (int64_t i = 0; i < n; i++) {
+        if (i + PREFETCH_AHEAD < n) prefetch_rows(f, &lookups[i + PREFETCH_AHEAD].cell);
+        vrow row = interpolate(f, &lookups[i].cell);
+        float sigma = f->density_scale * softplus(row[0] + f->density_shift);
+        if (!lookups[i].cell.inside || sigma < f->min_sigma) continue;  /* sigma exactly 0 */
         Hit *hit = hits + (*m)++;
-        hit->row = rows[s], hit->ray = r, hit->sample = samples[s], hit->sigma = sigma;
+        hit->row = row, hit->ray = lookups[i].ray, hit->sample = lookups[i].sample, hit->sigma = sigma;
     }
 }
 
-/* The colour MLP's logits of hits[start..start + BLOCK - 1] (those below m). */
+/* The colour MLP's logits of hits[start..start + PAIR * BLOCK - 1] (those below m). */
 static void colour_hits(const GridField *f, Hit *hits, int64_t start, int64_t m, const float *ray_terms) {
-    int n = m - start < BLOCK ? (int)(m - start) : BLOCK;
-    vfloat value[ROW], logit[3];
-    int64_t lane_ray[BLOCK];
-    for (int s = 0; s < BLOCK; s++) lane_ray[s] = hits[start + (s < n ? s : n - 1)].ray;  /* spare lanes: the last */
+    int n = m - start < PAIR * BLOCK ? (int)(m - start) : PAIR * BLOCK;
+    vfloat value[ROW][PAIR], logit[3][PAIR];
+    int64_t lane_ray[PAIR * BLOCK];
+    for (int s = 0; s < PAIR * BLOCK; s++) lane_ray[s] = hits[start + (s < n ? s : n - 1)].ray;  /* spare lanes: the last */
     for (int c = 0; c <= f->n_features; c++)
-        for (int s = 0; s < BLOCK; s++) value[c][s] = s < n ? hits[start + s].row[c] : 0.0f;
+        for (int s = 0; s < PAIR * BLOCK; s++) value[c][s / BLOCK][s % BLOCK] = s < n ? hits[start + s].row[c] : 0.0f;
     colour_block(f, value, lane_ray, ray_terms, logit);
     for (int s = 0; s < n; s++)
-        for (int k = 0; k < 3; k++) hits[start + s].logit[k] = logit[k][s];
+        for (int k = 0; k < 3; k++) hits[start + s].logit[k] = logit[k][s / BLOCK][s % BLOCK];
 }
 
-/* Colours (n_rays, 3) of rays first..first + n_rays - 1 from their hits (m,): the samples
+/* Colours (3,) of rays order[0..n_rays - 1], in that order, from their hits (m,): the samples
  * without one add nothing (alpha 0; (1 - 0) + 1e-10 rounds to 1 in float32). */
-static void composite(const Hit *hits, int64_t m, int64_t first, int64_t n_rays, int64_t n_pts, const float *depths,
-                      const float *norms, int white_background, float *colours) {
+static void composite(const Hit *hits, int64_t m, const int64_t *order, int64_t n_rays, int64_t n_pts,
+                      const float *depths, const float *norms, int white_background, float *colours) {
     const Hit *hit = hits, *end = hits + m;
-    for (int64_t r = first; r < first + n_rays; r++) {
+    for (int64_t i = 0; i < n_rays; i++) {
+        int64_t r = order[i];
         const float *depth = depths + n_pts * r;
         float transmittance = 1.0f, weight_sum = 0.0f, colour[3] = {0.0f, 0.0f, 0.0f};
         for (; hit < end && hit->ray == r; hit++) {
-            int64_t i = hit->sample;
-            float delta = i + 1 < n_pts ? depth[i + 1] - depth[i] : 1e10f;
+            int64_t j = hit->sample;
+            float delta = j + 1 < n_pts ? depth[j + 1] - depth[j] : 1e10f;
             float alpha = 1.0f - expf(-hit->sigma * delta * norms[r]);
             float weight = alpha * transmittance;
             for (int k = 0; k < 3; k++) colour[k] += weight * sigmoid(hit->logit[k]);
@@ -261,6 +307,46 @@ static void composite(const Hit *hits, int64_t m, int64_t first, int64_t n_rays,
             transmittance *= (1.0f - alpha) + 1e-10f;
         }
         for (int k = 0; k < 3; k++) colours[3 * r + k] = white_background ? colour[k] + (1.0f - weight_sum) : colour[k];
+    }
+}
+
+#define KEY_BITS 10  /* bits of each coordinate in the rays' order key */
+
+/* Coordinate c in [-1, 1] as KEY_BITS bits (outside, and NaN: clamped), spread out to every third bit. */
+static inline uint32_t spread_bits(float c) {
+    float q = (c + 1.0f) * (float)(1 << (KEY_BITS - 1));
+    uint32_t x = q > 0.0f ? (q < (float)((1 << KEY_BITS) - 1) ? (uint32_t)q : (1 << KEY_BITS) - 1) : 0;
+    x = (x | x << 16) & 0x030000FF;
+    x = (x | x << 8) & 0x0300F00F;
+    x = (x | x << 4) & 0x030C30C3;
+    return (x | x << 2) & 0x09249249;
+}
+
+/* The Morton code (x, y, z bits interleaved, 3 * KEY_BITS bits) of point p's box coordinates. */
+static inline uint32_t morton_key(const GridField *f, const float p[3]) {
+    uint32_t key = 0;
+    for (int a = 0; a < 3; a++) key |= spread_bits((p[a] - f->low[a]) * f->scale[a] - 1.0f) << a;
+    return key;
+}
+
+/* order (n_rays,): the rays sorted by the Morton code of their middle sample (ties: by index), so
+ * that rays passing near one another are rendered together and share the table's cache lines (a
+ * ray's colour does not depend on the order). keys, spare (n_rays,) are scratch. A radix sort,
+ * KEY_BITS bits a pass. */
+static void ray_order(const GridField *f, int64_t n_rays, int64_t n_pts, const float *origins, const float *directions,
+                      const float *depths, uint32_t *keys, int64_t *spare, int64_t *order) {
+    for (int64_t r = 0; r < n_rays; r++) {
+        float p[3];
+        point_on_ray(origins + 3 * r, directions + 3 * r, depths[n_pts * r + n_pts / 2], p);
+        keys[r] = morton_key(f, p);
+        order[r] = r;
+    }
+    for (int shift = 0; shift < 3 * KEY_BITS; shift += KEY_BITS) {
+        int64_t start[(1 << KEY_BITS) + 1] = {0};
+        for (int64_t i = 0; i < n_rays; i++) start[(keys[order[i]] >> shift & ((1 << KEY_BITS) - 1)) + 1]++;
+        for (int d = 0; d < 1 << KEY_BITS; d++) start[d + 1] += start[d];
+        for (int64_t i = 0; i < n_rays; i++) spare[start[keys[order[i]] >> shift & ((1 << KEY_BITS) - 1)]++] = order[i];
+        memcpy(order, spare, sizeof(int64_t) * n_rays);
     }
 }
 
@@ -276,21 +362,28 @@ int render_rays(const GridField *f, int64_t n_rays, int64_t n_pts, const float *
     if (f->width != ROW || f->n_features + 1 > ROW || f->n_features < 3 || f->hidden > MAX_HIDDEN || f->hidden % 4 ||
         n_pts < 1)
         return -1;
-    /* Rays go in groups of about GROUP_SAMPLES samples: every hit of a group is found, then
-     * coloured (BLOCK hits to a vector, whichever rays they lie on), then composited. Colouring
+    /* Rays go in groups of about GROUP_SAMPLES samples, in ray_order: every hit of a group is found,
+     * then coloured (BLOCK hits to a vector, whichever rays they lie on), then composited. Colouring
      * while the next group is found was no faster (BENCHMARKS.md, "A paper-setting trial per scene"). */
-    int64_t group = n_pts >= GROUP_SAMPLES ? 1 : GROUP_SAMPLES / n_pts, blocks = (n_pts + BLOCK - 1) / BLOCK;
+    int64_t group = n_pts >= GROUP_SAMPLES ? 1 : GROUP_SAMPLES / n_pts;
     Hit *hits = aligned_alloc(_Alignof(Hit), sizeof(Hit) * group * n_pts);
-    if (!hits) return -2;
+    Lookup *lookups = malloc(sizeof(Lookup) * group * n_pts);
+    uint32_t *keys = malloc(sizeof(uint32_t) * n_rays);
+    int64_t *order = malloc(sizeof(int64_t) * n_rays), *spare = malloc(sizeof(int64_t) * n_rays);
+    if (!hits || !lookups || !keys || !order || !spare) {
+        free(hits), free(lookups), free(keys), free(order), free(spare);
+        return -2;
+    }
+    ray_order(f, n_rays, n_pts, origins, directions, depths, keys, spare, order);
     for (int64_t r = 0; r < n_rays; r++) evaluated[r] = 0;
     for (int64_t first = 0; first < n_rays; first += group) {
-        int64_t rays = n_rays - first < group ? n_rays - first : group, m = 0;
-        for (int64_t r = first; r < first + rays; r++)
-            for (int64_t b = 0; b < blocks; b++)
-                find_hits(f, r, b * BLOCK, n_pts, origins, directions, depths, hits, &m, evaluated);
-        for (int64_t start = 0; start < m; start += BLOCK) colour_hits(f, hits, start, m, ray_terms);
-        composite(hits, m, first, rays, n_pts, depths, norms, white_background, colours);
+        int64_t rays = n_rays - first < group ? n_rays - first : group, n = 0, m = 0;
+        for (int64_t i = first; i < first + rays; i++)
+            find_lookups(f, order[i], n_pts, origins, directions, depths, lookups, &n, evaluated);
+        find_hits(f, lookups, n, hits, &m);
+        for (int64_t start = 0; start < m; start += PAIR * BLOCK) colour_hits(f, hits, start, m, ray_terms);
+        composite(hits, m, order + first, rays, n_pts, depths, norms, white_background, colours);
     }
-    free(hits);
+    free(hits), free(lookups), free(keys), free(order), free(spare);
     return 0;
 }
