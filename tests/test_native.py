@@ -133,6 +133,31 @@ def test_native_rays_match_the_torch_path(n_pts, white_background, march):
     assert evaluated.sum() == pytest.approx(int(expected_evaluated.sum()), rel=1e-3)
 
 
+@pytest.mark.parametrize("march", MARCHES, indirect=True)
+@pytest.mark.parametrize("n_pts", [16, 7])
+def test_a_rays_colour_does_not_depend_on_the_order_of_the_rays(n_pts, march):
+    """The kernel renders rays in its own (Morton) order and colours hits of several rays in one
+    vector: each ray's colour and evaluated samples are bitwise the same in any order of the rays,
+    and alone (the same direction terms given: torch's products for them may round otherwise)."""
+    field = random_field()
+    origins, directions, view_dirs, depths = random_rays(300, n_pts)
+    kernel = render_backend(field, "cpu").kernel
+    *arrays, ray_terms = native_arrays(field, view_dirs)
+
+    def render(rays):
+        return grid_render.render_rays(*arrays, ray_terms[rays], origins[rays], directions[rays], depths[rays], True,
+                                       function=kernel)
+
+    with torch.no_grad():
+        colours, evaluated = render(torch.arange(300))
+        shuffle = torch.randperm(300, generator=torch.Generator().manual_seed(2))
+        shuffled, shuffled_evaluated = render(shuffle)
+        alone = {i: render(torch.tensor([i])) for i in range(0, 300, 37)}
+    assert torch.equal(shuffled, colours[shuffle]) and torch.equal(shuffled_evaluated, evaluated[shuffle])
+    assert all(torch.equal(colour, colours[i:i + 1]) and int(count) == evaluated[i] for i, (colour, count) in alone.items())
+    assert colours.std() > 0.05
+
+
 @pytest.mark.parametrize("skipping", [True, False], ids=["skipping", "dense"])
 def test_native_renders_and_localises_as_the_torch_path(scene, skipping, monkeypatch):
     """Procedural scenes baked into grid fields: colours within COLOUR_TOLERANCE, the same

@@ -7,13 +7,19 @@
  * the same order where the order is fixed; sums may round differently (tested to 1e-5 on colours).
  *
  * Only samples in occupied cells are looked up, and only those with sigma > 0 (hits) are
- * coloured: a sample's eight table rows are summed as whole vectors (a row, ROW floats, is one
- * 64-byte cache line); hits are gathered across rays and taken BLOCK at a time channel-major
- * (value[c][s]), so that each multiply-add of the MLP serves BLOCK hits. BLOCK is the target's
- * vector width in floats: 16 with AVX-512, 8 with AVX/AVX2, 4 otherwise (SSE, NEON), so that a
- * block is one register and an AVX2 build does not work two 8-wide halves of each. On a forward-facing
- * scene the eight rows' cache misses are most of the time; software prefetching did not help
- * (BENCHMARKS.md, "A paper-setting trial per scene").
+ * coloured. The rays of a call are taken in the Morton order of their middle sample (ray_order),
+ * so that rays passing near one another (the same pixel seen from nearby poses) are rendered
+ * together and share the table's cache lines: a ray's colour does not depend on the order. A group
+ * of rays goes in three passes: its samples' cells (find_lookups); their lookups, a sample's eight
+ * table rows summed as whole vectors (a row, ROW floats, is one 64-byte cache line), with the rows
+ * of the lookup PREFETCH_AHEAD ahead asked for meanwhile, so that many lookups' cache misses overlap
+ * (find_hits); then the colour MLP, its hits gathered across rays and taken PAIR * BLOCK at a time
+ * channel-major (value[c][b][s]), so that each weight and each input loaded serves PAIR registers
+ * of hits (colour_block). BLOCK is the target's vector width in floats: 16 with AVX-512, 8 with
+ * AVX/AVX2, 4 otherwise (SSE, NEON), so that a block is one register and an AVX2 build does not
+ * work two 8-wide halves of each. Where the CPU's caches do not hold the table (fern's 79 MB on a
+ * 16 MiB L3), the order and the prefetching take a paper-setting trial's render from about 450 to
+ * 290 ns a sample (BENCHMARKS.md, "A paper-setting trial per scene").
  */
 #include <math.h>
 #include <stddef.h>
@@ -32,11 +38,11 @@
 #define MAX_HIDDEN 128
 #define GROUP_SAMPLES 2048  /* samples whose hits go through the MLP together */
 
-/* BLOCK lanes of float (int), one register; and a table row, ROW floats (one AVX-512 register,
- * two AVX2 ones, four NEON ones): GCC's and clang's vector extension */
+/* BLOCK lanes of float (int), one register: GCC's and clang's vector extension. A table row, ROW
+ * floats, is PIECES of them (one AVX-512 register, two AVX2 ones, four NEON ones). */
 typedef float vfloat __attribute__((vector_size(4 * BLOCK)));
 typedef int32_t vint __attribute__((vector_size(4 * BLOCK)));
-typedef float vrow __attribute__((vector_size(4 * ROW)));
+#define PIECES (ROW / BLOCK)
 
 typedef struct {
     const float *table;      /* (nz * ny * nx, width): density, features, zeros */
@@ -124,35 +130,31 @@ static inline vfloat fma_lanes(float w, vfloat x, vfloat acc) {
     return acc;
 }
 
-static inline vrow fma_row(float w, vrow x, vrow acc) {
-    for (int c = 0; c < ROW; c++) acc[c] = fmaf(w, x[c], acc[c]);
-    return acc;
-}
-
 static inline vfloat relu(vfloat x) {
     vint positive = x > (vfloat){0.0f};  /* lanes all ones where x > 0 */
     return (vfloat)((vint)x & positive);
 }
 
-static inline vrow load_row(const float *row) {
-    vrow v;
-    memcpy(&v, row, sizeof v);
+static inline vfloat load_lanes(const float *x) {
+    vfloat v;
+    memcpy(&v, x, sizeof v);
     return v;
 }
 
-/* The trilinear interpolation of the table at a cell: density, then features (ROW floats). */
-static inline vrow interpolate(const GridField *f, const Cell *cell) {
+/* sum (PIECES registers): the trilinear interpolation of the table at a cell, density then
+ * features (ROW floats), each float the eight corners' rows multiply-added in turn. */
+static inline void interpolate(const GridField *f, const Cell *cell, vfloat sum[PIECES]) {
     int64_t nx = f->shape[0], ny = f->shape[1];
     const float *frac = cell->frac;
     float wx[2] = {1.0f - frac[0], frac[0]}, wy[2] = {1.0f - frac[1], frac[1]}, wz[2] = {1.0f - frac[2], frac[2]};
-    vrow sum = {0.0f};
+    for (int p = 0; p < PIECES; p++) sum[p] = (vfloat){0.0f};
     for (int dz = 0; dz < 2; dz++)
         for (int dy = 0; dy < 2; dy++)
             for (int dx = 0; dx < 2; dx++) {
                 const float *row = f->table + (cell->row + (dz * ny + dy) * nx + dx) * ROW;
-                sum = fma_row(wz[dz] * wy[dy] * wx[dx], load_row(row), sum);
+                float weight = wz[dz] * wy[dy] * wx[dx];
+                for (int p = 0; p < PIECES; p++) sum[p] = fma_lanes(weight, load_lanes(row + p * BLOCK), sum[p]);
             }
-    return sum;
 }
 
 /* Keeps v in a register: loaded once, not again as each multiply-add's memory operand */
@@ -221,7 +223,7 @@ static void colour_block(const GridField *f, const vfloat value[ROW][PAIR], cons
 
 /* A sample with sigma > 0: its interpolated row, where it is, and its colour's logits. */
 typedef struct {
-    vrow row;
+    float row[ROW] __attribute__((aligned(64)));
     int64_t ray, sample;
     float sigma, logit[3];
 } Hit;
@@ -267,11 +269,13 @@ static inline void prefetch_rows(const GridField *f, const Cell *cell) {
 static void find_hits(const GridField *f, const Lookup *lookups, int64_t n, Hit *hits, int64_t *m) {
     for (int64_t i = 0; i < n; i++) {
         if (i + PREFETCH_AHEAD < n) prefetch_rows(f, &lookups[i + PREFETCH_AHEAD].cell);
-        vrow row = interpolate(f, &lookups[i].cell);
-        float sigma = f->density_scale * softplus(row[0] + f->density_shift);
+        vfloat row[PIECES];
+        interpolate(f, &lookups[i].cell, row);
+        float sigma = f->density_scale * softplus(row[0][0] + f->density_shift);
         if (!lookups[i].cell.inside || sigma < f->min_sigma) continue;  /* sigma exactly 0 */
         Hit *hit = hits + (*m)++;
-        hit->row = row, hit->ray = lookups[i].ray, hit->sample = lookups[i].sample, hit->sigma = sigma;
+        memcpy(hit->row, row, sizeof row);
+        hit->ray = lookups[i].ray, hit->sample = lookups[i].sample, hit->sigma = sigma;
     }
 }
 
