@@ -160,7 +160,7 @@ static inline void interpolate(const GridField *f, const Cell *cell, vfloat sum[
 /* Keeps v in a register: loaded once, not again as each multiply-add's memory operand */
 #define IN_REGISTER(v) __asm__("" : "+x"(v))
 
-#define PAIR 2  /* vectors of hits coloured together: each weight loaded serves PAIR * BLOCK hits */
+#define PAIR 2  /* vectors of hits coloured together (x0, x1 below): each weight loaded serves PAIR * BLOCK hits */
 
 /* Layer outputs j..j+3 (weights w (outputs, n_in), bias-free) on x[i][0..1], i < n_in, of two
  * blocks of hits: eight accumulators in registers, so that each weight and each x[i] is loaded
@@ -178,35 +178,55 @@ static inline void interpolate(const GridField *f, const Cell *cell, vfloat sum[
         a[3][0] = fma_lanes(w3, x0, a[3][0]), a[3][1] = fma_lanes(w3, x1, a[3][1]);          \
     }
 
-/* The direction term of hidden unit j of block b's lanes' rays (ray_terms[lane_ray[s]] (H,)): a
- * ray's lanes are consecutive; the first ray's term is broadcast, each later ray's blended in. */
-static inline vfloat ray_terms_of(int64_t j, int64_t H, const int64_t lane_ray[BLOCK], const float *ray_terms) {
-    vfloat term = (vfloat){0.0f} + ray_terms[H * lane_ray[0] + j];
-    for (int s = 1; s < BLOCK; s++)
-        if (lane_ray[s] != lane_ray[s - 1]) {
-            vint lane;
-            for (int t = 0; t < BLOCK; t++) lane[t] = t;
-            vint later = lane >= s;
-            vfloat other = (vfloat){0.0f} + ray_terms[H * lane_ray[s] + j];
-            term = (vfloat)(((vint)other & later) | ((vint)term & ~later));
+static inline vfloat splat(float x) {
+    vfloat v;
+    for (int s = 0; s < BLOCK; s++) v[s] = x;
+    return v;
+}
+
+/* A block's rays: each run of lanes on one ray, as that ray's direction terms (H,) and the mask
+ * of the lanes from the run's first on. */
+typedef struct {
+    int n;
+    const float *terms[BLOCK];
+    vint from[BLOCK];
+} Runs;
+
+static void block_runs(const int64_t lane_ray[BLOCK], int64_t H, const float *ray_terms, Runs *runs) {
+    vint lane;
+    for (int s = 0; s < BLOCK; s++) lane[s] = s;
+    runs->n = 0;
+    for (int s = 0; s < BLOCK; s++)
+        if (s == 0 || lane_ray[s] != lane_ray[s - 1]) {
+            runs->terms[runs->n] = ray_terms + H * lane_ray[s];
+            runs->from[runs->n++] = lane >= s;
         }
+}
+
+/* Hidden unit j's direction term in each lane of a block: the first run's broadcast, each later
+ * run's blended in over its lanes. */
+static inline vfloat ray_terms_of(const Runs *runs, int64_t j) {
+    vfloat term = splat(runs->terms[0][j]);
+    for (int r = 1; r < runs->n; r++)
+        term = (vfloat)(((vint)splat(runs->terms[r][j]) & runs->from[r]) | ((vint)term & ~runs->from[r]));
     return term;
 }
 
 /* logit[k][b][s]: the colour before its sigmoid, of the colour MLP at PAIR blocks of hits'
  * features value[1 + c][b][s]; lane s of block b is a hit on ray lane_ray[b * BLOCK + s] (a ray's
  * lanes consecutive), whose direction term (first-layer bias included) is ray_terms[that ray]
- * (H,). Each lane gets the operations, in the order, of a hit alone (x + 0 where masks of other
- * rays' terms once added zeros: the same after the ReLU). */
+ * (H,). Each lane gets the operations, in the order, of a hit alone (the ReLU makes a + t and
+ * a + (t masked + 0) the same). */
 static void colour_block(const GridField *f, const vfloat value[ROW][PAIR], const int64_t lane_ray[PAIR * BLOCK],
                          const float *ray_terms, vfloat logit[3][PAIR]) {
     int64_t C = f->n_features, H = f->hidden;
     vfloat h1[MAX_HIDDEN][PAIR], h2[MAX_HIDDEN][PAIR];
+    Runs runs[PAIR];
+    for (int b = 0; b < PAIR; b++) block_runs(lane_ray + b * BLOCK, H, ray_terms, &runs[b]);
     for (int64_t j = 0; j < H; j += 4) {
         FOUR_OUTPUTS(f->w1, C, j, value + 1, a)
         for (int k = 0; k < 4; k++)
-            for (int b = 0; b < PAIR; b++)
-                h1[j + k][b] = relu(a[k][b] + ray_terms_of(j + k, H, lane_ray + b * BLOCK, ray_terms));
+            for (int b = 0; b < PAIR; b++) h1[j + k][b] = relu(a[k][b] + ray_terms_of(&runs[b], j + k));
     }
     for (int64_t j = 0; j < H; j += 4) {
         FOUR_OUTPUTS(f->w2, H, j, h1, a)
@@ -214,9 +234,15 @@ static void colour_block(const GridField *f, const vfloat value[ROW][PAIR], cons
             for (int b = 0; b < PAIR; b++) h2[j + k][b] = relu(a[k][b] + f->b2[j + k]);
     }
     vfloat out[3][PAIR] = {{{0.0f}}};
-    for (int64_t i = 0; i < H; i++)
-        for (int k = 0; k < 3; k++)
-            for (int b = 0; b < PAIR; b++) out[k][b] = fma_lanes(f->w3[k * H + i], h2[i][b], out[k][b]);
+    for (int64_t i = 0; i < H; i++) {
+        vfloat x0 = h2[i][0], x1 = h2[i][1];
+        IN_REGISTER(x0);
+        IN_REGISTER(x1);
+        for (int k = 0; k < 3; k++) {
+            float w = f->w3[k * H + i];
+            out[k][0] = fma_lanes(w, x0, out[k][0]), out[k][1] = fma_lanes(w, x1, out[k][1]);
+        }
+    }
     for (int k = 0; k < 3; k++)
         for (int b = 0; b < PAIR; b++) logit[k][b] = value[1 + k][b] + (out[k][b] + f->b3[k]);
 }
