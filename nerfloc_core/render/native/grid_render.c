@@ -157,8 +157,13 @@ static inline void interpolate(const GridField *f, const Cell *cell, vfloat sum[
             }
 }
 
-/* Keeps v in a register: loaded once, not again as each multiply-add's memory operand */
+/* Keeps v in a register: loaded once, not again as each multiply-add's memory operand (x86 and
+ * AArch64 name their vector registers "x"; elsewhere the compiler decides) */
+#if defined(__x86_64__) || defined(__i386__) || defined(__aarch64__)
 #define IN_REGISTER(v) __asm__("" : "+x"(v))
+#else
+#define IN_REGISTER(v) (void)0
+#endif
 
 #define PAIR 2  /* vectors of hits coloured together (x0, x1 below): each weight loaded serves PAIR * BLOCK hits */
 
