@@ -18,8 +18,8 @@
  * of hits (colour_block). BLOCK is the target's vector width in floats: 16 with AVX-512, 8 with
  * AVX/AVX2, 4 otherwise (SSE, NEON), so that a block is one register and an AVX2 build does not
  * work two 8-wide halves of each. Where the CPU's caches do not hold the table (fern's 79 MB on a
- * 16 MiB L3), the order and the prefetching take a paper-setting trial's render from about 450 to
- * 290 ns a sample (BENCHMARKS.md, "A paper-setting trial per scene").
+ * 16 MiB L3), these take a paper-setting trial's render from 366 to 193 ns a sample, its table's
+ * cache misses from most of that to a tenth (BENCHMARKS.md, "On the AVX2 EPYC").
  */
 #include <math.h>
 #include <stddef.h>
