@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import os
 import statistics
 import subprocess
 import sys
@@ -47,7 +48,9 @@ COLOUR_PASS = "for (int64_t start = 0; start < m; start += PAIR * BLOCK) colour_
 
 
 def captured_calls(args) -> list[tuple]:
-    """The arguments of every kernel call of one trial (grid_render.render_rays' own)."""
+    """The arguments of every kernel call of one trial (grid_render.render_rays' own). The kernel is
+    on (no calibration runs, whose calls would be kept too)."""
+    os.environ[native.NATIVE_ENV] = "on"
     dataset = load_trial_dataset(args.dataset, data_root=args.data_root)
     field = load_field(args.checkpoint, device="cpu")[0]
     calls, render_rays = [], grid_render.render_rays

@@ -183,11 +183,8 @@ static inline void interpolate(const GridField *f, const Cell *cell, vfloat sum[
         a[3][0] = fma_lanes(w3, x0, a[3][0]), a[3][1] = fma_lanes(w3, x1, a[3][1]);          \
     }
 
-static inline vfloat splat(float x) {
-    vfloat v;
-    for (int s = 0; s < BLOCK; s++) v[s] = x;
-    return v;
-}
+/* x in every lane (x - 0 is x exactly; GCC makes a lane-by-lane loop inserts here, not a broadcast) */
+static inline vfloat splat(float x) { return x - (vfloat){0.0f}; }
 
 /* A block's rays: each run of lanes on one ray, as that ray's direction terms (H,) and the mask
  * of the lanes from the run's first on. */
@@ -238,16 +235,18 @@ static void colour_block(const GridField *f, const vfloat value[ROW][PAIR], cons
         for (int k = 0; k < 4; k++)
             for (int b = 0; b < PAIR; b++) h2[j + k][b] = relu(a[k][b] + f->b2[j + k]);
     }
-    vfloat out[3][PAIR] = {{{0.0f}}};
+    /* the last layer's three outputs (r, g, b) of the two blocks, named so that they stay in registers */
+    vfloat r0 = {0.0f}, r1 = {0.0f}, g0 = {0.0f}, g1 = {0.0f}, b0 = {0.0f}, b1 = {0.0f};
     for (int64_t i = 0; i < H; i++) {
         vfloat x0 = h2[i][0], x1 = h2[i][1];
         IN_REGISTER(x0);
         IN_REGISTER(x1);
-        for (int k = 0; k < 3; k++) {
-            float w = f->w3[k * H + i];
-            out[k][0] = fma_lanes(w, x0, out[k][0]), out[k][1] = fma_lanes(w, x1, out[k][1]);
-        }
+        float wr = f->w3[i], wg = f->w3[H + i], wb = f->w3[2 * H + i];
+        r0 = fma_lanes(wr, x0, r0), r1 = fma_lanes(wr, x1, r1);
+        g0 = fma_lanes(wg, x0, g0), g1 = fma_lanes(wg, x1, g1);
+        b0 = fma_lanes(wb, x0, b0), b1 = fma_lanes(wb, x1, b1);
     }
+    vfloat out[3][PAIR] = {{r0, r1}, {g0, g1}, {b0, b1}};
     for (int k = 0; k < 3; k++)
         for (int b = 0; b < PAIR; b++) logit[k][b] = value[1 + k][b] + (out[k][b] + f->b3[k]);
 }
