@@ -1,5 +1,6 @@
 """The native grid-field renderer (nerfloc_core/render/native): renders and trial outcomes equal to the
-torch path's at every vector width it has (AVX-512, AVX2, SSE builds), the choice of path from a
+torch path's at every vector width it has (AVX-512, AVX2, SSE builds), each ray's colour bitwise the
+same in any order of the rays, the choice of path from a
 measurement (faked here), NERFLOC_NATIVE's spellings, its private and verified build cache, the
 binding's struct checked against the kernel's, and the torch path wherever it does not run (no
 compiler, sizes beyond its own, off, gradients, a drifted struct)."""
