@@ -183,7 +183,8 @@ static inline void interpolate(const GridField *f, const Cell *cell, vfloat sum[
         a[3][0] = fma_lanes(w3, x0, a[3][0]), a[3][1] = fma_lanes(w3, x1, a[3][1]);          \
     }
 
-/* x in every lane (x - 0 is x exactly; GCC makes a lane-by-lane loop inserts here, not a broadcast) */
+/* x in every lane: a broadcast (x - 0 is x exactly; written as a loop over the lanes, GCC built it
+ * from eight inserts) */
 static inline vfloat splat(float x) { return x - (vfloat){0.0f}; }
 
 /* A block's rays: each run of lanes on one ray, as that ray's direction terms (H,) and the mask
@@ -217,8 +218,7 @@ static inline vfloat ray_terms_of(const Runs *runs, int64_t j) {
 /* logit[k][b][s]: the colour before its sigmoid, of the colour MLP at PAIR blocks of hits'
  * features value[1 + c][b][s]; lane s of block b is a hit on ray lane_ray[b * BLOCK + s] (a ray's
  * lanes consecutive), whose direction term (first-layer bias included) is ray_terms[that ray]
- * (H,). Each lane gets the operations, in the order, of a hit alone (the ReLU makes a + t and
- * a + (t masked + 0) the same). */
+ * (H,). Each lane gets the operations, in the order, of a hit alone. */
 static void colour_block(const GridField *f, const vfloat value[ROW][PAIR], const int64_t lane_ray[PAIR * BLOCK],
                          const float *ray_terms, vfloat logit[3][PAIR]) {
     int64_t C = f->n_features, H = f->hidden;
