@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import inspect
 import os
 import statistics
 import subprocess
@@ -55,9 +56,9 @@ def captured_calls(args) -> list[tuple]:
     field = load_field(args.checkpoint, device="cpu")[0]
     calls, render_rays = [], grid_render.render_rays
 
-    def keep(*call, function=None):
-        calls.append(tuple(t.clone() if isinstance(t, torch.Tensor) and t.numel() < 1 << 24 else t for t in call))
-        return render_rays(*call, function=function)
+    def keep(table, *rest, function=None):  # the field's table as it is, the rest of the call copied
+        calls.append((table, *(t.clone() if isinstance(t, torch.Tensor) else t for t in rest)))
+        return render_rays(table, *rest, function=function)
 
     grid_render.render_rays = keep
     try:
@@ -72,15 +73,11 @@ def captured_calls(args) -> list[tuple]:
 
 
 def built(source_text: str, folder: Path, name: str):
-    """render_rays of ``source_text`` built with the project's flags, typed as the binding types it."""
+    """render_rays of ``source_text`` built as the project builds it (``$CC``, its flags), typed by the binding."""
     source, library = folder / f"{name}.c", folder / f"{name}.so"
     source.write_text(source_text)
-    subprocess.run(["cc", *native.flags(), str(source), "-o", str(library), "-lm"], check=True)
-    function = ctypes.CDLL(str(library)).render_rays
-    function.restype = ctypes.c_int
-    function.argtypes = [ctypes.POINTER(grid_render.GridFieldArgs), ctypes.c_int64, ctypes.c_int64,
-                         *[ctypes.c_void_p] * 5, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p]
-    return function
+    subprocess.run([os.environ.get("CC", "cc"), *native.flags(), str(source), "-o", str(library), "-lm"], check=True)
+    return grid_render.typed(ctypes.CDLL(str(library)).render_rays)
 
 
 def variant(text: str, old: str, new: str) -> str:
@@ -121,7 +118,8 @@ def main() -> None:
                 start = time.thread_time()
                 run()
                 seconds[name].append(time.thread_time() - start)
-        points = sum(call[9].numel() for call in calls)  # depths (n_rays, n_pts)
+        signature = inspect.signature(grid_render.render_rays)
+        points = sum(signature.bind(*call).arguments["depths"].numel() for call in calls)
         print(f"{args.dataset}: {len(calls)} kernel calls, {points / 1e6:.2f} M forward passes a trial; "
               f"{args.rounds} rounds, one thread's CPU time; -march={native.march()}")
         print("| build | fastest ms | median ms | ns a forward pass | largest colour difference | evaluated equal |")

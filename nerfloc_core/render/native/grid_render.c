@@ -18,8 +18,8 @@
  * of hits (colour_block). BLOCK is the target's vector width in floats: 16 with AVX-512, 8 with
  * AVX/AVX2, 4 otherwise (SSE, NEON), so that a block is one register and an AVX2 build does not
  * work two 8-wide halves of each. Where the CPU's caches do not hold the table (fern's 79 MB on a
- * 16 MiB L3), these take a paper-setting trial's render from 366 to 193 ns a sample, its table's
- * cache misses from most of that to a tenth (BENCHMARKS.md, "On the AVX2 EPYC").
+ * 16 MiB L3), these make a paper-setting trial's render about twice as fast, and its table's cache
+ * misses from most of its time to a fifth or less (BENCHMARKS.md, "On the AVX2 EPYC").
  */
 #include <math.h>
 #include <stddef.h>
@@ -279,9 +279,7 @@ static void find_lookups(const GridField *f, int64_t r, int64_t n_pts, const flo
     *n = kept;
 }
 
-#ifndef PREFETCH_AHEAD
 #define PREFETCH_AHEAD 8  /* lookups ahead whose table rows are prefetched */
-#endif
 
 /* Ask for the eight table rows of a cell ahead of their use. */
 static inline void prefetch_rows(const GridField *f, const Cell *cell) {
@@ -322,8 +320,9 @@ static void colour_hits(const GridField *f, Hit *hits, int64_t start, int64_t m,
         for (int k = 0; k < 3; k++) hits[start + s].logit[k] = logit[k][s / BLOCK][s % BLOCK];
 }
 
-/* Colours (3,) of rays order[0..n_rays - 1], in that order, from their hits (m,): the samples
- * without one add nothing (alpha 0; (1 - 0) + 1e-10 rounds to 1 in float32). */
+/* The colours of rays order[0..n_rays - 1] (colours[3 * r..3 * r + 2] for ray r) from their hits
+ * (m,), which lie in that order: the samples without one add nothing (alpha 0; (1 - 0) + 1e-10
+ * rounds to 1 in float32). */
 static void composite(const Hit *hits, int64_t m, const int64_t *order, int64_t n_rays, int64_t n_pts,
                       const float *depths, const float *norms, int white_background, float *colours) {
     const Hit *hit = hits, *end = hits + m;
@@ -397,7 +396,7 @@ int render_rays(const GridField *f, int64_t n_rays, int64_t n_pts, const float *
         n_pts < 1)
         return -1;
     /* Rays go in groups of about GROUP_SAMPLES samples, in ray_order: every hit of a group is found,
-     * then coloured (BLOCK hits to a vector, whichever rays they lie on), then composited. Colouring
+     * then coloured (PAIR * BLOCK hits at a time, whichever rays they lie on), then composited. Colouring
      * while the next group is found was no faster (BENCHMARKS.md, "A paper-setting trial per scene"). */
     int64_t group = n_pts >= GROUP_SAMPLES ? 1 : GROUP_SAMPLES / n_pts;
     Hit *hits = aligned_alloc(_Alignof(Hit), sizeof(Hit) * group * n_pts);

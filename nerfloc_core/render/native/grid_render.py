@@ -86,7 +86,11 @@ def loaded():
     lib = native.library("grid_render", "render_rays")
     if lib is None or not layout_agrees(lib, GridFieldArgs):
         return None
-    function = lib.render_rays
+    return typed(lib.render_rays)
+
+
+def typed(function):
+    """A library's ``render_rays`` with its C signature, as :func:`render_rays` calls it."""
     function.restype = ctypes.c_int
     function.argtypes = [ctypes.POINTER(GridFieldArgs), _i64, _i64, _pointer, _pointer, _pointer, _pointer,
                          _pointer, ctypes.c_int, _pointer, _pointer]
