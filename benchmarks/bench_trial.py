@@ -2,7 +2,7 @@
 
     git worktree add /tmp/base <commit>          # the code to compare against
     python benchmarks/bench_trial.py --data-root ../shared/datasets --dataset fern \\
-        --checkpoint models/fern-<key>/field.pt --baseline /tmp/base [--rounds 3]
+        --checkpoint models/fern-<key>/field.pt --baseline /tmp/base [--rounds 3] [--baseline-env NERFLOC_NATIVE=off]
 
 Each round times both trees alternately (each in a fresh process on one thread: the paper's
 Table 2 setting, 45 poses x 100 px x 16 pts x 20 iterations, every sampler in ``--samplers``,
@@ -50,10 +50,12 @@ print("RESULT" + json.dumps(out))
 """
 
 
-def time_tree(tree: str, settings: dict) -> dict:
-    env = {**os.environ, "PYTHONPATH": tree, "OMP_NUM_THREADS": "1", "NERFLOC_COMPILE": settings["compile"]}
+def time_tree(tree: str, settings: dict, extra_env: dict[str, str]) -> dict:
+    env = {**os.environ, "PYTHONPATH": tree, "OMP_NUM_THREADS": "1", "NERFLOC_COMPILE": settings["compile"]} | extra_env
     done = subprocess.run([sys.executable, "-c", TIMER, json.dumps(settings)], env=env, cwd=tree,
-                          capture_output=True, text=True, check=True)
+                          capture_output=True, text=True)
+    if done.returncode:
+        raise SystemExit(f"the trials in {tree} failed:\n{done.stderr[-2000:]}")
     line = next(line for line in done.stdout.splitlines() if line.startswith("RESULT"))
     return json.loads(line[len("RESULT"):])
 
@@ -64,6 +66,9 @@ def main() -> None:
     parser.add_argument("--dataset", required=True)
     parser.add_argument("--checkpoint", required=True)
     parser.add_argument("--baseline", help="another checkout to compare against (its root folder)")
+    parser.add_argument("--baseline-env", action="append", default=[], metavar="NAME=VALUE",
+                        help="an environment variable for the baseline's processes alone, e.g. NERFLOC_NATIVE=off "
+                             "to time its torch path (repeatable)")
     parser.add_argument("--samplers", nargs="+", default=["MSERrand", "rand", "ORB"])
     parser.add_argument("--mode", default="pixel")
     parser.add_argument("--poses", type=int, default=45)
@@ -78,6 +83,9 @@ def main() -> None:
     parser.add_argument("--clock", choices=["cpu", "wall"], default="cpu",
                         help="cpu: the trial thread's CPU time (steadier on a loaded machine); wall: elapsed time")
     args = parser.parse_args()
+    if args.baseline_env and (not args.baseline or any("=" not in item for item in args.baseline_env)):
+        parser.error("--baseline-env takes NAME=VALUE and needs --baseline")
+    baseline_env = dict(item.split("=", 1) for item in args.baseline_env)
     settings = {k: getattr(args, k) for k in ("dataset", "samplers", "mode", "poses", "pixels", "pts", "seed", "clock",
                                               "repeats", "compile")}
     settings |= {"data_root": str(Path(args.data_root).resolve()), "checkpoint": str(Path(args.checkpoint).resolve())}
@@ -86,7 +94,7 @@ def main() -> None:
     outcomes = {}
     for round_ in range(args.rounds):
         for name, tree in trees.items():
-            result = time_tree(tree, settings)
+            result = time_tree(tree, settings, baseline_env if name == "baseline" else {})
             outcomes[name] = result
             trial = statistics.median(s for r in result.values() for s in r["seconds"])
             seconds[name].append(trial)
