@@ -11,6 +11,8 @@ import json
 import os
 import platform
 import stat
+import subprocess
+from pathlib import Path
 
 import pytest
 import torch
@@ -157,6 +159,23 @@ def test_a_rays_colour_does_not_depend_on_the_order_of_the_rays(n_pts, march):
     assert torch.equal(shuffled, colours[shuffle]) and torch.equal(shuffled_evaluated, evaluated[shuffle])
     assert all(torch.equal(colour, colours[i:i + 1]) and int(count) == evaluated[i] for i, (colour, count) in alone.items())
     assert colours.std() > 0.05
+
+
+@pytest.mark.parametrize("march", MARCHES, indirect=True)
+def test_the_kernels_vector_exp_and_log1p_are_libms_bit_for_bit(march, tmp_path):
+    """exp_lanes, log1p_lanes, softplus_lanes and sigmoid_lanes against the scalar libm calls they
+    replace, on every 4,099th float (about a million inputs each, every exponent; the benchmark
+    checks every float), at each vector width, as the project builds the kernel."""
+    program = tmp_path / "vector_math"
+    source = Path(__file__).resolve().parents[1]
+    flags = [f for f in native.flags() if f not in ("-shared", "-fPIC")]
+    subprocess.run([os.environ.get("CC", "cc"), *flags, "-include",
+                    str(source / "nerfloc_core" / "render" / "native" / "grid_render.c"),
+                    str(source / "benchmarks" / "vector_math.c"), "-o", str(program), "-lm"], check=True)
+    done = subprocess.run([str(program), "4099"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    counts = [line.split(" differ")[0].split()[-3:] for line in done.stdout.splitlines() if " differ" in line]
+    assert len(counts) == 4 and all(c[0] == "0" and int(c[2]) > 1_000_000 for c in counts), done.stdout
 
 
 @pytest.mark.parametrize("skipping", [True, False], ids=["skipping", "dense"])

@@ -15,11 +15,14 @@
  * of the lookup PREFETCH_AHEAD ahead asked for meanwhile, so that many lookups' cache misses overlap
  * (find_hits); then the colour MLP, its hits gathered across rays and taken PAIR * BLOCK at a time
  * channel-major (value[c][b][s]), so that each weight and each input loaded serves PAIR registers
- * of hits (colour_block). BLOCK is the target's vector width in floats: 16 with AVX-512, 8 with
- * AVX/AVX2, 4 otherwise (SSE, NEON), so that a block is one register and an AVX2 build does not
- * work two 8-wide halves of each. Where the CPU's caches do not hold the table (fern's 79 MB on a
- * 16 MiB L3), these make a paper-setting trial's render about twice as fast, and its table's cache
- * misses from most of its time to a fifth or less (BENCHMARKS.md, "On the AVX2 EPYC").
+ * of hits (colour_block). The softplus of the densities, the sigmoids of the colours and the alphas
+ * are taken BLOCK at a time, through vector copies of glibc's expf and log1pf that give its results
+ * bit for bit (exp_lanes, log1p_lanes). BLOCK is the target's vector width in floats: 16 with
+ * AVX-512, 8 with AVX/AVX2, 4 otherwise (SSE, NEON), so that a block is one register and an AVX2
+ * build does not work two 8-wide halves of each. Where the CPU's caches do not hold the table
+ * (fern's 79 MB on a 16 MiB L3), these make a paper-setting trial's render about twice as fast, and
+ * its table's cache misses from most of its time to a fifth or less (BENCHMARKS.md, "On the AVX2
+ * EPYC").
  */
 #include <math.h>
 #include <stddef.h>
@@ -120,8 +123,114 @@ static inline void point_on_ray(const float *origin, const float *direction, flo
     for (int a = 0; a < 3; a++) p[a] = origin[a] + direction[a] * depth;
 }
 
-static inline float softplus(float x) { return x > 20.0f ? x : log1pf(expf(x)); }
-static inline float sigmoid(float x) { return 1.0f / (1.0f + expf(-x)); }
+/* x in every lane: a broadcast (x - 0 is x exactly; written as a loop over the lanes, GCC built it
+ * from eight inserts) */
+static inline vfloat splat(float x) { return x - (vfloat){0.0f}; }
+/* a lane for each set of bits; mask's lanes of yes, the others of no */
+static inline vfloat bits_lanes(int32_t bits) { return (vfloat)((vint){0} + bits); }
+static inline vfloat choose(vint mask, vfloat yes, vfloat no) { return (vfloat)((mask & (vint)yes) | (~mask & (vint)no)); }
+
+
+/* expf and log1pf of BLOCK lanes at once, bitwise glibc's, whose scalar calls were a fifth of a fern
+ * render. exp_lanes is glibc's expf (2.27 on, the FMA build its x86-64 ifunc picks on a CPU with FMA
+ * and AVX2; from ARM's optimized-routines): x = k ln2 / 32 + r, a table of 2^(i/32) and a cubic in r,
+ * in double. log1p_lanes is glibc's log1pf (fdlibm's, up to 2.40): 1 + x = 2^k (1 + f), a
+ * correction c and a degree-7 polynomial in s = f / (2 + f), in float. The lanes that glibc takes
+ * off its main path and these do not (for exp: x infinite, nan, above 88.72 or in [-103.97, -103.28);
+ * for log1p: x < 0, x >= 2^53 or f = 0) call the scalar function. Where the build is not for such a
+ * glibc on x86-64 (and, for exp, not an FMA build), each lane calls libm. Checked against libm on
+ * every float (benchmarks/vector_math.c) and in tests/test_native.py. */
+#if defined(__x86_64__) && defined(__GLIBC__) && defined(__FMA__)
+typedef double vdouble __attribute__((vector_size(8 * BLOCK)));
+
+static inline double double_of_bits(uint64_t bits) {
+    double d;
+    memcpy(&d, &bits, sizeof d);
+    return d;
+}
+
+static const uint64_t EXP2_TABLE[32] = {  /* glibc's __exp2f_data.tab: bits of 2^(i/32), less i << 47 */
+    0x3ff0000000000000, 0x3fefd9b0d3158574, 0x3fefb5586cf9890f, 0x3fef9301d0125b51, 0x3fef72b83c7d517b,
+    0x3fef54873168b9aa, 0x3fef387a6e756238, 0x3fef1e9df51fdee1, 0x3fef06fe0a31b715, 0x3feef1a7373aa9cb,
+    0x3feedea64c123422, 0x3feece086061892d, 0x3feebfdad5362a27, 0x3feeb42b569d4f82, 0x3feeab07dd485429,
+    0x3feea47eb03a5585, 0x3feea09e667f3bcd, 0x3fee9f75e8ec5f74, 0x3feea11473eb0187, 0x3feea589994cce13,
+    0x3feeace5422aa0db, 0x3feeb737b0cdc5e5, 0x3feec49182a3f090, 0x3feed503b23e255d, 0x3feee89f995ad3ad,
+    0x3feeff76f2fb5e47, 0x3fef199bdd85529c, 0x3fef3720dcef9069, 0x3fef5818dcfba487, 0x3fef7c97337b9b5f,
+    0x3fefa4afa2a490da, 0x3fefd0765b6e4540};
+
+static inline vfloat exp_lanes(vfloat x) {
+    const double inv_ln2_32 = double_of_bits(0x40471547652b82fe), shift = double_of_bits(0x4338000000000000);
+    const double c0 = double_of_bits(0x3ebc6af84b912394), c1 = double_of_bits(0x3f2ebfce50fac4f3),
+                 c2 = double_of_bits(0x3f962e42ff0c52d6);
+    /* |x| >= 88 takes glibc's special cases: below -0x1.9fe368p6 (-103.97) 0, up to -0x1.9d1d9ep6
+     * (-103.28) 2^-149 (left to expf here), then the main path up to 0x1.62e42ep6 (88.72) */
+    vint special = (((vint)x >> 20) & 0x7ff) > 0x42a;
+    vint zero = x < splat(-0x1.9fe368p6f), main_path = (x >= splat(-0x1.9d1d9ep6f)) & (x <= splat(0x1.62e42ep6f));
+    vint scalar = special & ~zero & ~main_path;
+    vfloat y;
+    for (int s = 0; s < BLOCK; s++) {
+        double xd = x[s], kd = fma(inv_ln2_32, xd, shift);
+        uint64_t ki;
+        memcpy(&ki, &kd, sizeof ki);
+        kd -= shift;
+        double r = fma(inv_ln2_32, xd, -kd), scale = double_of_bits(EXP2_TABLE[ki % 32] + (ki << 47));
+        double p = fma(fma(r, c0, c1), r * r, fma(r, c2, 1.0));
+        y[s] = (float)(p * scale);
+    }
+    y = choose(zero, splat(0.0f), y);
+    for (int s = 0; s < BLOCK; s++)
+        if (scalar[s]) y[s] = expf(x[s]);
+    return y;
+}
+#else
+static inline vfloat exp_lanes(vfloat x) {
+    for (int s = 0; s < BLOCK; s++) x[s] = expf(x[s]);
+    return x;
+}
+#endif
+
+
+#if defined(__x86_64__) && defined(__GLIBC__) && __GLIBC__ == 2 && __GLIBC_MINOR__ <= 40
+static inline vfloat log1p_lanes(vfloat x) {
+    const vfloat one = splat(1.0f);
+    vint hx = (vint)x;
+    vint below = hx <= 0x3ed413d6;  /* x < 0.41422 (x >= 2^-29 here): k = 0, f = x */
+    vfloat u = x + one;
+    vint hu = (vint)u, k = (hu >> 23) - 127;
+    vfloat c = choose(k > 0, one - (u - x), x - (u - one)) / u;
+    hu &= 0x7fffff;
+    vint upper = hu > 0x3504f6;     /* 1 + f from [sqrt(2) / 2, 1) rather than [1, sqrt(2)) */
+    vfloat normal = (vfloat)((upper & (hu | 0x3f000000)) | (~upper & (hu | 0x3f800000)));
+    k = ~below & (k + (upper & 1));
+    vint f_zero = ~below & (((upper & ((0x800000 - hu) >> 2)) | (~upper & hu)) == 0);
+    vfloat f = choose(below, x, normal - one);
+    vfloat hfsq = (splat(0.5f) * f) * f, s = f / (splat(2.0f) + f), z = s * s;
+    vfloat R = bits_lanes(0x3e178897);  /* Lp7, ..., Lp1 */
+    R = R * z + bits_lanes(0x3e1cd04f), R = R * z + bits_lanes(0x3e3a3325), R = R * z + bits_lanes(0x3e638e29);
+    R = R * z + bits_lanes(0x3e924925), R = R * z + bits_lanes(0x3ecccccd), R = R * z + bits_lanes(0x3f2aaaab);
+    vfloat t = (R * z + hfsq) * s, kf = __builtin_convertvector(k, vfloat);
+    vfloat with_k = bits_lanes(0x3f317180) * kf - ((hfsq - ((kf * bits_lanes(0x3717f7d1) + c) + t)) - f);
+    vfloat y = choose(k == 0, f - (hfsq - t), with_k);
+    vint tiny = (hx >= 0) & (hx < 0x31000000);  /* 0 <= x < 2^-29: x - x^2 / 2, and below 2^-54 x */
+    y = choose(tiny, choose(hx < 0x24800000, x, x - (x * x) * splat(0.5f)), y);
+    vint scalar = (hx < 0) | (hx > 0x59ffffff) | f_zero;
+    for (int i = 0; i < BLOCK; i++)
+        if (scalar[i]) y[i] = log1pf(x[i]);
+    return y;
+}
+#else
+static inline vfloat log1p_lanes(vfloat x) {
+    for (int s = 0; s < BLOCK; s++) x[s] = log1pf(x[s]);
+    return x;
+}
+#endif
+
+/* softplus (x above 20: x itself) and the sigmoid, in every lane as one lane alone would compute them */
+static inline vfloat softplus_lanes(vfloat x) {
+    vint linear = x > splat(20.0f);
+    return choose(linear, x, log1p_lanes(exp_lanes(choose(linear, splat(0.0f), x))));
+}
+static inline vfloat sigmoid_lanes(vfloat x) { return splat(1.0f) / (splat(1.0f) + exp_lanes(-x)); }
 
 /* w * x + acc in every lane, rounded once (the build turns contraction off, so that the rest
  * rounds as torch's separate operations do) */
@@ -183,9 +292,6 @@ static inline void interpolate(const GridField *f, const Cell *cell, vfloat sum[
         a[3][0] = fma_lanes(w3, x0, a[3][0]), a[3][1] = fma_lanes(w3, x1, a[3][1]);          \
     }
 
-/* x in every lane: a broadcast (x - 0 is x exactly; written as a loop over the lanes, GCC built it
- * from eight inserts) */
-static inline vfloat splat(float x) { return x - (vfloat){0.0f}; }
 
 /* A block's rays: each run of lanes on one ray, as that ray's direction terms (H,) and the mask
  * of the lanes from the run's first on. */
@@ -251,11 +357,11 @@ static void colour_block(const GridField *f, const vfloat value[ROW][PAIR], cons
         for (int b = 0; b < PAIR; b++) logit[k][b] = value[1 + k][b] + (out[k][b] + f->b3[k]);
 }
 
-/* A sample with sigma > 0: its interpolated row, where it is, and its colour's logits. */
+/* A sample with sigma > 0: its interpolated row, where it is, its alpha and its colour. */
 typedef struct {
     float row[ROW] __attribute__((aligned(64)));
     int64_t ray, sample;
-    float sigma, logit[3];
+    float sigma, alpha, rgb[3];
 } Hit;
 
 /* A sample to look up: its cell, and where it lies. */
@@ -291,23 +397,33 @@ static inline void prefetch_rows(const GridField *f, const Cell *cell) {
         }
 }
 
-/* The hits (sigma > 0) of lookups (n,) appended to hits[*m]. The rows of the lookup PREFETCH_AHEAD
- * ahead are asked for while one is interpolated, so that many lookups' cache misses overlap (on a
- * CPU whose caches do not hold the table, most of a forward-facing scene's time). */
+/* The hits (sigma > 0) of lookups (n,): hits[0..*m - 1] (hits has room for n). Every lookup is
+ * interpolated into hits[i], the rows of the lookup PREFETCH_AHEAD ahead asked for meanwhile, so
+ * that many lookups' cache misses overlap (on a CPU whose caches do not hold the table, most of a
+ * forward-facing scene's time); then their sigmas, BLOCK at a time; then the hits are kept. */
 static void find_hits(const GridField *f, const Lookup *lookups, int64_t n, Hit *hits, int64_t *m) {
     for (int64_t i = 0; i < n; i++) {
         if (i + PREFETCH_AHEAD < n) prefetch_rows(f, &lookups[i + PREFETCH_AHEAD].cell);
         vfloat row[PIECES];
         interpolate(f, &lookups[i].cell, row);
-        float sigma = f->density_scale * softplus(row[0][0] + f->density_shift);
-        if (!lookups[i].cell.inside || sigma < f->min_sigma) continue;  /* sigma exactly 0 */
-        Hit *hit = hits + (*m)++;
-        memcpy(hit->row, row, sizeof row);
-        hit->ray = lookups[i].ray, hit->sample = lookups[i].sample, hit->sigma = sigma;
+        memcpy(hits[i].row, row, sizeof row);
+        hits[i].ray = lookups[i].ray, hits[i].sample = lookups[i].sample;
+    }
+    for (int64_t i = 0; i < n; i += BLOCK) {
+        vfloat density = {0.0f};
+        for (int s = 0; s < BLOCK && i + s < n; s++) density[s] = hits[i + s].row[0];
+        vfloat sigma = f->density_scale * softplus_lanes(density + f->density_shift);
+        for (int s = 0; s < BLOCK && i + s < n; s++) hits[i + s].sigma = sigma[s];
+    }
+    *m = 0;
+    for (int64_t i = 0; i < n; i++) {
+        if (!lookups[i].cell.inside || hits[i].sigma < f->min_sigma) continue;  /* sigma exactly 0 */
+        if (*m != i) hits[*m] = hits[i];
+        ++*m;
     }
 }
 
-/* The colour MLP's logits of hits[start..start + PAIR * BLOCK - 1] (those below m). */
+/* The colours (the MLP's logits through the sigmoid) of hits[start..start + PAIR * BLOCK - 1] (those below m). */
 static void colour_hits(const GridField *f, Hit *hits, int64_t start, int64_t m, const float *ray_terms) {
     int n = m - start < PAIR * BLOCK ? (int)(m - start) : PAIR * BLOCK;
     vfloat value[ROW][PAIR], logit[3][PAIR];
@@ -316,28 +432,42 @@ static void colour_hits(const GridField *f, Hit *hits, int64_t start, int64_t m,
     for (int c = 0; c <= f->n_features; c++)
         for (int s = 0; s < PAIR * BLOCK; s++) value[c][s / BLOCK][s % BLOCK] = s < n ? hits[start + s].row[c] : 0.0f;
     colour_block(f, value, lane_ray, ray_terms, logit);
+    for (int k = 0; k < 3; k++)
+        for (int b = 0; b < PAIR; b++) logit[k][b] = sigmoid_lanes(logit[k][b]);
     for (int s = 0; s < n; s++)
-        for (int k = 0; k < 3; k++) hits[start + s].logit[k] = logit[k][s / BLOCK][s % BLOCK];
+        for (int k = 0; k < 3; k++) hits[start + s].rgb[k] = logit[k][s / BLOCK][s % BLOCK];
+}
+
+/* Each hit's alpha, 1 - exp(-sigma delta |d|), BLOCK hits at a time; delta is the depth to the ray's
+ * next sample (1e10 after its last). */
+static void alphas(Hit *hits, int64_t m, int64_t n_pts, const float *depths, const float *norms) {
+    for (int64_t i = 0; i < m; i += BLOCK) {
+        vfloat exponent = {0.0f};
+        for (int s = 0; s < BLOCK && i + s < m; s++) {
+            const Hit *hit = hits + i + s;
+            const float *depth = depths + n_pts * hit->ray;
+            float delta = hit->sample + 1 < n_pts ? depth[hit->sample + 1] - depth[hit->sample] : 1e10f;
+            exponent[s] = -hit->sigma * delta * norms[hit->ray];
+        }
+        vfloat alpha = splat(1.0f) - exp_lanes(exponent);
+        for (int s = 0; s < BLOCK && i + s < m; s++) hits[i + s].alpha = alpha[s];
+    }
 }
 
 /* The colours of rays order[0..n_rays - 1] (colours[3 * r..3 * r + 2] for ray r) from their hits
  * (m,), which lie in that order: the samples without one add nothing (alpha 0; (1 - 0) + 1e-10
  * rounds to 1 in float32). */
-static void composite(const Hit *hits, int64_t m, const int64_t *order, int64_t n_rays, int64_t n_pts,
-                      const float *depths, const float *norms, int white_background, float *colours) {
+static void composite(const Hit *hits, int64_t m, const int64_t *order, int64_t n_rays, int white_background,
+                      float *colours) {
     const Hit *hit = hits, *end = hits + m;
     for (int64_t i = 0; i < n_rays; i++) {
         int64_t r = order[i];
-        const float *depth = depths + n_pts * r;
         float transmittance = 1.0f, weight_sum = 0.0f, colour[3] = {0.0f, 0.0f, 0.0f};
         for (; hit < end && hit->ray == r; hit++) {
-            int64_t j = hit->sample;
-            float delta = j + 1 < n_pts ? depth[j + 1] - depth[j] : 1e10f;
-            float alpha = 1.0f - expf(-hit->sigma * delta * norms[r]);
-            float weight = alpha * transmittance;
-            for (int k = 0; k < 3; k++) colour[k] += weight * sigmoid(hit->logit[k]);
+            float weight = hit->alpha * transmittance;
+            for (int k = 0; k < 3; k++) colour[k] += weight * hit->rgb[k];
             weight_sum += weight;
-            transmittance *= (1.0f - alpha) + 1e-10f;
+            transmittance *= (1.0f - hit->alpha) + 1e-10f;
         }
         for (int k = 0; k < 3; k++) colours[3 * r + k] = white_background ? colour[k] + (1.0f - weight_sum) : colour[k];
     }
@@ -415,7 +545,8 @@ int render_rays(const GridField *f, int64_t n_rays, int64_t n_pts, const float *
             find_lookups(f, order[i], n_pts, origins, directions, depths, lookups, &n, evaluated);
         find_hits(f, lookups, n, hits, &m);
         for (int64_t start = 0; start < m; start += PAIR * BLOCK) colour_hits(f, hits, start, m, ray_terms);
-        composite(hits, m, order + first, rays, n_pts, depths, norms, white_background, colours);
+        alphas(hits, m, n_pts, depths, norms);
+        composite(hits, m, order + first, rays, white_background, colours);
     }
     free(hits), free(lookups), free(keys), free(order), free(spare);
     return 0;
