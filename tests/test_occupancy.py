@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from nerfloc_core.datasets import procedural
-from nerfloc_core.render.backend import CPU_CHUNK_POINTS, SKIPPING_CHUNK_POINTS, render_backend
+from nerfloc_core.render.backend import CPU_CHUNK_POINTS, NATIVE_CHUNK_POINTS, SKIPPING_CHUNK_POINTS, render_backend
 from nerfloc_core.fields.grid import GridField, inverse_softplus
 from nerfloc_core.localise import TrialConfig, run_trial, run_trials_batched
 from nerfloc_core.render.occupancy import OccupancyGrid
@@ -59,10 +59,11 @@ def test_skipping_renders_the_same_colours_with_fewer_evaluations(scene, monkeyp
     assert skipped.points_evaluated < 0.8 * skipped.points_queried
 
 
-def test_render_chunks_are_larger_where_empty_space_is_skipped_with_the_same_colours(scene):
+def test_render_chunks_are_larger_where_empty_space_is_skipped_or_the_kernel_renders_with_the_same_colours(scene):
     dataset, field = scene
-    skipping = field.occupancy_grid() is not None
-    assert render_backend(field, "cpu").chunk_points(field) == (SKIPPING_CHUNK_POINTS if skipping else CPU_CHUNK_POINTS)
+    skipping, backend = field.occupancy_grid() is not None, render_backend(field, "cpu")
+    torch_chunk = SKIPPING_CHUNK_POINTS if skipping else CPU_CHUNK_POINTS
+    assert backend.chunk_points(field) == (NATIVE_CHUNK_POINTS if backend.name == "native" else torch_chunk)
     poses, pixels = dataset.poses["test"][:3], image_pixels(dataset.camera)[::3]
     with torch.no_grad():  # as trials render
         default = render_pixels(field, dataset.camera, poses, pixels, n_pts=32)

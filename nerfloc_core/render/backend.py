@@ -35,6 +35,11 @@ CUDA_CHUNK_POINTS = 1 << 20  # samples a render chunk on a GPU
 # gets tens of thousands of points (lego evaluates 12 % of its samples); trials 1.14-1.36x faster on
 # lego, identical outcomes (BENCHMARKS.md, "The torch path"). Without skipping the default stays best.
 SKIPPING_CHUNK_POINTS = 1 << 18
+# Samples a native kernel call (its memory is its groups', not the call's): the kernel orders each
+# call's rays so that nearby ones share the table's cache lines, and more of a trial's rays in one call
+# share more. Against 65,536 (fern) and 2^18 (lego): fern's paper-setting trial 1.07x, at 500 px 1.11x,
+# at 1000 px x 64 pts 1.45x, lego's there 1.25x; 2^21 and 2^23 were slower there (BENCHMARKS.md).
+NATIVE_CHUNK_POINTS = 1 << 20
 COLOUR_EVERYWHERE = 0.8  # share of samples with sigma > 0 above which a grid colours all (no gather)
 
 
@@ -74,7 +79,7 @@ def choose_backend(device_type: str, field_type: type, native_setting: str) -> B
     if issubclass(field_type, GridField):
         kernel = native_kernel(native_setting)
         return Backend("native" if kernel else "torch", rgb_sigma_fn=grid_rgb_sigma_fn,
-                       chunk_points=grid_chunk_points, kernel=kernel)
+                       chunk_points=(lambda _: NATIVE_CHUNK_POINTS) if kernel else grid_chunk_points, kernel=kernel)
     points = PACKED_ROWS if issubclass(field_type, NeRFMLP) else CPU_CHUNK_POINTS
     return Backend("torch", rgb_sigma_fn=field_rgb_sigma_fn, chunk_points=lambda _: points)
 
