@@ -126,10 +126,12 @@ static inline void point_on_ray(const float *origin, const float *direction, flo
 /* x in every lane: a broadcast (x - 0 is x exactly; written as a loop over the lanes, GCC built it
  * from eight inserts) */
 static inline vfloat splat(float x) { return x - (vfloat){0.0f}; }
-/* a lane for each set of bits; mask's lanes of yes, the others of no */
+/* the float whose bits are bits, in every lane */
 static inline vfloat bits_lanes(int32_t bits) { return (vfloat)((vint){0} + bits); }
-static inline vfloat choose(vint mask, vfloat yes, vfloat no) { return (vfloat)((mask & (vint)yes) | (~mask & (vint)no)); }
-
+/* mask's lanes (all ones) of yes, the others of no */
+static inline vfloat choose(vint mask, vfloat yes, vfloat no) {
+    return (vfloat)((mask & (vint)yes) | (~mask & (vint)no));
+}
 
 /* expf and log1pf of BLOCK lanes at once, bitwise glibc's, whose scalar calls were a fifth of a fern
  * render. exp_lanes is glibc's expf (2.27 on, the FMA build its x86-64 ifunc picks on a CPU with FMA
@@ -188,7 +190,6 @@ static inline vfloat exp_lanes(vfloat x) {
     return x;
 }
 #endif
-
 
 #if defined(__x86_64__) && defined(__GLIBC__) && __GLIBC__ == 2 && __GLIBC_MINOR__ <= 40
 static inline vfloat log1p_lanes(vfloat x) {
@@ -291,7 +292,6 @@ static inline void interpolate(const GridField *f, const Cell *cell, vfloat sum[
         a[2][0] = fma_lanes(w2, x0, a[2][0]), a[2][1] = fma_lanes(w2, x1, a[2][1]);          \
         a[3][0] = fma_lanes(w3, x0, a[3][0]), a[3][1] = fma_lanes(w3, x1, a[3][1]);          \
     }
-
 
 /* A block's rays: each run of lanes on one ray, as that ray's direction terms (H,) and the mask
  * of the lanes from the run's first on. */
@@ -423,7 +423,8 @@ static void find_hits(const GridField *f, const Lookup *lookups, int64_t n, Hit 
     }
 }
 
-/* The colours (the MLP's logits through the sigmoid) of hits[start..start + PAIR * BLOCK - 1] (those below m). */
+/* The colours (the MLP's logits through the sigmoid) of hits[start..start + PAIR * BLOCK - 1]
+ * (those below m). */
 static void colour_hits(const GridField *f, Hit *hits, int64_t start, int64_t m, const float *ray_terms) {
     int n = m - start < PAIR * BLOCK ? (int)(m - start) : PAIR * BLOCK;
     vfloat value[ROW][PAIR], logit[3][PAIR];
