@@ -142,7 +142,7 @@ static inline vfloat choose(vint mask, vfloat yes, vfloat no) {
  * for log1p: x < 0, x >= 2^53 or f = 0) call the scalar function. Where the build is not for such a
  * glibc on x86-64 (and, for exp, not an FMA build), each lane calls libm. Checked against libm on
  * every float (benchmarks/vector_math.c) and in tests/test_native.py. */
-#if defined(__x86_64__) && defined(__GLIBC__) && defined(__FMA__)
+#if defined(__x86_64__) && defined(__GLIBC__) && (__GLIBC__ > 2 || __GLIBC_MINOR__ >= 27) && defined(__FMA__)
 typedef double vdouble __attribute__((vector_size(8 * BLOCK)));
 
 static inline double double_of_bits(uint64_t bits) {
