@@ -21,16 +21,9 @@ typedef struct {
     float (*scalar)(float);
 } Function;
 
-static vfloat exp_v(vfloat x) { return exp_lanes(x); }
-static vfloat log1p_v(vfloat x) { return log1p_lanes(x); }
-static vfloat softplus_v(vfloat x) { return softplus_lanes(x); }
-static vfloat sigmoid_v(vfloat x) { return sigmoid_lanes(x); }
-static float exp_s(float x) { return expf(x); }
-static float log1p_s(float x) { return log1pf(x); }
-
 static const Function FUNCTIONS[] = {
-    {"expf", exp_v, exp_s}, {"log1pf", log1p_v, log1p_s},
-    {"softplus", softplus_v, softplus_scalar}, {"sigmoid", sigmoid_v, sigmoid_scalar}};
+    {"expf", exp_lanes, expf}, {"log1pf", log1p_lanes, log1pf},
+    {"softplus", softplus_lanes, softplus_scalar}, {"sigmoid", sigmoid_lanes, sigmoid_scalar}};
 
 static double seconds(void) {
     struct timespec t;

@@ -132,6 +132,12 @@ static inline vfloat bits_lanes(int32_t bits) { return (vfloat)((vint){0} + bits
 static inline vfloat choose(vint mask, vfloat yes, vfloat no) {
     return (vfloat)((mask & (vint)yes) | (~mask & (vint)no));
 }
+/* y, with mask's lanes the scalar function of x's */
+static inline vfloat libm_where(vint mask, float (*function)(float), vfloat x, vfloat y) {
+    for (int s = 0; s < BLOCK; s++)
+        if (mask[s]) y[s] = function(x[s]);
+    return y;
+}
 
 /* expf and log1pf of BLOCK lanes at once, bitwise glibc's, whose scalar calls were a fifth of a fern
  * render. exp_lanes is glibc's expf (2.27 on, the FMA build its x86-64 ifunc picks on a CPU with FMA
@@ -179,16 +185,10 @@ static inline vfloat exp_lanes(vfloat x) {
         double p = fma(fma(r, c0, c1), r * r, fma(r, c2, 1.0));
         y[s] = (float)(p * scale);
     }
-    y = choose(zero, splat(0.0f), y);
-    for (int s = 0; s < BLOCK; s++)
-        if (scalar[s]) y[s] = expf(x[s]);
-    return y;
+    return libm_where(scalar, expf, x, choose(zero, splat(0.0f), y));
 }
 #else
-static inline vfloat exp_lanes(vfloat x) {
-    for (int s = 0; s < BLOCK; s++) x[s] = expf(x[s]);
-    return x;
-}
+static inline vfloat exp_lanes(vfloat x) { return libm_where(~(vint){0}, expf, x, x); }
 #endif
 
 #if defined(__x86_64__) && defined(__GLIBC__) && __GLIBC__ == 2 && __GLIBC_MINOR__ <= 40
@@ -214,16 +214,10 @@ static inline vfloat log1p_lanes(vfloat x) {
     vfloat y = choose(k == 0, f - (hfsq - t), with_k);
     vint tiny = (hx >= 0) & (hx < 0x31000000);  /* 0 <= x < 2^-29: x - x^2 / 2, and below 2^-54 x */
     y = choose(tiny, choose(hx < 0x24800000, x, x - (x * x) * splat(0.5f)), y);
-    vint scalar = (hx < 0) | (hx > 0x59ffffff) | f_zero;
-    for (int i = 0; i < BLOCK; i++)
-        if (scalar[i]) y[i] = log1pf(x[i]);
-    return y;
+    return libm_where((hx < 0) | (hx > 0x59ffffff) | f_zero, log1pf, x, y);
 }
 #else
-static inline vfloat log1p_lanes(vfloat x) {
-    for (int s = 0; s < BLOCK; s++) x[s] = log1pf(x[s]);
-    return x;
-}
+static inline vfloat log1p_lanes(vfloat x) { return libm_where(~(vint){0}, log1pf, x, x); }
 #endif
 
 /* softplus (x above 20: x itself) and the sigmoid, in every lane as one lane alone would compute them */
